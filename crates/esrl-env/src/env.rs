@@ -1,0 +1,189 @@
+//! The [`Environment`] trait every benchmark implements, and the types it speaks in.
+//!
+//! Environments are stateless: the caller owns the state and passes it to [`Environment::step`]
+//! with a random stream. The step limit T is *not* part of the environment: truncation belongs
+//! to the task (training loop or checker), which counts steps itself.
+
+use crate::grid::GridLayout;
+use crate::rng::Rng;
+use std::fmt::Debug;
+use std::hash::Hash;
+
+/// How a step ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Status {
+    /// The episode goes on.
+    Running,
+    /// A goal was reached: terminal, won.
+    Goal,
+    /// A crash (wall, obstacle): terminal, lost.
+    Crash,
+}
+
+impl Status {
+    /// `true` for [`Status::Goal`] and [`Status::Crash`].
+    pub fn is_terminal(self) -> bool {
+        self != Status::Running
+    }
+
+    /// Lower-case name as used in files: `running`, `goal`, `crash`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Running => "running",
+            Status::Goal => "goal",
+            Status::Crash => "crash",
+        }
+    }
+
+    /// Compact code for storage (0 running, 1 goal, 2 crash).
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// Inverse of [`Status::code`].
+    pub fn from_code(c: u8) -> Option<Status> {
+        match c {
+            0 => Some(Status::Running),
+            1 => Some(Status::Goal),
+            2 => Some(Status::Crash),
+            _ => None,
+        }
+    }
+}
+
+/// The result of one sampled step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition<S> {
+    /// The successor. For a terminal status, the state where the episode ended (for
+    /// Racetrack: the goal or wall cell that was hit, with the new velocity).
+    pub state: S,
+    /// The step reward.
+    pub reward: f32,
+    /// Running, goal or crash.
+    pub status: Status,
+}
+
+/// One outcome of the explicit transition distribution.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outcome<S> {
+    /// Its probability (the outcomes of one state-action pair sum to 1).
+    pub prob: f64,
+    /// The successor, as in [`Transition::state`].
+    pub state: S,
+    /// The step reward.
+    pub reward: f32,
+    /// Running, goal or crash.
+    pub status: Status,
+}
+
+/// The per-step reward structure, from which sound return bounds are computed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardStructure {
+    /// Smallest reward of a non-terminal step.
+    pub step_min: f64,
+    /// Largest reward of a non-terminal step.
+    pub step_max: f64,
+    /// Smallest reward of a terminal step.
+    pub terminal_min: f64,
+    /// Largest reward of a terminal step.
+    pub terminal_max: f64,
+}
+
+impl RewardStructure {
+    /// Bounds `[min, max]` of the discounted return of an episode of at most `horizon` steps:
+    /// every step reward lies in its range, and a terminal reward can only end the episode.
+    pub fn return_bounds(&self, gamma: f64, horizon: usize) -> (f64, f64) {
+        let mut lo = f64::INFINITY;
+        let mut hi = f64::NEG_INFINITY;
+        // prefix_lo/hi: discounted sum of k non-terminal steps, all at the extreme reward.
+        let (mut prefix_lo, mut prefix_hi, mut disc) = (0.0f64, 0.0f64, 1.0f64);
+        for _k in 0..horizon {
+            // Episode ending in a terminal step now (after _k non-terminal ones).
+            lo = lo.min(prefix_lo + disc * self.terminal_min.min(self.step_min));
+            hi = hi.max(prefix_hi + disc * self.terminal_max.max(self.step_max));
+            // Or another non-terminal step.
+            prefix_lo += disc * self.step_min;
+            prefix_hi += disc * self.step_max;
+            disc *= gamma;
+        }
+        (lo.min(prefix_lo), hi.max(prefix_hi))
+    }
+}
+
+/// Defaults of the task that goes with an environment (the paper's settings).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskDefaults {
+    /// Step limit T (truncation).
+    pub horizon: usize,
+    /// Discount factor γ.
+    pub gamma: f64,
+}
+
+/// A benchmark: stateless dynamics, observations, and initial states grouped into regions.
+///
+/// Regions are numbered `0..n_regions()`; each has a grid cell (for heat maps) and its own
+/// initial distribution ([`Environment::sample_initial`]). The initial distribution of the
+/// MDP is uniform over regions.
+pub trait Environment: Send + Sync {
+    /// A state: small, copyable, hashable (the exact checker keys its chain by it).
+    type State: Copy + Eq + Hash + Debug + Send + Sync;
+
+    /// A short name for outputs, e.g. `racetrack:maze`.
+    fn name(&self) -> String;
+    /// Number of actions (indices `0..n_actions()`).
+    fn n_actions(&self) -> usize;
+    /// Length of the observation vector.
+    fn obs_len(&self) -> usize;
+    /// Writes the observation of `state` into `obs` (length [`Environment::obs_len`]).
+    fn observe(&self, state: &Self::State, obs: &mut [f32]);
+    /// Samples one step from `state` under `action`.
+    fn step(&self, state: &Self::State, action: usize, rng: &mut Rng) -> Transition<Self::State>;
+    /// The grid the environment lives on (for pictures and heat maps).
+    fn layout(&self) -> &GridLayout;
+    /// The grid cell `(row, col)` of each region, in region order.
+    fn region_cells(&self) -> &[(u16, u16)];
+    /// Which regions are "selected" (the paper's critical regions), in region order.
+    fn selected(&self) -> &[bool];
+    /// Samples a start state from the region's own initial distribution.
+    fn sample_initial(&self, region: usize, rng: &mut Rng) -> Self::State;
+    /// The reward structure (for return bounds and normalisation).
+    fn rewards(&self) -> RewardStructure;
+    /// The paper's T and γ for this benchmark.
+    fn task_defaults(&self) -> TaskDefaults;
+
+    /// Number of regions.
+    fn n_regions(&self) -> usize {
+        self.region_cells().len()
+    }
+}
+
+/// An environment with finitely many successors per step, given explicitly.
+pub trait FiniteEnvironment: Environment {
+    /// Appends the outcome distribution of `(state, action)` to `out` (cleared first);
+    /// identical outcomes are merged.
+    fn transitions(&self, state: &Self::State, action: usize, out: &mut Vec<Outcome<Self::State>>);
+    /// The initial distribution of one region, as (probability, state) pairs.
+    fn initial_states(&self, region: usize) -> Vec<(f64, Self::State)>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn racetrack_return_bounds_match_closed_form() {
+        let r = RewardStructure { step_min: -5.0, step_max: 0.0, terminal_min: -50.0, terminal_max: 100.0 };
+        let g: f64 = 0.99;
+        let (lo, hi) = r.return_bounds(g, 100);
+        let expected_lo = -5.0 * (1.0 - g.powi(99)) / (1.0 - g) - 50.0 * g.powi(99);
+        assert!((lo - expected_lo).abs() < 1e-9, "{lo} vs {expected_lo}");
+        assert!((lo - (-333.6)).abs() < 0.05);
+        assert_eq!(hi, 100.0);
+    }
+
+    #[test]
+    fn minigrid_return_bounds() {
+        let r = RewardStructure { step_min: 0.0, step_max: 0.0, terminal_min: -1.0, terminal_max: 1.0 };
+        assert_eq!(r.return_bounds(0.99, 100), (-1.0, 1.0));
+    }
+}

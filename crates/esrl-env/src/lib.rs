@@ -1,0 +1,17 @@
+//! Environments of esrl behind one trait.
+//!
+//! Design: environments are *stateless* values. `step(&state, action, rng)` samples a
+//! successor; where the dynamics are finite, `transitions(&state, action)` lists the exact
+//! distribution, so the same model serves learners (sampling), statistical checking
+//! (sampling) and exact analysis (enumeration). Initial states are grouped into regions, the
+//! unit that evaluation stages reweight and heat maps colour. No global RNG: every random
+//! draw comes from an explicit [`rng::Rng`] stream.
+
+pub mod env;
+pub mod grid;
+pub mod racetrack;
+pub mod rng;
+
+pub use env::{Environment, FiniteEnvironment, Outcome, RewardStructure, Status, TaskDefaults, Transition};
+pub use grid::{Cell, GridLayout};
+pub use rng::{Purpose, Rng};
