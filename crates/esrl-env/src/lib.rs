@@ -14,4 +14,5 @@ pub mod rng;
 
 pub use env::{Environment, FiniteEnvironment, Outcome, RewardStructure, Status, TaskDefaults, Transition};
 pub use grid::{Cell, GridLayout};
+pub use racetrack::{Racetrack, RtState};
 pub use rng::{Purpose, Rng};

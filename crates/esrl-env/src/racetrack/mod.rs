@@ -156,11 +156,17 @@ impl Racetrack {
         let depths = backtrack_depths(&layout);
         let selected = region_cells
             .iter()
-            .map(|&(r, c)| {
-                depths[r as usize * layout.width + c as usize].is_some_and(|d| d >= SELECTED_MIN_DEPTH)
-            })
+            .map(|&(r, c)| depths[r as usize * layout.width + c as usize].is_some_and(|d| d >= SELECTED_MIN_DEPTH))
             .collect();
-        Ok(Racetrack { map_name: map_name.to_string(), layout, noise, features, region_cells, region_of_cell, selected })
+        Ok(Racetrack {
+            map_name: map_name.to_string(),
+            layout,
+            noise,
+            features,
+            region_cells,
+            region_of_cell,
+            selected,
+        })
     }
 
     /// A shipped map by name, or a `.track` file by path. `noise: None` takes the map's
@@ -174,8 +180,8 @@ impl Racetrack {
         if !path.exists() {
             return Err(MapError::Unknown(name_or_path.to_string()));
         }
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| MapError::Io { path: name_or_path.to_string(), source })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| MapError::Io { path: name_or_path.to_string(), source })?;
         let layout = parse_track(name_or_path, &text)?;
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         Racetrack::new(&stem, layout, noise.unwrap_or(0.1))
@@ -199,9 +205,7 @@ impl Racetrack {
 
     /// The region whose initial cell is `(x, y)`, if any.
     pub fn region_at(&self, x: i64, y: i64) -> Option<usize> {
-        if self.layout.get(x, y).is_none() {
-            return None;
-        }
+        self.layout.get(x, y)?;
         let r = self.region_of_cell[x as usize * self.layout.width + y as usize];
         (r != NO_REGION).then_some(r as usize)
     }
@@ -247,7 +251,11 @@ impl Racetrack {
                 Some(_) => return None,
             };
             let reward = if status == Status::Goal { REWARD_GOAL } else { REWARD_CRASH };
-            Some(Transition { state: RtState { x: cx as i16, y: cy as i16, vx: dx as i16, vy: dy as i16 }, reward, status })
+            Some(Transition {
+                state: RtState { x: cx as i16, y: cy as i16, vx: dx as i16, vy: dy as i16 },
+                reward,
+                status,
+            })
         };
         // The start cell (i = 0) is drivable and not a goal for every valid state.
         if dx.abs() >= dy.abs() {
@@ -368,7 +376,8 @@ impl FiniteEnvironment for Racetrack {
             if prob <= 0.0 {
                 return;
             }
-            if let Some(o) = out.iter_mut().find(|o| o.state == t.state && o.status == t.status && o.reward == t.reward) {
+            if let Some(o) = out.iter_mut().find(|o| o.state == t.state && o.status == t.status && o.reward == t.reward)
+            {
                 o.prob += prob;
             } else {
                 out.push(Outcome { prob, state: t.state, reward: t.reward, status: t.status });

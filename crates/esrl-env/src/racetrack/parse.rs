@@ -30,14 +30,9 @@ impl std::error::Error for ParseError {}
 
 /// Parses a `.track` file. `file` names the source in error messages.
 pub fn parse_track(file: &str, text: &str) -> Result<GridLayout, ParseError> {
-    let err = |line: usize, column: usize, message: String| ParseError {
-        file: file.to_string(),
-        line,
-        column,
-        message,
-    };
-    let mut all: Vec<&str> =
-        text.split('\n').map(|l| l.trim_end_matches('\r').trim_end_matches([' ', '\t'])).collect();
+    let err =
+        |line: usize, column: usize, message: String| ParseError { file: file.to_string(), line, column, message };
+    let mut all: Vec<&str> = text.split('\n').map(|l| l.trim_end_matches('\r').trim_end_matches([' ', '\t'])).collect();
     while all.len() > 1 && all.last().is_some_and(|l| l.is_empty()) {
         all.pop();
     }

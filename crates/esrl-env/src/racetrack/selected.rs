@@ -13,10 +13,8 @@ use std::collections::BinaryHeap;
 /// Backtrack depth per cell, row-major; `None` for walls and cells that cannot reach a goal.
 pub fn backtrack_depths(layout: &GridLayout) -> Vec<Option<u32>> {
     let (h, w) = (layout.height, layout.width);
-    let goals: Vec<(i64, i64)> = (0..h * w)
-        .filter(|&i| layout.cells[i] == Cell::Goal)
-        .map(|i| ((i / w) as i64, (i % w) as i64))
-        .collect();
+    let goals: Vec<(i64, i64)> =
+        (0..h * w).filter(|&i| layout.cells[i] == Cell::Goal).map(|i| ((i / w) as i64, (i % w) as i64)).collect();
     let manhattan: Vec<u32> = (0..h * w)
         .map(|i| {
             let (r, c) = ((i / w) as i64, (i % w) as i64);
@@ -48,9 +46,7 @@ pub fn backtrack_depths(layout: &GridLayout) -> Vec<Option<u32>> {
         }
     }
     (0..h * w)
-        .map(|i| {
-            (layout.cells[i].is_passable() && bottleneck[i] != u32::MAX).then(|| bottleneck[i] - manhattan[i])
-        })
+        .map(|i| (layout.cells[i].is_passable() && bottleneck[i] != u32::MAX).then(|| bottleneck[i] - manhattan[i]))
         .collect()
 }
 

@@ -14,7 +14,8 @@ fn st(x: i16, y: i16, vx: i16, vy: i16) -> RtState {
 }
 
 /// An open 9x9 box with a goal in the bottom-right corner.
-const OPEN: &str = "dim: 9 9\nxxxxxxxxx\nx.......x\nx.......x\nx.......x\nx.......x\nx.......x\nx.......x\nx......gx\nxxxxxxxxx\n";
+const OPEN: &str =
+    "dim: 9 9\nxxxxxxxxx\nx.......x\nx.......x\nx.......x\nx.......x\nx.......x\nx.......x\nx......gx\nxxxxxxxxx\n";
 
 fn action_for(ax: i32, ay: i32) -> usize {
     ((ay + 1) * 3 + (ax + 1)) as usize
@@ -116,7 +117,10 @@ fn standstill_penalty_only_for_unchanged_state_under_zero_acceleration() {
     let t = track(OPEN, 0.0);
     assert_eq!(t.apply(&st(2, 2, 0, 0), 0, 0).reward, REWARD_STANDSTILL);
     // Braking to zero changes the state (velocity): no penalty.
-    assert_eq!(t.apply(&st(2, 2, 1, 0), -1, 0), Transition { state: st(2, 2, 0, 0), reward: 0.0, status: Status::Running });
+    assert_eq!(
+        t.apply(&st(2, 2, 1, 0), -1, 0),
+        Transition { state: st(2, 2, 0, 0), reward: 0.0, status: Status::Running }
+    );
     // Moving: no penalty.
     assert_eq!(t.apply(&st(2, 2, 0, 0), 1, 0).reward, 0.0);
 }
@@ -228,7 +232,8 @@ fn invalid_states_are_named() {
 
 fn arb_state(t: &Racetrack) -> impl Strategy<Value = RtState> + '_ {
     let cells: Vec<(u16, u16)> = t.region_cells().to_vec();
-    (0..cells.len(), -30i16..30, -30i16..30).prop_map(move |(i, vx, vy)| st(cells[i].0 as i16, cells[i].1 as i16, vx, vy))
+    (0..cells.len(), -30i16..30, -30i16..30)
+        .prop_map(move |(i, vx, vy)| st(cells[i].0 as i16, cells[i].1 as i16, vx, vy))
 }
 
 proptest! {
@@ -257,7 +262,9 @@ fn transition_properties_on_maze() {
             // The outcome of a sampled step is one of the listed outcomes.
             let mut rng = Rng::seed_from_u64(s.x as u64 * 1000 + a as u64);
             let step = t.step(&s, a, &mut rng);
-            prop_assert!(out.iter().any(|o| o.state == step.state && o.status == step.status && o.reward == step.reward));
+            prop_assert!(out
+                .iter()
+                .any(|o| o.state == step.state && o.status == step.status && o.reward == step.reward));
             // The path walk agrees with path_cells: terminal cells lie on the path, and a
             // running successor sits at pos + v'.
             for o in &out {
@@ -265,7 +272,9 @@ fn transition_properties_on_maze() {
                 prop_assert!(path.contains(&(o.state.x as i64, o.state.y as i64)));
                 if o.status == Status::Running {
                     prop_assert_eq!(*path.last().unwrap(), (o.state.x as i64, o.state.y as i64));
-                    let on_path_ok = path.iter().all(|&(px, py)| matches!(t.layout().get(px, py), Some(Cell::Free | Cell::Start | Cell::Inner)));
+                    let on_path_ok = path.iter().all(|&(px, py)| {
+                        matches!(t.layout().get(px, py), Some(Cell::Free | Cell::Start | Cell::Inner))
+                    });
                     prop_assert!(on_path_ok);
                 }
             }

@@ -1,0 +1,311 @@
+//! Map pictures and heat maps: a grid layout, optionally one value per region, selected
+//! regions marked, a title and a colour bar. One list of drawing primitives is rendered to
+//! both PNG and SVG, so the two files always show the same picture.
+
+use crate::canvas::Canvas;
+use crate::color::{self, Rgb};
+use crate::svg::Svg;
+use esrl_env::{Cell, GridLayout};
+
+/// Values to colour the regions by.
+#[derive(Clone, Debug)]
+pub struct HeatValues {
+    /// One value per region (NaN: no value, drawn as a free cell).
+    pub values: Vec<f64>,
+    /// Value at the bottom of the colour scale.
+    pub lo: f64,
+    /// Value at the top of the colour scale.
+    pub hi: f64,
+    /// What the values are, with unit (e.g. "goal probability").
+    pub label: String,
+}
+
+/// A picture of a grid map.
+#[derive(Clone, Debug)]
+pub struct MapPicture<'a> {
+    /// The grid.
+    pub layout: &'a GridLayout,
+    /// The cell of each region.
+    pub region_cells: &'a [(u16, u16)],
+    /// Selected regions (filled yellow on a plain map, outlined on a heat map).
+    pub selected: Option<&'a [bool]>,
+    /// Per-region values; `None` draws the plain map.
+    pub heat: Option<HeatValues>,
+    /// Title line(s).
+    pub title: Vec<String>,
+}
+
+/// A drawing primitive, rendered by both backends.
+#[derive(Clone, Debug)]
+enum Prim {
+    Rect {
+        x: f64,
+        y: f64,
+        w: f64,
+        h: f64,
+        fill: Rgb,
+        tip: Option<String>,
+    },
+    Outline {
+        x: f64,
+        y: f64,
+        w: f64,
+        h: f64,
+        color: Rgb,
+        width: f64,
+    },
+    /// Text with top-left at (x, y) for `start`, top-centre for `middle`, top-right for `end`.
+    Text {
+        x: f64,
+        y: f64,
+        size: f64,
+        anchor: &'static str,
+        text: String,
+    },
+}
+
+impl MapPicture<'_> {
+    fn primitives(&self) -> (f64, f64, Vec<Prim>) {
+        let (h, w) = (self.layout.height as f64, self.layout.width as f64);
+        let cell = (720.0 / h.max(w)).clamp(6.0, 24.0).floor();
+        let margin = 12.0;
+        let text = 16.0;
+        let title_h = self.title.len() as f64 * (text + 6.0) + 4.0;
+        let bar_w = if self.heat.is_some() { 110.0 } else { 0.0 };
+        let legend_h = if self.heat.is_none() { 30.0 } else { 0.0 };
+        let grid_x = margin;
+        let grid_y = margin + title_h;
+        let width = (margin * 2.0 + w * cell + bar_w)
+            .max(self.title.iter().map(|t| t.chars().count() as f64 * 8.0 * 2.0).fold(0.0, f64::max) + 2.0 * margin);
+        let height = grid_y + h * cell + legend_h + margin + if self.heat.is_some() { 0.0 } else { 10.0 };
+        let mut p = Vec::new();
+        for (i, t) in self.title.iter().enumerate() {
+            p.push(Prim::Text {
+                x: margin,
+                y: margin + i as f64 * (text + 6.0),
+                size: text,
+                anchor: "start",
+                text: t.clone(),
+            });
+        }
+        let mut region_of = vec![usize::MAX; self.layout.cells.len()];
+        for (k, &(r, c)) in self.region_cells.iter().enumerate() {
+            region_of[r as usize * self.layout.width + c as usize] = k;
+        }
+        let selected = |k: usize| self.selected.is_some_and(|s| k != usize::MAX && s[k]);
+        for r in 0..self.layout.height {
+            for c in 0..self.layout.width {
+                let idx = r * self.layout.width + c;
+                let k = region_of[idx];
+                let (x, y) = (grid_x + c as f64 * cell, grid_y + r as f64 * cell);
+                let base = match self.layout.cells[idx] {
+                    Cell::Wall => color::WALL,
+                    Cell::Free => color::FREE,
+                    Cell::Start => color::START,
+                    Cell::Goal => color::GOAL,
+                    Cell::Inner => color::INNER,
+                };
+                let (fill, tip) = match (&self.heat, k) {
+                    (Some(hv), k) if k != usize::MAX && !hv.values[k].is_nan() => {
+                        let v = hv.values[k];
+                        let t = if hv.hi > hv.lo { (v - hv.lo) / (hv.hi - hv.lo) } else { 0.5 };
+                        (color::scale(t), Some(format!("x={r} y={c}: {v:.4}")))
+                    }
+                    _ if self.heat.is_none() && selected(k) => {
+                        (color::SELECTED, Some(format!("x={r} y={c} (selected)")))
+                    }
+                    _ => (base, None),
+                };
+                p.push(Prim::Rect { x, y, w: cell, h: cell, fill, tip });
+            }
+        }
+        if self.heat.is_some() {
+            for (k, &(r, c)) in self.region_cells.iter().enumerate() {
+                if selected(k) {
+                    let (x, y) = (grid_x + c as f64 * cell, grid_y + r as f64 * cell);
+                    p.push(Prim::Outline {
+                        x,
+                        y,
+                        w: cell,
+                        h: cell,
+                        color: color::SELECTED,
+                        width: (cell / 8.0).max(1.0).floor(),
+                    });
+                }
+            }
+        }
+        if let Some(hv) = &self.heat {
+            let bx = grid_x + w * cell + 20.0;
+            let bh = (h * cell).max(120.0);
+            let steps = 64;
+            for s in 0..steps {
+                let t = 1.0 - (s as f64 + 0.5) / steps as f64;
+                let y = grid_y + s as f64 * bh / steps as f64;
+                p.push(Prim::Rect {
+                    x: bx,
+                    y,
+                    w: 18.0,
+                    h: (bh / steps as f64).ceil(),
+                    fill: color::scale(t),
+                    tip: None,
+                });
+            }
+            p.push(Prim::Outline { x: bx, y: grid_y, w: 18.0, h: bh, color: color::INK, width: 1.0 });
+            let fmt = |v: f64| if v.abs() >= 100.0 { format!("{v:.0}") } else { format!("{v:.2}") };
+            p.push(Prim::Text { x: bx + 24.0, y: grid_y, size: 8.0, anchor: "start", text: fmt(hv.hi) });
+            p.push(Prim::Text {
+                x: bx + 24.0,
+                y: grid_y + bh / 2.0 - 4.0,
+                size: 8.0,
+                anchor: "start",
+                text: fmt((hv.lo + hv.hi) / 2.0),
+            });
+            p.push(Prim::Text { x: bx + 24.0, y: grid_y + bh - 8.0, size: 8.0, anchor: "start", text: fmt(hv.lo) });
+            for (i, word) in hv.label.split_whitespace().enumerate() {
+                p.push(Prim::Text {
+                    x: bx,
+                    y: grid_y + bh + 6.0 + i as f64 * 10.0,
+                    size: 8.0,
+                    anchor: "start",
+                    text: word.to_string(),
+                });
+            }
+        } else {
+            let ly = grid_y + h * cell + 12.0;
+            let mut lx = margin;
+            let mut items =
+                vec![("wall", color::WALL), ("free", color::FREE), ("start", color::START), ("goal", color::GOAL)];
+            if self.selected.is_some() {
+                items.push(("selected", color::SELECTED));
+            }
+            for (name, c) in items {
+                p.push(Prim::Rect { x: lx, y: ly, w: 12.0, h: 12.0, fill: c, tip: None });
+                p.push(Prim::Outline { x: lx, y: ly, w: 12.0, h: 12.0, color: color::INK, width: 1.0 });
+                p.push(Prim::Text { x: lx + 16.0, y: ly + 2.0, size: 8.0, anchor: "start", text: name.to_string() });
+                lx += 16.0 + name.len() as f64 * 8.0 + 14.0;
+            }
+        }
+        (width.max(margin * 2.0 + 400.0).ceil(), height.ceil(), p)
+    }
+
+    /// The picture as PNG bytes.
+    pub fn to_png(&self) -> Vec<u8> {
+        let (w, h, prims) = self.primitives();
+        let mut c = Canvas::new(w as usize, h as usize, color::PAPER);
+        for p in prims {
+            match p {
+                Prim::Rect { x, y, w, h, fill, .. } => c.fill_rect(x as i64, y as i64, w as i64, h as i64, fill),
+                Prim::Outline { x, y, w, h, color, width } => {
+                    c.stroke_rect(x as i64, y as i64, w as i64, h as i64, width as i64, color)
+                }
+                Prim::Text { x, y, size, anchor, text } => {
+                    let scale = (size / 8.0).round().max(1.0) as i64;
+                    let tw = Canvas::text_width(&text, scale) as f64;
+                    let x0 = match anchor {
+                        "middle" => x - tw / 2.0,
+                        "end" => x - tw,
+                        _ => x,
+                    };
+                    c.text(x0 as i64, y as i64, &text, scale, color::INK);
+                }
+            }
+        }
+        c.to_png()
+    }
+
+    /// The picture as an SVG document.
+    pub fn to_svg(&self) -> String {
+        let (w, h, prims) = self.primitives();
+        let mut s = Svg::new(w, h);
+        for p in prims {
+            match p {
+                Prim::Rect { x, y, w, h, fill, tip: Some(t) } => s.rect_titled(x, y, w, h, fill, &t),
+                Prim::Rect { x, y, w, h, fill, tip: None } => s.rect(x, y, w, h, fill),
+                Prim::Outline { x, y, w, h, color, width } => {
+                    s.stroke_rect(x + width / 2.0, y + width / 2.0, w - width, h - width, color, width)
+                }
+                Prim::Text { x, y, size, anchor, text } => {
+                    s.text(x, y + size * 0.85, size * 1.1, anchor, color::INK, &text)
+                }
+            }
+        }
+        s.finish()
+    }
+}
+
+/// The map as terminal text: `#` wall, `.` free, `S` start, `G` goal, `i` drivable
+/// non-initial, `*` selected. With `ansi`, cells are coloured.
+pub fn map_text(layout: &GridLayout, region_cells: &[(u16, u16)], selected: Option<&[bool]>, ansi: bool) -> String {
+    let mut sel = vec![false; layout.cells.len()];
+    if let Some(s) = selected {
+        for (k, &(r, c)) in region_cells.iter().enumerate() {
+            sel[r as usize * layout.width + c as usize] = s[k];
+        }
+    }
+    let mut out = String::new();
+    for r in 0..layout.height {
+        for c in 0..layout.width {
+            let i = r * layout.width + c;
+            let (ch, code) = match layout.cells[i] {
+                _ if sel[i] => ('*', "30;43"),
+                Cell::Wall => ('#', "90"),
+                Cell::Free => ('.', "37"),
+                Cell::Start => ('S', "1;34"),
+                Cell::Goal => ('G', "1;32"),
+                Cell::Inner => ('i', "33"),
+            };
+            if ansi {
+                out.push_str(&format!("\x1b[{code}m{ch}\x1b[0m"));
+            } else {
+                out.push(ch);
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout() -> GridLayout {
+        GridLayout {
+            height: 2,
+            width: 3,
+            cells: vec![Cell::Wall, Cell::Free, Cell::Goal, Cell::Start, Cell::Free, Cell::Inner],
+        }
+    }
+
+    #[test]
+    fn text_map_uses_one_symbol_per_cell() {
+        let l = layout();
+        let cells = [(0u16, 1u16), (1, 0), (1, 1)];
+        assert_eq!(map_text(&l, &cells, Some(&[false, false, true]), false), "#.G\nS*i\n");
+    }
+
+    #[test]
+    fn heat_map_colours_regions_by_value_in_both_formats() {
+        let l = layout();
+        let cells = [(0u16, 1u16), (1, 0), (1, 1)];
+        let pic = MapPicture {
+            layout: &l,
+            region_cells: &cells,
+            selected: Some(&[true, false, false]),
+            heat: Some(HeatValues {
+                values: vec![0.0, 1.0, f64::NAN],
+                lo: 0.0,
+                hi: 1.0,
+                label: "goal probability".into(),
+            }),
+            title: vec!["test".into()],
+        };
+        let svg = pic.to_svg();
+        assert!(svg.contains(&color::scale(0.0).hex()));
+        assert!(svg.contains(&color::scale(1.0).hex()));
+        assert!(svg.contains("x=0 y=1: 0.0000"));
+        assert!(svg.contains(&format!("stroke=\"{}\"", color::SELECTED.hex())));
+        let png = pic.to_png();
+        assert_eq!(&png[1..4], b"PNG");
+    }
+}

@@ -1,0 +1,113 @@
+//! `esrl maps` and `esrl map show`.
+
+use crate::maparg::load_racetrack;
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use esrl_env::racetrack::BUILTIN_MAPS;
+use esrl_env::{Environment, Racetrack};
+use esrl_report::mapview::{map_text, MapPicture};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Arguments of `esrl maps`.
+#[derive(Args, Debug)]
+pub struct MapsArgs {
+    /// Print the maps' attribution (sources and licences) instead.
+    #[arg(long)]
+    sources: bool,
+}
+
+/// `esrl map ...`
+#[derive(Subcommand, Debug)]
+pub enum MapCommand {
+    /// Draw a map in the terminal (# wall, . free, S start, G goal, i drivable non-initial,
+    /// * selected) and optionally as PNG/SVG pictures.
+    Show(ShowArgs),
+}
+
+/// Arguments of `esrl map show`.
+#[derive(Args, Debug)]
+pub struct ShowArgs {
+    /// A shipped map name (see `esrl maps`) or the path of a .track file.
+    #[arg(default_value = "maze")]
+    map: String,
+    /// Mark the selected regions (dead ends with backtrack depth >= 2, or --overlay).
+    #[arg(long)]
+    selected: bool,
+    /// Selected-region overlay file: the map's shape, `#` on selected cells.
+    #[arg(long, value_name = "FILE")]
+    overlay: Option<String>,
+    /// Also write the picture as PNG.
+    #[arg(long, value_name = "FILE")]
+    png: Option<PathBuf>,
+    /// Also write the picture as SVG.
+    #[arg(long, value_name = "FILE")]
+    svg: Option<PathBuf>,
+}
+
+/// `esrl maps`.
+pub fn list(a: MapsArgs) -> Result<()> {
+    if a.sources {
+        print!("{}", esrl_env::racetrack::MAP_SOURCES);
+        return Ok(());
+    }
+    println!("{:<22} {:>7} {:>9} {:>9} {:>6}  paper", "map", "size", "initial", "selected", "noise");
+    for m in BUILTIN_MAPS {
+        let t = Racetrack::load(m.name, None)?;
+        let l = t.layout();
+        let sel = t.selected().iter().filter(|&&s| s).count();
+        println!(
+            "{:<22} {:>7} {:>9} {:>9} {:>6}  {}",
+            m.name,
+            format!("{}x{}", l.height, l.width),
+            t.n_regions(),
+            sel,
+            m.default_noise,
+            if m.in_paper { "yes" } else { "" }
+        );
+    }
+    println!("\nsize is rows x columns; `esrl maps --sources` gives origin and licence.");
+    Ok(())
+}
+
+/// `esrl map ...`.
+pub fn run(c: MapCommand) -> Result<()> {
+    match c {
+        MapCommand::Show(a) => show(a),
+    }
+}
+
+fn show(a: ShowArgs) -> Result<()> {
+    let t = load_racetrack(&a.map, None, a.overlay.as_deref())?;
+    let mark = a.selected || a.overlay.is_some();
+    let selected = mark.then(|| t.selected());
+    let l = t.layout();
+    let ansi = std::io::stdout().is_terminal() && std::env::var_os("NO_COLOR").is_none();
+    println!(
+        "{} ({}x{}, {} initial cells{}, noise {})",
+        t.map_name(),
+        l.height,
+        l.width,
+        t.n_regions(),
+        if mark { format!(", {} selected", t.selected().iter().filter(|&&s| s).count()) } else { String::new() },
+        t.noise()
+    );
+    print!("{}", map_text(l, t.region_cells(), selected, ansi));
+    let pic = MapPicture {
+        layout: l,
+        region_cells: t.region_cells(),
+        selected,
+        heat: None,
+        title: vec![format!("Racetrack {} ({}x{})", t.map_name(), l.height, l.width)],
+    };
+    if let Some(p) = &a.png {
+        esrl_report::write_atomic(p, &pic.to_png()).with_context(|| format!("cannot write {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    if let Some(p) = &a.svg {
+        esrl_report::write_atomic(p, pic.to_svg().as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+        eprintln!("wrote {}", p.display());
+    }
+    Ok(())
+}

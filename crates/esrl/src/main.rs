@@ -1,0 +1,45 @@
+//! The `esrl` command: thin front end over the esrl crates. Flags are parsed and validated
+//! here, then handed to library code; only this crate prints for people.
+
+mod commands;
+mod maparg;
+
+use clap::{Parser, Subcommand};
+
+/// esrl: train, verify and improve neural-network policies with deep statistical model
+/// checking (DSMC) in the training loop.
+#[derive(Parser, Debug)]
+#[command(name = "esrl", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the shipped Racetrack maps with size, initial cells and default noise.
+    Maps(commands::maps::MapsArgs),
+    /// Show a map.
+    #[command(subcommand)]
+    Map(commands::maps::MapCommand),
+    /// Query an environment's model from any language through JSON lines on stdin.
+    #[command(subcommand)]
+    Env(commands::env::EnvCommand),
+    /// Measure esrl's hot paths on this machine.
+    #[command(subcommand)]
+    Bench(commands::bench::BenchCommand),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Maps(a) => commands::maps::list(a),
+        Command::Map(c) => commands::maps::run(c),
+        Command::Env(c) => commands::env::run(c),
+        Command::Bench(c) => commands::bench::run(c),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
