@@ -110,6 +110,16 @@ impl RewardStructure {
     }
 }
 
+/// Fixed-size binary encoding of a state (replay buffers, checkpoints).
+pub trait StateCodec: Sized {
+    /// Encoded size in bytes.
+    const BYTES: usize;
+    /// Appends the encoding to `out`.
+    fn encode(&self, out: &mut Vec<u8>);
+    /// Decodes from exactly [`StateCodec::BYTES`] bytes.
+    fn decode(bytes: &[u8]) -> Self;
+}
+
 /// Defaults of the task that goes with an environment (the paper's settings).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TaskDefaults {
@@ -126,7 +136,7 @@ pub struct TaskDefaults {
 /// MDP is uniform over regions.
 pub trait Environment: Send + Sync {
     /// A state: small, copyable, hashable (the exact checker keys its chain by it).
-    type State: Copy + Eq + Hash + Debug + Send + Sync;
+    type State: Copy + Eq + Hash + Debug + Send + Sync + StateCodec;
 
     /// A short name for outputs, e.g. `racetrack:maze`.
     fn name(&self) -> String;
@@ -150,6 +160,11 @@ pub trait Environment: Send + Sync {
     fn rewards(&self) -> RewardStructure;
     /// The paper's T and γ for this benchmark.
     fn task_defaults(&self) -> TaskDefaults;
+
+    /// Names of the observation entries, comma-separated (recorded in policy files).
+    fn obs_layout(&self) -> String;
+    /// Row-major index of the grid cell a state occupies (training-intensity maps).
+    fn cell_index(&self, state: &Self::State) -> usize;
 
     /// Number of regions.
     fn n_regions(&self) -> usize {

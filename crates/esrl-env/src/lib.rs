@@ -12,7 +12,7 @@ pub mod grid;
 pub mod racetrack;
 pub mod rng;
 
-pub use env::{Environment, FiniteEnvironment, Outcome, RewardStructure, Status, TaskDefaults, Transition};
+pub use env::{Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults, Transition};
 pub use grid::{Cell, GridLayout};
 pub use racetrack::{Racetrack, RtState};
 pub use rng::{Purpose, Rng};

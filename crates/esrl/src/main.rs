@@ -3,6 +3,7 @@
 
 mod commands;
 mod maparg;
+mod runconfig;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,8 @@ enum Command {
     /// Query an environment's model from any language through JSON lines on stdin.
     #[command(subcommand)]
     Env(commands::env::EnvCommand),
+    /// Train a policy (DQN, DQNPR, dueling DQN or A2C) into a run directory.
+    Train(commands::train::TrainArgs),
     /// Measure esrl's hot paths on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -37,6 +40,7 @@ fn main() {
         Command::Map(c) => commands::maps::run(c),
         Command::Env(c) => commands::env::run(c),
         Command::Bench(c) => commands::bench::run(c),
+        Command::Train(a) => commands::train::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

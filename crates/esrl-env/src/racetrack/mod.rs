@@ -13,7 +13,9 @@ pub use maps::{builtin_map, BuiltinMap, BUILTIN_MAPS, MAP_SOURCES};
 pub use parse::{parse_track, ParseError};
 pub use selected::{backtrack_depths, SELECTED_MIN_DEPTH};
 
-use crate::env::{Environment, FiniteEnvironment, Outcome, RewardStructure, Status, TaskDefaults, Transition};
+use crate::env::{
+    Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults, Transition,
+};
 use crate::grid::{parse_overlay, Cell, GridLayout, OverlayError};
 use crate::rng::Rng;
 use std::path::Path;
@@ -54,6 +56,19 @@ impl RtState {
     /// A state at rest on `(x, y)`.
     pub fn at_rest(x: i16, y: i16) -> Self {
         RtState { x, y, vx: 0, vy: 0 }
+    }
+}
+
+impl StateCodec for RtState {
+    const BYTES: usize = 8;
+    fn encode(&self, out: &mut Vec<u8>) {
+        for v in [self.x, self.y, self.vx, self.vy] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    fn decode(b: &[u8]) -> Self {
+        let v = |i: usize| i16::from_le_bytes([b[2 * i], b[2 * i + 1]]);
+        RtState { x: v(0), y: v(1), vx: v(2), vy: v(3) }
     }
 }
 
@@ -365,6 +380,14 @@ impl Environment for Racetrack {
 
     fn task_defaults(&self) -> TaskDefaults {
         TaskDefaults { horizon: 100, gamma: 0.99 }
+    }
+
+    fn obs_layout(&self) -> String {
+        "x,y,vx,vy,d0,d1,d2,d3,d4,d5,d6,d7,gdx,gdy,gdist".into()
+    }
+
+    fn cell_index(&self, s: &RtState) -> usize {
+        s.x as usize * self.layout.width + s.y as usize
     }
 }
 

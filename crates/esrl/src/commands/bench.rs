@@ -13,6 +13,41 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// Environment step and observation rates, and `esrl env transitions` through a pipe.
     Env(EnvBenchArgs),
+    /// Network: DQN learning step, greedy action for one state, batched inference.
+    Nn(NnBenchArgs),
+    /// The whole DQN training loop on a map: environment steps per second.
+    Train(TrainBenchArgs),
+}
+
+/// Arguments of `esrl bench nn`.
+#[derive(Args, Debug)]
+pub struct NnBenchArgs {
+    /// Hidden layer sizes.
+    #[arg(long, value_delimiter = ',', default_value = "64,64")]
+    hidden: Vec<usize>,
+    /// Input size (15: Racetrack).
+    #[arg(long, default_value_t = 15)]
+    input: usize,
+    /// Output size (9: Racetrack).
+    #[arg(long, default_value_t = 9)]
+    output: usize,
+    /// Learning steps to time.
+    #[arg(long, default_value_t = 20_000)]
+    steps: usize,
+}
+
+/// Arguments of `esrl bench train`.
+#[derive(Args, Debug)]
+pub struct TrainBenchArgs {
+    /// Map.
+    #[arg(long, default_value = "maze")]
+    map: String,
+    /// Algorithm.
+    #[arg(long, default_value = "dqn")]
+    algo: String,
+    /// Episodes to time.
+    #[arg(long, default_value_t = 3000)]
+    episodes: u64,
 }
 
 /// Arguments of `esrl bench env`.
@@ -33,6 +68,8 @@ pub struct EnvBenchArgs {
 pub fn run(c: BenchCommand) -> Result<()> {
     match c {
         BenchCommand::Env(a) => bench_env(a),
+        BenchCommand::Nn(a) => bench_nn(a),
+        BenchCommand::Train(a) => bench_train(a),
     }
 }
 
@@ -118,5 +155,111 @@ fn bench_env(a: EnvBenchArgs) -> Result<()> {
     child.wait()?;
     anyhow::ensure!(lines == n && errors == 0, "pipe answered {lines} lines ({errors} errors) to {n} queries");
     println!("env transitions through a pipe: {:.0} k queries/s ({n} queries)", n as f64 / dt / 1e3);
+    Ok(())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn bench_nn(a: NnBenchArgs) -> Result<()> {
+    use esrl_nn::{Adam, Head, Mlp, MlpSpec, Scratch, Workspace};
+    let spec = MlpSpec { input: a.input, hidden: a.hidden.clone(), output: a.output, head: Head::Linear };
+    let mut rng = Rng::stream(1, Purpose::Other, 0, 0);
+    let mut online = Mlp::new(spec.clone(), &mut rng);
+    let mut target = online.clone();
+    let mut adam = Adam::new(online.params.len(), 8e-4);
+    let b = 64;
+    let pool = 4096;
+    let xs: Vec<f32> = (0..pool * a.input).map(|_| (rng.uniform() * 20.0) as f32).collect();
+    let (mut ws_o, mut ws_t) = (Workspace::default(), Workspace::default());
+    let mut grads = vec![0.0; online.params.len()];
+    let mut obs_s = vec![0.0; b * a.input];
+    let mut obs_s2 = vec![0.0; b * a.input];
+    let mut d_out = vec![0.0; b * a.output];
+    let mut times = Vec::with_capacity(a.steps);
+    for step in 0..a.steps + 200 {
+        let t0 = Instant::now();
+        // Inputs copied in from host slices every step, as in nn-backend.md's protocol.
+        for k in 0..b {
+            let i = rng.index(pool);
+            let j = rng.index(pool);
+            obs_s[k * a.input..(k + 1) * a.input].copy_from_slice(&xs[i * a.input..(i + 1) * a.input]);
+            obs_s2[k * a.input..(k + 1) * a.input].copy_from_slice(&xs[j * a.input..(j + 1) * a.input]);
+        }
+        let qn = target.forward(&obs_s2, b, &mut ws_t);
+        let y: Vec<f32> =
+            qn.chunks_exact(a.output).map(|r| 0.99 * r.iter().copied().fold(f32::MIN, f32::max)).collect();
+        let q = online.forward(&obs_s, b, &mut ws_o);
+        d_out.fill(0.0);
+        for k in 0..b {
+            let act = k % a.output;
+            d_out[k * a.output + act] = -2.0 * (y[k] - q[k * a.output + act]) / b as f32;
+        }
+        online.backward(&mut ws_o, &d_out, &mut grads);
+        adam.step(&mut online.params, &grads);
+        target.soft_update_from(&online, 0.001);
+        if step >= 200 {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+    }
+    println!("network {}: DQN learning step (batch 64): median {:.1} µs", spec.describe(), median(times) * 1e6);
+    let mut sc = Scratch::default();
+    let n = 200_000;
+    let mut times = Vec::with_capacity(n);
+    let mut acc = 0usize;
+    for i in 0..n {
+        let x = &xs[(i % pool) * a.input..(i % pool + 1) * a.input];
+        let t0 = Instant::now();
+        acc += online.argmax_one(black_box(x), &mut sc);
+        times.push(t0.elapsed().as_secs_f64());
+    }
+    black_box(acc);
+    println!("greedy action, one state: median {:.2} µs", median(times) * 1e6);
+    let batch = 1024;
+    let reps = 2000;
+    let mut ws = Workspace::default();
+    let t0 = Instant::now();
+    for r in 0..reps {
+        let off = (r % (pool / batch)) * batch * a.input;
+        black_box(online.forward(&xs[off..off + batch * a.input], batch, &mut ws));
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    println!("batched inference (batch {batch}): {:.2} M states/s", (reps * batch) as f64 / dt / 1e6);
+    Ok(())
+}
+
+fn bench_train(a: TrainBenchArgs) -> Result<()> {
+    use esrl_learn::{Algo, TrainConfig, Trainer};
+    let algo = match a.algo.as_str() {
+        "dqn" => Algo::Dqn,
+        "dqnpr" => Algo::Dqnpr,
+        "ddqn" => Algo::Ddqn,
+        "a2c" => Algo::A2c,
+        other => anyhow::bail!("unknown algorithm {other} (dqn, dqnpr, ddqn, a2c)"),
+    };
+    let mut cfg = TrainConfig { map: a.map.clone(), algo, episodes: a.episodes, ..TrainConfig::default() };
+    cfg.apply_algo();
+    let env = Racetrack::load(&a.map, None)?;
+    let mut t = Trainer::new(&env, &cfg);
+    let t0 = Instant::now();
+    let mut steps = 0u64;
+    while t.episode < a.episodes {
+        steps += t.run_episode().stats.steps as u64;
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    println!(
+        "training loop {} on {} ({} episodes, {} steps, one learning step per step): {:.0} steps/s",
+        algo.paper_name(),
+        a.map,
+        a.episodes,
+        steps,
+        steps as f64 / dt
+    );
+    println!(
+        "replay memory: {} bytes per stored transition",
+        esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition()
+    );
     Ok(())
 }

@@ -1,0 +1,279 @@
+//! Training configuration: every hyperparameter with the paper's default (Appendix A and
+//! `paper-notes.md`), serialisable as TOML, validated with messages that name the field.
+
+use serde::{Deserialize, Serialize};
+
+/// The learning algorithm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// Deep Q-learning with soft target updates (Algorithm 1).
+    Dqn,
+    /// DQN with prioritised replay.
+    Dqnpr,
+    /// Dueling DQN (the paper's "DDQN"; not double DQN).
+    Ddqn,
+    /// Advantage actor-critic (Algorithm 2).
+    A2c,
+}
+
+impl Algo {
+    /// Name as in the paper: DQN, DQNPR, DDQN, A2C.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            Algo::Dqn => "DQN",
+            Algo::Dqnpr => "DQNPR",
+            Algo::Ddqn => "DDQN",
+            Algo::A2c => "A2C",
+        }
+    }
+
+    /// Lower-case name used on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Algo::Dqn => "dqn",
+            Algo::Dqnpr => "dqnpr",
+            Algo::Ddqn => "ddqn",
+            Algo::A2c => "a2c",
+        }
+    }
+}
+
+/// Replay sampling of the DQN family.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReplayKind {
+    /// Uniform (DQN, DDQN, EID).
+    Uniform,
+    /// Proportional to TD error (DQNPR).
+    Prioritized,
+}
+
+/// Hyperparameters of the DQN family.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DqnConfig {
+    /// Adam learning rate (Racetrack 0.0008, MiniGrid 0.0001).
+    pub lr: f64,
+    /// Mini-batch size of a learning step (64; the paper gives none).
+    pub batch: usize,
+    /// Soft update θ' ← τ·θ + (1−τ)·θ' after every learning step (0.001).
+    pub tau: f64,
+    /// ε at the start (0.99).
+    pub eps_start: f64,
+    /// ε floor (0.05).
+    pub eps_end: f64,
+    /// ε multiplied by this after every episode (0.999).
+    pub eps_decay: f64,
+    /// Replay capacity in transitions (10^8; allocated as it fills).
+    pub buffer_capacity: usize,
+    /// Learning starts once the buffer holds this many transitions (default: one batch).
+    pub learn_start: usize,
+    /// Learning steps per environment step (1).
+    pub train_every: usize,
+    /// Replay sampling: `uniform`, or `prioritized` (set by `--algo dqnpr`).
+    pub replay: ReplayKind,
+    /// Prioritisation exponent α (1).
+    pub per_alpha: f64,
+    /// Minimal priority ε_p (1e-6).
+    pub per_eps: f64,
+    /// Importance-sampling exponent at the start, annealed linearly to 1 (0 = off, the paper).
+    pub per_beta0: f64,
+    /// Dueling head (set by `--algo ddqn`).
+    pub dueling: bool,
+    /// Dueling: subtract the mean advantage (true; false = the paper's printed Q = V + A).
+    pub dueling_mean: bool,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        DqnConfig {
+            lr: 0.0008,
+            batch: 64,
+            tau: 0.001,
+            eps_start: 0.99,
+            eps_end: 0.05,
+            eps_decay: 0.999,
+            buffer_capacity: 100_000_000,
+            learn_start: 64,
+            train_every: 1,
+            replay: ReplayKind::Uniform,
+            per_alpha: 1.0,
+            per_eps: 1e-6,
+            per_beta0: 0.0,
+            dueling: false,
+            dueling_mean: true,
+        }
+    }
+}
+
+/// Hyperparameters of A2C.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct A2cConfig {
+    /// Actor learning rate (0.0005).
+    pub actor_lr: f64,
+    /// Critic learning rate (0.001).
+    pub critic_lr: f64,
+    /// GAE λ (0.9).
+    pub gae_lambda: f64,
+    /// Entropy regularisation weight (0.001).
+    pub entropy: f64,
+}
+
+impl Default for A2cConfig {
+    fn default() -> Self {
+        A2cConfig { actor_lr: 0.0005, critic_lr: 0.001, gae_lambda: 0.9, entropy: 0.001 }
+    }
+}
+
+/// Everything a training run needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Environment kind: `racetrack` (or `minigrid`).
+    pub env: String,
+    /// Racetrack map (shipped name or .track path) or MiniGrid layout.
+    pub map: String,
+    /// Racetrack noise; `None`: the map's default.
+    pub noise: Option<f64>,
+    /// Algorithm.
+    pub algo: Algo,
+    /// Training episodes M (110,000).
+    pub episodes: u64,
+    /// Master seed; every random stream derives from it.
+    pub seed: u64,
+    /// Step limit T per episode (100).
+    pub horizon: usize,
+    /// Discount γ (0.99).
+    pub gamma: f64,
+    /// Hidden layer sizes (Racetrack [64, 64]).
+    pub hidden: Vec<usize>,
+    /// Checkpoint every this many episodes (10,000; 0 = only at the end).
+    pub checkpoint_every: u64,
+    /// DQN-family hyperparameters.
+    pub dqn: DqnConfig,
+    /// A2C hyperparameters.
+    pub a2c: A2cConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            env: "racetrack".into(),
+            map: "maze".into(),
+            noise: None,
+            algo: Algo::Dqn,
+            episodes: 110_000,
+            seed: 1,
+            horizon: 100,
+            gamma: 0.99,
+            hidden: vec![64, 64],
+            checkpoint_every: 10_000,
+            dqn: DqnConfig::default(),
+            a2c: A2cConfig::default(),
+        }
+    }
+}
+
+/// A configuration value that cannot work.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("config field `{field}` = {value}: {fix}")]
+pub struct ConfigError {
+    /// Dotted field name.
+    pub field: String,
+    /// The offending value.
+    pub value: String,
+    /// What would work.
+    pub fix: String,
+}
+
+impl TrainConfig {
+    /// Applies the algorithm's implied settings (prioritised replay for DQNPR, dueling head
+    /// for DDQN).
+    pub fn apply_algo(&mut self) {
+        match self.algo {
+            Algo::Dqnpr => self.dqn.replay = ReplayKind::Prioritized,
+            Algo::Ddqn => self.dqn.dueling = true,
+            Algo::Dqn | Algo::A2c => {}
+        }
+    }
+
+    /// Checks every field; the first impossible value is reported.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err =
+            |field: &str, value: String, fix: &str| Err(ConfigError { field: field.into(), value, fix: fix.into() });
+        let prob = |v: f64| (0.0..=1.0).contains(&v);
+        if self.episodes == 0 {
+            return err("episodes", "0".into(), "train for at least 1 episode");
+        }
+        if self.horizon == 0 {
+            return err("horizon", "0".into(), "the step limit T must be at least 1");
+        }
+        if !prob(self.gamma) {
+            return err("gamma", self.gamma.to_string(), "the discount must lie in [0, 1]");
+        }
+        if let Some(n) = self.noise {
+            if !prob(n) {
+                return err("noise", n.to_string(), "noise is a probability in [0, 1]");
+            }
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return err("hidden", format!("{:?}", self.hidden), "give one or more positive layer sizes, e.g. [64, 64]");
+        }
+        let d = &self.dqn;
+        if !(d.lr > 0.0 && d.lr.is_finite()) {
+            return err("dqn.lr", d.lr.to_string(), "the learning rate must be positive");
+        }
+        if d.batch == 0 {
+            return err("dqn.batch", "0".into(), "the batch needs at least 1 transition");
+        }
+        if !(d.tau > 0.0 && d.tau <= 1.0) {
+            return err("dqn.tau", d.tau.to_string(), "the soft-update coefficient must lie in (0, 1]");
+        }
+        for (f, v) in [("dqn.eps_start", d.eps_start), ("dqn.eps_end", d.eps_end)] {
+            if !prob(v) {
+                return err(f, v.to_string(), "ε is a probability in [0, 1]");
+            }
+        }
+        if !(d.eps_decay > 0.0 && d.eps_decay <= 1.0) {
+            return err("dqn.eps_decay", d.eps_decay.to_string(), "the decay factor must lie in (0, 1]");
+        }
+        if d.buffer_capacity < d.batch {
+            return err(
+                "dqn.buffer_capacity",
+                d.buffer_capacity.to_string(),
+                "the buffer must hold at least one batch",
+            );
+        }
+        if d.train_every == 0 {
+            return err("dqn.train_every", "0".into(), "use 1 for a learning step every environment step");
+        }
+        if !(d.per_alpha >= 0.0 && d.per_alpha.is_finite()) {
+            return err(
+                "dqn.per_alpha",
+                d.per_alpha.to_string(),
+                "α must be >= 0 (0 = uniform, 1 = full prioritisation)",
+            );
+        }
+        if !(d.per_eps > 0.0 && d.per_eps.is_finite()) {
+            return err("dqn.per_eps", d.per_eps.to_string(), "the minimal priority must be positive");
+        }
+        if !prob(d.per_beta0) {
+            return err("dqn.per_beta0", d.per_beta0.to_string(), "β lies in [0, 1] (0 = no importance weights)");
+        }
+        let a = &self.a2c;
+        for (f, v) in [("a2c.actor_lr", a.actor_lr), ("a2c.critic_lr", a.critic_lr)] {
+            if !(v > 0.0 && v.is_finite()) {
+                return err(f, v.to_string(), "the learning rate must be positive");
+            }
+        }
+        if !prob(a.gae_lambda) {
+            return err("a2c.gae_lambda", a.gae_lambda.to_string(), "λ lies in [0, 1]");
+        }
+        if !(a.entropy >= 0.0 && a.entropy.is_finite()) {
+            return err("a2c.entropy", a.entropy.to_string(), "the entropy weight must be >= 0");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,283 @@
+//! Deep Q-learning with soft target updates: DQN, DQNPR and dueling DQN (the paper's
+//! Algorithm 1 and sections 2.2 and 2.4). EID and EPR plug in through the start distribution
+//! (the trainer) and [`Dqn::set_region_priorities`].
+//!
+//! Differences from the printed paper (see `paper-notes.md`): the soft update is
+//! θ' ← τ·θ + (1−τ)·θ'; the DQNPR priority is Schaul's (|δ| + ε_p)^α with the target network
+//! on the bootstrap side; the dueling head subtracts the mean advantage by default.
+//! Choices where the paper is silent: Adam, batch 64, one learning step per environment
+//! step once the buffer holds a batch, ε decayed once per episode.
+
+use crate::codec::{CheckpointError, Reader, Writer};
+use crate::config::{DqnConfig, ReplayKind};
+use crate::episode::{EpisodeAcc, EpisodeStats};
+use crate::replay::{Prioritized, RegionPriorities, ReplayBuffer, Stored};
+use esrl_env::{Environment, Rng, StateCodec};
+use esrl_nn::{ActionRule, Adam, Head, Mlp, MlpSpec, Policy, Scratch, Workspace};
+
+/// The random streams a DQN episode draws from.
+pub struct DqnStreams<'a> {
+    /// Environment noise.
+    pub env: &'a mut Rng,
+    /// ε-greedy coin flips and random actions.
+    pub explore: &'a mut Rng,
+    /// Replay sampling.
+    pub replay: &'a mut Rng,
+}
+
+/// A DQN-family agent: online and target networks, optimiser, replay, ε.
+#[derive(Clone, Debug)]
+pub struct Dqn<S> {
+    cfg: DqnConfig,
+    gamma: f32,
+    /// The online network Q_θ.
+    pub online: Mlp,
+    /// The target network Q_θ'.
+    pub target: Mlp,
+    adam: Adam,
+    /// The replay buffer D.
+    pub buffer: ReplayBuffer<S>,
+    per: Option<Prioritized>,
+    regions: RegionPriorities,
+    /// Current exploration rate ε.
+    pub epsilon: f64,
+    /// Importance-sampling exponent β (annealed by the trainer).
+    pub beta: f64,
+    /// Learning steps taken.
+    pub learn_steps: u64,
+    env_steps: u64,
+    /// Per grid cell: how many sampled learning transitions started on it.
+    pub used_per_cell: Vec<u64>,
+    ws_online: Workspace,
+    ws_target: Workspace,
+    scratch: Scratch,
+    grads: Vec<f32>,
+    obs: Vec<f32>,
+    obs_s: Vec<f32>,
+    obs_s2: Vec<f32>,
+    slots: Vec<usize>,
+    weights: Vec<f32>,
+    d_out: Vec<f32>,
+    td: Vec<f64>,
+    y: Vec<f32>,
+}
+
+impl<S: Copy + StateCodec> Dqn<S> {
+    /// A fresh agent for `env` with hidden layers `hidden`, discount `gamma`; the networks are
+    /// initialised from `init` (the target starts as a copy of the online network).
+    pub fn new<E: Environment<State = S>>(
+        env: &E,
+        cfg: &DqnConfig,
+        hidden: &[usize],
+        gamma: f64,
+        init: &mut Rng,
+    ) -> Self {
+        let head = if cfg.dueling { Head::Dueling { mean_subtract: cfg.dueling_mean } } else { Head::Linear };
+        let spec = MlpSpec { input: env.obs_len(), hidden: hidden.to_vec(), output: env.n_actions(), head };
+        let online = Mlp::new(spec, init);
+        let n = online.params.len();
+        Dqn {
+            cfg: cfg.clone(),
+            gamma: gamma as f32,
+            target: online.clone(),
+            online,
+            adam: Adam::new(n, cfg.lr as f32),
+            buffer: ReplayBuffer::new(cfg.buffer_capacity, env.n_regions()),
+            per: (cfg.replay == ReplayKind::Prioritized).then(|| Prioritized::new(cfg.per_alpha, cfg.per_eps)),
+            regions: RegionPriorities::default(),
+            epsilon: cfg.eps_start,
+            beta: cfg.per_beta0,
+            learn_steps: 0,
+            env_steps: 0,
+            used_per_cell: vec![0; env.layout().cells.len()],
+            ws_online: Workspace::default(),
+            ws_target: Workspace::default(),
+            scratch: Scratch::default(),
+            grads: vec![0.0; n],
+            obs: vec![0.0; env.obs_len()],
+            obs_s: Vec::new(),
+            obs_s2: Vec::new(),
+            slots: Vec::new(),
+            weights: Vec::new(),
+            d_out: Vec::new(),
+            td: Vec::new(),
+            y: Vec::new(),
+        }
+    }
+
+    /// The greedy policy of the online network.
+    pub fn policy(&self) -> Policy {
+        Policy { net: self.online.clone(), rule: ActionRule::Greedy }
+    }
+
+    /// EPR (eq. 16): every transition of region `i` gets priority `w[i]` from now on.
+    pub fn set_region_priorities(&mut self, w: Vec<f64>) {
+        self.regions.set_weights(&self.buffer, w);
+    }
+
+    /// Runs one episode from `start` (in region `region`), learning after every step.
+    pub fn run_episode<E: Environment<State = S>>(
+        &mut self,
+        env: &E,
+        start: S,
+        region: u32,
+        horizon: usize,
+        rngs: DqnStreams,
+    ) -> EpisodeStats {
+        let mut acc = EpisodeAcc::new(self.gamma as f64);
+        let mut s = start;
+        for _t in 0..horizon {
+            // ε-greedy action selection.
+            let a = if rngs.explore.uniform() < self.epsilon {
+                rngs.explore.index(env.n_actions())
+            } else {
+                env.observe(&s, &mut self.obs);
+                self.online.argmax_one(&self.obs, &mut self.scratch)
+            };
+            let tr = env.step(&s, a, rngs.env);
+            acc.step(tr.reward, tr.status);
+            // Store (s, a, r, s') with the region of the episode's start state.
+            let stored =
+                Stored { s, s2: tr.state, reward: tr.reward, region, action: a as u8, status: tr.status.code() };
+            let (slot, evicted) = self.buffer.push(stored);
+            if let Some(p) = &mut self.per {
+                p.on_push(slot);
+            }
+            self.regions.on_push(&self.buffer, slot, evicted);
+            self.env_steps += 1;
+            if self.buffer.len() >= self.cfg.learn_start.max(self.cfg.batch)
+                && self.env_steps.is_multiple_of(self.cfg.train_every as u64)
+            {
+                let loss = self.learn(env, rngs.replay);
+                acc.loss(loss);
+            }
+            if tr.status.is_terminal() {
+                break;
+            }
+            s = tr.state;
+        }
+        // ε decays once per episode down to its floor.
+        self.epsilon = (self.epsilon * self.cfg.eps_decay).max(self.cfg.eps_end);
+        acc.finish()
+    }
+
+    /// One learning step on a sampled batch; returns the mean squared TD error.
+    pub fn learn<E: Environment<State = S>>(&mut self, env: &E, replay: &mut Rng) -> f64 {
+        let b = self.cfg.batch;
+        let (n_in, n_act) = (env.obs_len(), env.n_actions());
+        // Sample the batch: uniform (or EPR's region priorities), or by TD priority (DQNPR).
+        self.slots.clear();
+        for _ in 0..b {
+            let slot = match &self.per {
+                Some(p) => p.sample(replay),
+                None => self.regions.sample(&self.buffer, replay),
+            };
+            self.slots.push(slot);
+        }
+        match &self.per {
+            Some(p) => p.weights(&self.slots, self.buffer.len(), self.beta, &mut self.weights),
+            None => {
+                self.weights.clear();
+                self.weights.resize(b, 1.0);
+            }
+        }
+        self.obs_s.resize(b * n_in, 0.0);
+        self.obs_s2.resize(b * n_in, 0.0);
+        for (k, &slot) in self.slots.iter().enumerate() {
+            let t = self.buffer.get(slot);
+            self.used_per_cell[env.cell_index(&t.s)] += 1;
+            env.observe(&t.s, &mut self.obs_s[k * n_in..(k + 1) * n_in]);
+            // A terminal successor is never bootstrapped from (and may lie off the grid).
+            let s2 = if t.terminal() { &t.s } else { &t.s2 };
+            env.observe(s2, &mut self.obs_s2[k * n_in..(k + 1) * n_in]);
+        }
+        // Targets y = r + γ·max_a' Q_θ'(s', a') (eq. 6), no bootstrap at terminal states;
+        // truncation is not terminal, so it bootstraps.
+        let q_next = self.target.forward(&self.obs_s2, b, &mut self.ws_target);
+        self.y.clear();
+        for (k, &slot) in self.slots.iter().enumerate() {
+            let t = self.buffer.get(slot);
+            let row = &q_next[k * n_act..(k + 1) * n_act];
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            self.y.push(t.reward + if t.terminal() { 0.0 } else { self.gamma * max });
+        }
+        // Squared TD loss L = mean_k w_k·(y_k − Q_θ(s_k, a_k))² (eq. 5/6) and its gradient.
+        let q = self.online.forward(&self.obs_s, b, &mut self.ws_online);
+        self.d_out.clear();
+        self.d_out.resize(b * n_act, 0.0);
+        self.td.clear();
+        let mut loss = 0.0f64;
+        for (k, &slot) in self.slots.iter().enumerate() {
+            let a = self.buffer.get(slot).action as usize;
+            let delta = self.y[k] - q[k * n_act + a];
+            self.td.push(delta as f64);
+            loss += (self.weights[k] * delta * delta) as f64;
+            self.d_out[k * n_act + a] = -2.0 * self.weights[k] * delta / b as f32;
+        }
+        self.online.backward(&mut self.ws_online, &self.d_out, &mut self.grads);
+        self.adam.step(&mut self.online.params, &self.grads);
+        // Soft target update after every learning step.
+        self.target.soft_update_from(&self.online, self.cfg.tau as f32);
+        // DQNPR: refresh the priorities of the sampled batch (eq. 7, Schaul's form).
+        if let Some(p) = &mut self.per {
+            for (k, &slot) in self.slots.iter().enumerate() {
+                p.update(slot, self.td[k]);
+            }
+        }
+        self.learn_steps += 1;
+        loss / b as f64
+    }
+
+    /// Appends the agent's full state to a checkpoint.
+    pub fn write(&self, w: &mut Writer) {
+        w.f32s(&self.online.params);
+        w.f32s(&self.target.params);
+        w.u64(self.adam.t);
+        w.f32s(&self.adam.m);
+        w.f32s(&self.adam.v);
+        self.buffer.write(w);
+        match &self.per {
+            Some(p) => {
+                w.u8(1);
+                p.write(w);
+            }
+            None => w.u8(0),
+        }
+        self.regions.write(w);
+        w.f64(self.epsilon);
+        w.f64(self.beta);
+        w.u64(self.learn_steps);
+        w.u64(self.env_steps);
+        w.u64s(&self.used_per_cell);
+    }
+
+    /// Restores the state written by [`Dqn::write`] into an agent built from the same
+    /// configuration.
+    pub fn read(&mut self, r: &mut Reader) -> Result<(), CheckpointError> {
+        let params = |what: &'static str, r: &mut Reader, n: usize| -> Result<Vec<f32>, CheckpointError> {
+            let v = r.f32s(what)?;
+            if v.len() != n {
+                return Err(CheckpointError::Mismatch(format!("{what} has {} values, the network {n}", v.len())));
+            }
+            Ok(v)
+        };
+        let n = self.online.params.len();
+        self.online.params = params("online network", r, n)?;
+        self.target.params = params("target network", r, n)?;
+        self.adam.t = r.u64("adam steps")?;
+        self.adam.m = params("adam first moments", r, n)?;
+        self.adam.v = params("adam second moments", r, n)?;
+        self.buffer = ReplayBuffer::read(r)?;
+        self.per = match r.u8("prioritized flag")? {
+            1 => Some(Prioritized::read(r, self.cfg.per_alpha, self.cfg.per_eps)?),
+            _ => None,
+        };
+        self.regions = RegionPriorities::read(r)?;
+        self.epsilon = r.f64("epsilon")?;
+        self.beta = r.f64("beta")?;
+        self.learn_steps = r.u64("learning steps")?;
+        self.env_steps = r.u64("environment steps")?;
+        self.used_per_cell = r.u64s("cell use counts")?;
+        Ok(())
+    }
+}

@@ -1,0 +1,20 @@
+//! Learners of esrl: the DQN family (DQN, DQNPR, dueling DQN) and A2C, with their replay
+//! buffers, the shared training loop, and checkpoints.
+//!
+//! Each algorithm reads top to bottom in its own file (`dqn.rs`, `a2c.rs`) with the paper's
+//! equation numbers; what they share (buffers, the sum tree, episode bookkeeping, the loop
+//! and its random streams) lives beside them. Library code never prints: the binary draws
+//! progress from [`trainer::Trainer::run_episode`]'s records.
+
+pub mod a2c;
+pub mod codec;
+pub mod config;
+pub mod dqn;
+pub mod episode;
+pub mod replay;
+pub mod sumtree;
+pub mod trainer;
+
+pub use config::{A2cConfig, Algo, ConfigError, DqnConfig, ReplayKind, TrainConfig};
+pub use episode::{EpisodeEnd, EpisodeStats};
+pub use trainer::{EpisodeRecord, Learner, Trainer};

@@ -1,0 +1,316 @@
+//! The training loop shared by all algorithms: start-state selection, episodes, metrics,
+//! and checkpoints that resume bit-identically.
+//!
+//! Random streams (all derived from the run's seed, see `esrl_env::rng`): network init,
+//! start states, environment noise, exploration, replay. Each is used for one purpose only,
+//! so two algorithms with the same seed draw the same start regions, and a learner and its
+//! evaluation-stage variants agree exactly until the first stage.
+
+use crate::a2c::A2c;
+use crate::codec::{read_rng, write_rng, CheckpointError, Reader, Writer};
+use crate::config::{Algo, TrainConfig};
+use crate::dqn::{Dqn, DqnStreams};
+use crate::episode::{EpisodeEnd, EpisodeStats};
+use esrl_env::{Environment, Purpose, Rng};
+use esrl_nn::Policy;
+use std::fmt::Write as _;
+
+/// One row of `metrics.csv`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeRecord {
+    /// Episode index (0-based).
+    pub episode: u64,
+    /// Start region.
+    pub region: u32,
+    /// The learner's statistics.
+    pub stats: EpisodeStats,
+    /// ε during the episode (NaN for A2C).
+    pub epsilon: f64,
+    /// Wall-clock seconds since the run started (resumed runs continue the count).
+    pub elapsed: f64,
+}
+
+/// The agent being trained.
+#[derive(Clone, Debug)]
+pub enum Learner<S> {
+    /// DQN, DQNPR or DDQN.
+    Dqn(Box<Dqn<S>>),
+    /// A2C.
+    A2c(Box<A2c>),
+}
+
+/// A training run in progress.
+pub struct Trainer<'e, E: Environment> {
+    env: &'e E,
+    cfg: TrainConfig,
+    /// The agent.
+    pub learner: Learner<E::State>,
+    starts: Rng,
+    env_rng: Rng,
+    explore: Rng,
+    replay: Rng,
+    /// Episodes completed.
+    pub episode: u64,
+    /// Every episode's record so far.
+    pub records: Vec<EpisodeRecord>,
+    /// EID: start-region weights (None: uniform).
+    start_weights: Option<Vec<f64>>,
+    /// Episodes started per region.
+    pub start_counts: Vec<u64>,
+    elapsed_before: f64,
+    clock: std::time::Instant,
+}
+
+const MAGIC: &[u8; 8] = b"ESRLCKPT";
+const VERSION: u32 = 1;
+
+impl<'e, E: Environment> Trainer<'e, E> {
+    /// A fresh run of `cfg` (which must be validated, with [`TrainConfig::apply_algo`] applied).
+    pub fn new(env: &'e E, cfg: &TrainConfig) -> Self {
+        let seed = cfg.seed;
+        let mut init = Rng::stream(seed, Purpose::NetworkInit, 0, 0);
+        let learner = match cfg.algo {
+            Algo::A2c => Learner::A2c(Box::new(A2c::new(env, &cfg.a2c, &cfg.hidden, cfg.gamma, &mut init))),
+            _ => Learner::Dqn(Box::new(Dqn::new(env, &cfg.dqn, &cfg.hidden, cfg.gamma, &mut init))),
+        };
+        Trainer {
+            env,
+            cfg: cfg.clone(),
+            learner,
+            starts: Rng::stream(seed, Purpose::Starts, 0, 0),
+            env_rng: Rng::stream(seed, Purpose::Environment, 0, 0),
+            explore: Rng::stream(seed, Purpose::Exploration, 0, 0),
+            replay: Rng::stream(seed, Purpose::Replay, 0, 0),
+            episode: 0,
+            records: Vec::new(),
+            start_weights: None,
+            start_counts: vec![0; env.n_regions()],
+            elapsed_before: 0.0,
+            clock: std::time::Instant::now(),
+        }
+    }
+
+    /// The run's configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.cfg
+    }
+
+    /// The environment.
+    pub fn env(&self) -> &'e E {
+        self.env
+    }
+
+    /// The policy as it would be checked now (greedy Q-network, or the stochastic actor).
+    pub fn policy(&self) -> Policy {
+        match &self.learner {
+            Learner::Dqn(d) => d.policy(),
+            Learner::A2c(a) => a.policy(),
+        }
+    }
+
+    /// EID (eq. 15): draw start regions ∝ `w` from now on (`None`: uniform again).
+    pub fn set_start_weights(&mut self, w: Option<Vec<f64>>) {
+        self.start_weights = w;
+    }
+
+    /// EPR (eq. 16): replay priorities per region. Errors for A2C, which has no replay.
+    pub fn set_region_priorities(&mut self, w: Vec<f64>) -> Result<(), String> {
+        match &mut self.learner {
+            Learner::Dqn(d) => {
+                d.set_region_priorities(w);
+                Ok(())
+            }
+            Learner::A2c(_) => Err("EPR needs a replay buffer; A2C has none (use EID)".into()),
+        }
+    }
+
+    /// Per grid cell: how many states on it were used for learning.
+    pub fn used_per_cell(&self) -> &[u64] {
+        match &self.learner {
+            Learner::Dqn(d) => &d.used_per_cell,
+            Learner::A2c(a) => &a.used_per_cell,
+        }
+    }
+
+    /// Draws the start region: uniform, or ∝ the EID weights.
+    fn draw_region(&mut self) -> usize {
+        match &self.start_weights {
+            None => self.starts.index(self.env.n_regions()),
+            Some(w) => {
+                let total: f64 = w.iter().sum();
+                let mut u = self.starts.uniform() * total;
+                for (i, &p) in w.iter().enumerate() {
+                    if u < p {
+                        return i;
+                    }
+                    u -= p;
+                }
+                w.iter().rposition(|&p| p > 0.0).unwrap_or(0)
+            }
+        }
+    }
+
+    /// Runs the next episode and returns its record.
+    pub fn run_episode(&mut self) -> EpisodeRecord {
+        let region = self.draw_region();
+        let start = self.env.sample_initial(region, &mut self.starts);
+        self.start_counts[region] += 1;
+        let horizon = self.cfg.horizon;
+        let (stats, epsilon) = match &mut self.learner {
+            Learner::Dqn(d) => {
+                if self.cfg.dqn.per_beta0 > 0.0 {
+                    let progress = self.episode as f64 / self.cfg.episodes.max(1) as f64;
+                    d.beta = self.cfg.dqn.per_beta0 + (1.0 - self.cfg.dqn.per_beta0) * progress.min(1.0);
+                }
+                let eps = d.epsilon;
+                let rngs = DqnStreams { env: &mut self.env_rng, explore: &mut self.explore, replay: &mut self.replay };
+                (d.run_episode(self.env, start, region as u32, horizon, rngs), eps)
+            }
+            Learner::A2c(a) => {
+                (a.run_episode(self.env, start, horizon, &mut self.env_rng, &mut self.explore), f64::NAN)
+            }
+        };
+        let rec = EpisodeRecord {
+            episode: self.episode,
+            region: region as u32,
+            stats,
+            epsilon,
+            elapsed: self.elapsed_before + self.clock.elapsed().as_secs_f64(),
+        };
+        self.records.push(rec);
+        self.episode += 1;
+        rec
+    }
+
+    /// `metrics.csv`: one row per episode.
+    pub fn metrics_csv(&self) -> String {
+        let mut s = String::with_capacity(self.records.len() * 64 + 128);
+        s.push_str("episode,start_row,start_col,steps,return,discounted_return,outcome,epsilon,mean_loss,elapsed_s\n");
+        let cells = self.env.region_cells();
+        for r in &self.records {
+            let (row, col) = cells[r.region as usize];
+            let eps = if r.epsilon.is_nan() { String::new() } else { format!("{:.6}", r.epsilon) };
+            let loss = if r.stats.mean_loss.is_nan() { String::new() } else { format!("{:.6}", r.stats.mean_loss) };
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{},{:.6},{},{},{},{:.3}",
+                r.episode,
+                row,
+                col,
+                r.stats.steps,
+                r.stats.ret,
+                r.stats.disc_ret,
+                r.stats.end.as_str(),
+                eps,
+                loss,
+                r.elapsed
+            );
+        }
+        s
+    }
+
+    /// The complete state as checkpoint bytes; `fingerprint` (the resolved config) is stored
+    /// and checked on resume.
+    pub fn checkpoint(&self, fingerprint: &str) -> Vec<u8> {
+        let mut w = Writer::default();
+        w.buf.extend_from_slice(MAGIC);
+        w.u32(VERSION);
+        w.str(fingerprint);
+        w.u64(self.episode);
+        for r in [&self.starts, &self.env_rng, &self.explore, &self.replay] {
+            write_rng(&mut w, r);
+        }
+        match &self.start_weights {
+            None => w.u8(0),
+            Some(v) => {
+                w.u8(1);
+                w.f64s(v);
+            }
+        }
+        w.u64s(&self.start_counts);
+        w.f64(self.elapsed_before + self.clock.elapsed().as_secs_f64());
+        w.u64(self.records.len() as u64);
+        for r in &self.records {
+            w.u64(r.episode);
+            w.u32(r.region);
+            w.u32(r.stats.steps);
+            w.f64(r.stats.ret);
+            w.f64(r.stats.disc_ret);
+            w.u8(r.stats.end.code());
+            w.f64(r.stats.mean_loss);
+            w.f64(r.epsilon);
+            w.f64(r.elapsed);
+        }
+        match &self.learner {
+            Learner::Dqn(d) => {
+                w.u8(0);
+                d.write(&mut w);
+            }
+            Learner::A2c(a) => {
+                w.u8(1);
+                a.write(&mut w);
+            }
+        }
+        w.buf
+    }
+
+    /// Restores a run from checkpoint bytes; `fingerprint` must equal the stored one.
+    pub fn resume(env: &'e E, cfg: &TrainConfig, fingerprint: &str, bytes: &[u8]) -> Result<Self, CheckpointError> {
+        let mut t = Trainer::new(env, cfg);
+        let mut r = Reader::new(bytes);
+        if r.take(8, "magic")? != MAGIC {
+            return Err(CheckpointError::Format("the file does not start with ESRLCKPT".into()));
+        }
+        let v = r.u32("version")?;
+        if v != VERSION {
+            return Err(CheckpointError::Format(format!("checkpoint version {v}, this esrl reads {VERSION}")));
+        }
+        if r.str("config")? != fingerprint {
+            return Err(CheckpointError::Mismatch(
+                "the run's config.toml differs from the one the checkpoint was written with".into(),
+            ));
+        }
+        t.episode = r.u64("episode")?;
+        t.starts = read_rng(&mut r)?;
+        t.env_rng = read_rng(&mut r)?;
+        t.explore = read_rng(&mut r)?;
+        t.replay = read_rng(&mut r)?;
+        t.start_weights = match r.u8("start weights")? {
+            1 => Some(r.f64s("start weights")?),
+            _ => None,
+        };
+        t.start_counts = r.u64s("start counts")?;
+        t.elapsed_before = r.f64("elapsed")?;
+        let n = r.u64("records")? as usize;
+        t.records = Vec::with_capacity(n.min(1 << 26));
+        for _ in 0..n {
+            let episode = r.u64("record")?;
+            let region = r.u32("record")?;
+            let steps = r.u32("record")?;
+            let ret = r.f64("record")?;
+            let disc_ret = r.f64("record")?;
+            let end =
+                EpisodeEnd::from_code(r.u8("record")?).ok_or(CheckpointError::Format("bad outcome code".into()))?;
+            let mean_loss = r.f64("record")?;
+            let epsilon = r.f64("record")?;
+            let elapsed = r.f64("record")?;
+            t.records.push(EpisodeRecord {
+                episode,
+                region,
+                stats: EpisodeStats { steps, ret, disc_ret, end, mean_loss },
+                epsilon,
+                elapsed,
+            });
+        }
+        match (r.u8("learner")?, &mut t.learner) {
+            (0, Learner::Dqn(d)) => d.read(&mut r)?,
+            (1, Learner::A2c(a)) => a.read(&mut r)?,
+            _ => return Err(CheckpointError::Mismatch("the checkpoint holds another algorithm".into())),
+        }
+        if !r.is_empty() {
+            return Err(CheckpointError::Format("trailing bytes after the checkpoint".into()));
+        }
+        t.clock = std::time::Instant::now();
+        Ok(t)
+    }
+}

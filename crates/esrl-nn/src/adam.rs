@@ -1,0 +1,78 @@
+//! Adam (Kingma and Ba) over a flat parameter vector, in PyTorch's formulation.
+
+/// Moments below this are set to zero (far below any value that moves a parameter).
+const TINY: f32 = 1e-30;
+
+/// Adam's state and hyperparameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam {
+    /// Learning rate.
+    pub lr: f32,
+    /// First-moment decay (0.9).
+    pub beta1: f32,
+    /// Second-moment decay (0.999).
+    pub beta2: f32,
+    /// Denominator offset (1e-8).
+    pub eps: f32,
+    /// Steps taken.
+    pub t: u64,
+    /// First moments.
+    pub m: Vec<f32>,
+    /// Second moments.
+    pub v: Vec<f32>,
+}
+
+impl Adam {
+    /// Fresh state for `n` parameters.
+    pub fn new(n: usize, lr: f32) -> Self {
+        Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: vec![0.0; n], v: vec![0.0; n] }
+    }
+
+    /// One update: `p -= lr · m̂ / (√v̂ + eps)` with bias-corrected moments.
+    pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
+        assert_eq!(params.len(), self.m.len());
+        assert_eq!(grads.len(), self.m.len());
+        self.t += 1;
+        let bc1 = 1.0 - (self.beta1 as f64).powi(self.t.min(i32::MAX as u64) as i32);
+        let bc2 = 1.0 - (self.beta2 as f64).powi(self.t.min(i32::MAX as u64) as i32);
+        let step = (self.lr as f64 / bc1) as f32;
+        let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(self.m.iter_mut()).zip(self.v.iter_mut()) {
+            // Moments that decay into the subnormal range (dead units) are flushed to zero:
+            // subnormal arithmetic is ~100x slower on x86 and would slow training over time.
+            let m1 = b1 * *m + (1.0 - b1) * g;
+            let v1 = b2 * *v + (1.0 - b2) * g * g;
+            *m = if m1.abs() < TINY { 0.0 } else { m1 };
+            *v = if v1 < TINY { 0.0 } else { v1 };
+            *p -= step * *m / (v.sqrt() * inv_sqrt_bc2 + eps);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_step_moves_each_parameter_by_lr_against_the_gradient_sign() {
+        // After one step m̂ = g and v̂ = g², so the update is lr·g/(|g| + eps) ≈ lr·sign(g).
+        let mut a = Adam::new(3, 0.01);
+        let mut p = vec![1.0, 1.0, 1.0];
+        a.step(&mut p, &[0.5, -2.0, 0.0]);
+        assert!((p[0] - 0.99).abs() < 1e-6);
+        assert!((p[1] - 1.01).abs() < 1e-6);
+        assert_eq!(p[2], 1.0);
+    }
+
+    #[test]
+    fn minimises_a_quadratic() {
+        let mut a = Adam::new(2, 0.05);
+        let mut p = vec![3.0f32, -2.0];
+        for _ in 0..2000 {
+            let g = vec![2.0 * (p[0] - 1.0), 2.0 * (p[1] + 0.5)];
+            a.step(&mut p, &g);
+        }
+        assert!((p[0] - 1.0).abs() < 1e-2 && (p[1] + 0.5).abs() < 1e-2, "{p:?}");
+    }
+}

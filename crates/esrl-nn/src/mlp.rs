@@ -1,0 +1,474 @@
+//! The multilayer perceptron: dense layers, ReLU on hidden layers, a linear or dueling head.
+//!
+//! All parameters live in one flat `Vec<f32>` (per layer: weight `[out × in]` row-major, as
+//! PyTorch's `nn.Linear.weight`, then bias `[out]`), so Adam, soft target updates, copies and
+//! checkpoints are single loops. The dueling head is stored as one output layer of
+//! `n_actions + 1` rows: the advantage rows, then the value row.
+
+use crate::gemm::{dot, gemm, Mat};
+use esrl_env::Rng;
+
+/// The output head.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Head {
+    /// A linear output layer (Q-values, logits, or a state value).
+    Linear,
+    /// Dueling (Wang et al.): `Q = V + A − mean(A)` when `mean_subtract`, else `Q = V + A`
+    /// (the paper's eq. 13 as printed).
+    Dueling {
+        /// Subtract the mean advantage (identifiable form, the default).
+        mean_subtract: bool,
+    },
+}
+
+/// The shape of a network.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct MlpSpec {
+    /// Input size.
+    pub input: usize,
+    /// Hidden layer sizes (ReLU after each).
+    pub hidden: Vec<usize>,
+    /// Output size (number of actions, or 1 for a critic).
+    pub output: usize,
+    /// The head.
+    pub head: Head,
+}
+
+impl MlpSpec {
+    /// `(in, out)` of every dense layer, the head last (dueling: `output + 1` rows).
+    pub fn layer_dims(&self) -> Vec<(usize, usize)> {
+        let mut dims = Vec::new();
+        let mut prev = self.input;
+        for &h in &self.hidden {
+            dims.push((prev, h));
+            prev = h;
+        }
+        let head_out = match self.head {
+            Head::Linear => self.output,
+            Head::Dueling { .. } => self.output + 1,
+        };
+        dims.push((prev, head_out));
+        dims
+    }
+
+    /// Number of parameters.
+    pub fn n_params(&self) -> usize {
+        self.layer_dims().iter().map(|&(i, o)| i * o + o).sum()
+    }
+
+    /// e.g. `15-64-64-9`, with `(dueling)` when so.
+    pub fn describe(&self) -> String {
+        let mut parts = vec![self.input.to_string()];
+        parts.extend(self.hidden.iter().map(|h| h.to_string()));
+        parts.push(self.output.to_string());
+        let mut s = parts.join("-");
+        if let Head::Dueling { mean_subtract } = self.head {
+            s.push_str(if mean_subtract { " (dueling, mean-subtracted)" } else { " (dueling, plain sum)" });
+        }
+        s
+    }
+}
+
+/// Where one layer's parameters sit in the flat vector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LayerSlot {
+    /// Inputs.
+    pub n_in: usize,
+    /// Outputs.
+    pub n_out: usize,
+    /// Offset of the weight matrix.
+    pub w: usize,
+    /// Offset of the bias vector.
+    pub b: usize,
+}
+
+/// A multilayer perceptron with its parameters.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    spec: MlpSpec,
+    slots: Vec<LayerSlot>,
+    /// All parameters, flat.
+    pub params: Vec<f32>,
+}
+
+/// Buffers for one batched forward and backward pass (reused between calls).
+#[derive(Clone, Debug, Default)]
+pub struct Workspace {
+    batch: usize,
+    /// `acts[0]` the input, `acts[l]` the output of layer `l` (post-ReLU for hidden layers,
+    /// raw head output for the last).
+    acts: Vec<Vec<f32>>,
+    /// The network output (`batch × output`).
+    out: Vec<f32>,
+    /// Gradient buffers of the current and next layer.
+    d_cur: Vec<f32>,
+    d_next: Vec<f32>,
+}
+
+impl Mlp {
+    /// A network with PyTorch's default `nn.Linear` initialisation (Kaiming-uniform with
+    /// a = √5): weights and biases uniform in ±1/√fan_in, from the given stream.
+    pub fn new(spec: MlpSpec, rng: &mut Rng) -> Self {
+        let mut m = Mlp::zeros(spec);
+        for s in m.slots.clone() {
+            let bound = 1.0 / (s.n_in as f64).sqrt();
+            for p in &mut m.params[s.w..s.w + s.n_in * s.n_out] {
+                *p = ((rng.uniform() * 2.0 - 1.0) * bound) as f32;
+            }
+            for p in &mut m.params[s.b..s.b + s.n_out] {
+                *p = ((rng.uniform() * 2.0 - 1.0) * bound) as f32;
+            }
+        }
+        m
+    }
+
+    /// A network with all parameters zero.
+    pub fn zeros(spec: MlpSpec) -> Self {
+        let mut slots = Vec::new();
+        let mut off = 0;
+        for (n_in, n_out) in spec.layer_dims() {
+            slots.push(LayerSlot { n_in, n_out, w: off, b: off + n_in * n_out });
+            off += n_in * n_out + n_out;
+        }
+        Mlp { spec, slots, params: vec![0.0; off] }
+    }
+
+    /// The shape.
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+
+    /// The layers' parameter slots, head last.
+    pub fn slots(&self) -> &[LayerSlot] {
+        &self.slots
+    }
+
+    /// Input size.
+    pub fn n_in(&self) -> usize {
+        self.spec.input
+    }
+
+    /// Output size.
+    pub fn n_out(&self) -> usize {
+        self.spec.output
+    }
+
+    /// Batched forward pass over `batch` rows of `x` (row-major `batch × input`).
+    /// Returns the outputs (`batch × output`), kept in `ws` for [`Mlp::backward`].
+    pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        assert_eq!(x.len(), batch * self.spec.input, "forward: input has the wrong length");
+        let n_layers = self.slots.len();
+        ws.batch = batch;
+        ws.acts.resize_with(n_layers + 1, Vec::new);
+        ws.acts[0].clear();
+        ws.acts[0].extend_from_slice(x);
+        for (l, s) in self.slots.iter().enumerate() {
+            let (prev, rest) = ws.acts.split_at_mut(l + 1);
+            let input = &prev[l];
+            let y = &mut rest[0];
+            y.resize(batch * s.n_out, 0.0);
+            let bias = &self.params[s.b..s.b + s.n_out];
+            for row in y.chunks_exact_mut(s.n_out) {
+                row.copy_from_slice(bias);
+            }
+            gemm(
+                batch,
+                s.n_in,
+                s.n_out,
+                Mat { data: input, rs: s.n_in, cs: 1 },
+                Mat { data: &self.params[s.w..s.w + s.n_in * s.n_out], rs: 1, cs: s.n_in },
+                1.0,
+                y,
+                s.n_out,
+            );
+            if l + 1 < n_layers {
+                for v in y.iter_mut() {
+                    *v = v.max(0.0);
+                }
+            }
+        }
+        let raw = &ws.acts[n_layers];
+        ws.out.resize(batch * self.spec.output, 0.0);
+        combine_head(self.spec.head, self.spec.output, raw, &mut ws.out);
+        &ws.out
+    }
+
+    /// Backward pass for the last [`Mlp::forward`] in `ws`: given `d_out` = ∂L/∂output
+    /// (`batch × output`), writes ∂L/∂params into `grads` (overwritten, same layout as
+    /// `params`).
+    pub fn backward(&self, ws: &mut Workspace, d_out: &[f32], grads: &mut [f32]) {
+        let batch = ws.batch;
+        assert_eq!(d_out.len(), batch * self.spec.output);
+        assert_eq!(grads.len(), self.params.len());
+        let n_layers = self.slots.len();
+        // ∂L/∂(raw head output).
+        let head = self.slots[n_layers - 1];
+        ws.d_cur.resize(batch * head.n_out, 0.0);
+        head_backward(self.spec.head, self.spec.output, d_out, &mut ws.d_cur);
+        for l in (0..n_layers).rev() {
+            let s = self.slots[l];
+            let input = &ws.acts[l];
+            let dy = &ws.d_cur;
+            // dW = dYᵀ · X
+            gemm(
+                s.n_out,
+                batch,
+                s.n_in,
+                Mat { data: dy, rs: 1, cs: s.n_out },
+                Mat { data: input, rs: s.n_in, cs: 1 },
+                0.0,
+                &mut grads[s.w..s.w + s.n_in * s.n_out],
+                s.n_in,
+            );
+            let db = &mut grads[s.b..s.b + s.n_out];
+            db.fill(0.0);
+            for row in dy.chunks_exact(s.n_out) {
+                for (g, v) in db.iter_mut().zip(row) {
+                    *g += v;
+                }
+            }
+            if l == 0 {
+                break;
+            }
+            // dX = dY · W, then through the ReLU of the previous layer.
+            ws.d_next.resize(batch * s.n_in, 0.0);
+            gemm(
+                batch,
+                s.n_out,
+                s.n_in,
+                Mat { data: dy, rs: s.n_out, cs: 1 },
+                Mat { data: &self.params[s.w..s.w + s.n_in * s.n_out], rs: s.n_in, cs: 1 },
+                0.0,
+                &mut ws.d_next,
+                s.n_in,
+            );
+            for (d, &a) in ws.d_next.iter_mut().zip(input.iter()) {
+                if a <= 0.0 {
+                    *d = 0.0;
+                }
+            }
+            std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
+        }
+    }
+
+    /// Forward pass for a single input, without GEMM packing (fast for batch 1). `scratch`
+    /// is reused between calls; returns the outputs.
+    pub fn forward_one<'s>(&self, x: &[f32], scratch: &'s mut Scratch) -> &'s [f32] {
+        assert_eq!(x.len(), self.spec.input);
+        scratch.a.clear();
+        scratch.a.extend_from_slice(x);
+        let n_layers = self.slots.len();
+        for (l, s) in self.slots.iter().enumerate() {
+            scratch.b.clear();
+            let w = &self.params[s.w..s.w + s.n_in * s.n_out];
+            for o in 0..s.n_out {
+                let v = self.params[s.b + o] + dot(&w[o * s.n_in..(o + 1) * s.n_in], &scratch.a);
+                scratch.b.push(if l + 1 < n_layers { v.max(0.0) } else { v });
+            }
+            std::mem::swap(&mut scratch.a, &mut scratch.b);
+        }
+        scratch.b.resize(self.spec.output, 0.0);
+        combine_head(self.spec.head, self.spec.output, &scratch.a, &mut scratch.b);
+        &scratch.b
+    }
+
+    /// The index of the largest output for one input (ties: the lowest index).
+    pub fn argmax_one(&self, x: &[f32], scratch: &mut Scratch) -> usize {
+        argmax(self.forward_one(x, scratch))
+    }
+
+    /// Moves this network towards `online`: θ' ← τ·θ + (1 − τ)·θ' (soft target update).
+    pub fn soft_update_from(&mut self, online: &Mlp, tau: f32) {
+        assert_eq!(self.params.len(), online.params.len());
+        for (t, &o) in self.params.iter_mut().zip(&online.params) {
+            *t = tau * o + (1.0 - tau) * *t;
+        }
+    }
+}
+
+/// Buffers for [`Mlp::forward_one`].
+#[derive(Clone, Debug, Default)]
+pub struct Scratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// Index of the maximum (first on ties; NaN never wins).
+#[inline]
+pub fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in v.iter().enumerate().skip(1) {
+        if x > v[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// Maps raw head outputs (`batch × head rows`) to network outputs (`batch × n`).
+fn combine_head(head: Head, n: usize, raw: &[f32], out: &mut [f32]) {
+    match head {
+        Head::Linear => out.copy_from_slice(raw),
+        Head::Dueling { mean_subtract } => {
+            for (r, o) in raw.chunks_exact(n + 1).zip(out.chunks_exact_mut(n)) {
+                let (adv, v) = (&r[..n], r[n]);
+                let mean = if mean_subtract { adv.iter().sum::<f32>() / n as f32 } else { 0.0 };
+                for (q, &a) in o.iter_mut().zip(adv) {
+                    *q = v + a - mean;
+                }
+            }
+        }
+    }
+}
+
+/// ∂L/∂raw from ∂L/∂out for [`combine_head`].
+fn head_backward(head: Head, n: usize, d_out: &[f32], d_raw: &mut [f32]) {
+    match head {
+        Head::Linear => d_raw.copy_from_slice(d_out),
+        Head::Dueling { mean_subtract } => {
+            for (dq, dr) in d_out.chunks_exact(n).zip(d_raw.chunks_exact_mut(n + 1)) {
+                let sum: f32 = dq.iter().sum();
+                let shift = if mean_subtract { sum / n as f32 } else { 0.0 };
+                for (g, &d) in dr[..n].iter_mut().zip(dq) {
+                    *g = d - shift;
+                }
+                dr[n] = sum;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Independent f64 reference: forward pass written from the definition.
+    fn reference_forward(m: &Mlp, params: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut a = x.to_vec();
+        let n_layers = m.slots.len();
+        for (l, s) in m.slots.iter().enumerate() {
+            let mut y = vec![0.0; s.n_out];
+            for (o, yo) in y.iter_mut().enumerate() {
+                let mut v = params[s.b + o];
+                for i in 0..s.n_in {
+                    v += params[s.w + o * s.n_in + i] * a[i];
+                }
+                *yo = if l + 1 < n_layers { v.max(0.0) } else { v };
+            }
+            a = y;
+        }
+        match m.spec.head {
+            Head::Linear => a,
+            Head::Dueling { mean_subtract } => {
+                let n = m.spec.output;
+                let mean = if mean_subtract { a[..n].iter().sum::<f64>() / n as f64 } else { 0.0 };
+                (0..n).map(|j| a[n] + a[j] - mean).collect()
+            }
+        }
+    }
+
+    fn check_gradients(head: Head) {
+        let spec = MlpSpec { input: 5, hidden: vec![7, 6], output: 4, head };
+        let mut rng = Rng::seed_from_u64(5);
+        let m = Mlp::new(spec, &mut rng);
+        let batch = 3;
+        let x: Vec<f32> = (0..batch * 5).map(|_| (rng.uniform() * 4.0 - 2.0) as f32).collect();
+        // Loss L = Σ c·Q with random coefficients c: ∂L/∂Q = c.
+        let c: Vec<f32> = (0..batch * 4).map(|_| (rng.uniform() * 2.0 - 1.0) as f32).collect();
+        let mut ws = Workspace::default();
+        m.forward(&x, batch, &mut ws);
+        let mut grads = vec![0.0; m.params.len()];
+        m.backward(&mut ws, &c, &mut grads);
+        let p64: Vec<f64> = m.params.iter().map(|&v| v as f64).collect();
+        let loss = |p: &[f64]| -> f64 {
+            (0..batch)
+                .map(|b| {
+                    let xb: Vec<f64> = x[b * 5..b * 5 + 5].iter().map(|&v| v as f64).collect();
+                    let q = reference_forward(&m, p, &xb);
+                    q.iter().zip(&c[b * 4..b * 4 + 4]).map(|(q, &c)| q * c as f64).sum::<f64>()
+                })
+                .sum()
+        };
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for i in 0..p64.len() {
+            let mut p = p64.clone();
+            p[i] += h;
+            let up = loss(&p);
+            p[i] -= 2.0 * h;
+            let down = loss(&p);
+            let fd = (up - down) / (2.0 * h);
+            let err = (fd - grads[i] as f64).abs() / (1e-3 + fd.abs().max(grads[i].abs() as f64));
+            worst = worst.max(err);
+        }
+        assert!(worst < 1e-3, "worst relative gradient error {worst} for {head:?}");
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_linear_head() {
+        check_gradients(Head::Linear);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_dueling_heads() {
+        check_gradients(Head::Dueling { mean_subtract: true });
+        check_gradients(Head::Dueling { mean_subtract: false });
+    }
+
+    #[test]
+    fn batched_and_single_forward_agree_with_reference() {
+        for head in [Head::Linear, Head::Dueling { mean_subtract: true }] {
+            let spec = MlpSpec { input: 15, hidden: vec![64, 64], output: 9, head };
+            let mut rng = Rng::seed_from_u64(9);
+            let m = Mlp::new(spec, &mut rng);
+            let batch = 10;
+            let x: Vec<f32> = (0..batch * 15).map(|_| (rng.uniform() * 30.0) as f32).collect();
+            let mut ws = Workspace::default();
+            let out = m.forward(&x, batch, &mut ws).to_vec();
+            let mut sc = Scratch::default();
+            let p64: Vec<f64> = m.params.iter().map(|&v| v as f64).collect();
+            for b in 0..batch {
+                let one = m.forward_one(&x[b * 15..b * 15 + 15], &mut sc).to_vec();
+                let xb: Vec<f64> = x[b * 15..b * 15 + 15].iter().map(|&v| v as f64).collect();
+                let r = reference_forward(&m, &p64, &xb);
+                for j in 0..9 {
+                    assert!((out[b * 9 + j] as f64 - r[j]).abs() < 1e-3 * (1.0 + r[j].abs()));
+                    assert!((one[j] as f64 - r[j]).abs() < 1e-3 * (1.0 + r[j].abs()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn init_is_seeded_and_bounded() {
+        let spec = MlpSpec { input: 16, hidden: vec![64], output: 3, head: Head::Linear };
+        let a = Mlp::new(spec.clone(), &mut Rng::seed_from_u64(1));
+        let b = Mlp::new(spec.clone(), &mut Rng::seed_from_u64(1));
+        let c = Mlp::new(spec, &mut Rng::seed_from_u64(2));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        let first = a.slots[0];
+        assert!(a.params[first.w..first.b].iter().all(|w| w.abs() <= 0.25));
+    }
+
+    #[test]
+    fn soft_update_moves_target_by_tau() {
+        let spec = MlpSpec { input: 2, hidden: vec![], output: 1, head: Head::Linear };
+        let mut t = Mlp::zeros(spec.clone());
+        let mut o = Mlp::zeros(spec);
+        o.params.fill(1.0);
+        t.soft_update_from(&o, 0.001);
+        assert!(t.params.iter().all(|&p| (p - 0.001).abs() < 1e-9));
+    }
+
+    #[test]
+    fn dueling_mean_subtracted_q_has_value_as_mean() {
+        let spec = MlpSpec { input: 1, hidden: vec![], output: 3, head: Head::Dueling { mean_subtract: true } };
+        let mut m = Mlp::zeros(spec);
+        // head rows: A0, A1, A2, V; weights on the single input, biases zero.
+        m.params[..4].copy_from_slice(&[1.0, 2.0, 6.0, 10.0]);
+        let q = m.forward_one(&[1.0], &mut Scratch::default()).to_vec();
+        // V = 10, A = (1, 2, 6), mean 3: Q = (8, 9, 13).
+        assert_eq!(q, vec![8.0, 9.0, 13.0]);
+    }
+}

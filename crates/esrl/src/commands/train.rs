@@ -1,0 +1,224 @@
+//! `esrl train`: train a policy into a run directory, resumable and bit-reproducible.
+
+use crate::runconfig::{read_table, set_dotted, to_config, to_toml};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use esrl_env::{Environment, Racetrack};
+use esrl_learn::{EpisodeEnd, TrainConfig, Trainer};
+use esrl_report::write_atomic;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `esrl train`.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// TOML configuration (see a run directory's config.toml for every field).
+    config: Option<String>,
+    /// Map: a shipped name or a .track file [config: map; default maze].
+    #[arg(long)]
+    map: Option<String>,
+    /// Algorithm: dqn, dqnpr, ddqn (dueling) or a2c [config: algo; default dqn].
+    #[arg(long)]
+    algo: Option<String>,
+    /// Training episodes M [config: episodes; default 110000, the paper's].
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Master seed [config: seed; default 1].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Racetrack noise [config: noise; default the map's].
+    #[arg(long)]
+    noise: Option<f64>,
+    /// Override any field, e.g. --set dqn.lr=0.001 --set hidden=[128,128] (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Run directory [default runs/MAP-ALGO-seedS].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the run in this directory from its last checkpoint.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "map", "algo", "episodes", "seed", "noise", "set", "out"])]
+    resume: Option<PathBuf>,
+    /// Replace an existing run directory.
+    #[arg(long)]
+    force: bool,
+    /// Stop (with a checkpoint) once this many episodes are done in total; continue later
+    /// with --resume. For time-limited jobs.
+    #[arg(long, value_name = "EPISODES")]
+    stop_after: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// `esrl train`.
+pub fn run(a: TrainArgs) -> Result<()> {
+    let (cfg, dir, toml_text, resuming) = match &a.resume {
+        Some(dir) => {
+            let path = dir.join("config.toml");
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("{} is not a run directory (no config.toml)", dir.display()))?;
+            let table = text.parse::<toml::Table>().with_context(|| format!("{}", path.display()))?;
+            (to_config(table, &path.display().to_string())?, dir.clone(), text, true)
+        }
+        None => {
+            let mut table = read_table(a.config.as_deref())?;
+            let mut flag = |k: &str, v: Option<String>| -> Result<()> {
+                if let Some(v) = v {
+                    set_dotted(&mut table, k, &v)?;
+                }
+                Ok(())
+            };
+            flag("map", a.map.clone().map(|m| format!("{m:?}")))?;
+            flag("algo", a.algo.clone().map(|m| format!("{m:?}")))?;
+            flag("episodes", a.episodes.map(|v| v.to_string()))?;
+            flag("seed", a.seed.map(|v| v.to_string()))?;
+            flag("noise", a.noise.map(|v| v.to_string()))?;
+            for s in &a.set {
+                let (k, v) =
+                    s.split_once('=').with_context(|| format!("--set {s}: expected KEY=VALUE, e.g. dqn.lr=0.001"))?;
+                set_dotted(&mut table, k.trim(), v.trim())?;
+            }
+            let source = a.config.clone().unwrap_or_else(|| "command line".into());
+            let cfg = to_config(table, &source)?;
+            let map_stem =
+                Path::new(&cfg.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let dir = a
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{}", map_stem, cfg.algo.as_str(), cfg.seed)));
+            let text = to_toml(&cfg)?;
+            (cfg, dir, text, false)
+        }
+    };
+    if cfg.env != "racetrack" {
+        bail!("env `{}` is not available yet; use env = \"racetrack\"", cfg.env);
+    }
+    let env = Racetrack::load(&cfg.map, cfg.noise)?;
+    let opts = RunOptions { resuming, force: a.force, quiet: a.quiet, stop_after: a.stop_after };
+    train(&env, &cfg, &dir, &toml_text, opts)
+}
+
+/// How `train` treats the run directory and the terminal.
+struct RunOptions {
+    resuming: bool,
+    force: bool,
+    quiet: bool,
+    stop_after: Option<u64>,
+}
+
+fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str, o: RunOptions) -> Result<()> {
+    let RunOptions { resuming, force, quiet, stop_after } = o;
+    let ckpt_path = dir.join("checkpoint.bin");
+    let mut trainer = if resuming {
+        let bytes = std::fs::read(&ckpt_path)
+            .with_context(|| format!("no checkpoint to resume from in {} (checkpoint.bin)", dir.display()))?;
+        Trainer::resume(env, cfg, toml_text, &bytes).with_context(|| format!("{}", ckpt_path.display()))?
+    } else {
+        if dir.join("config.toml").exists() && !force {
+            bail!(
+                "run directory {} already exists; continue it with --resume {}, replace it with --force, or choose --out",
+                dir.display(),
+                dir.display()
+            );
+        }
+        if force && dir.exists() {
+            std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+        }
+        std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_atomic(&dir.join("config.toml"), toml_text.as_bytes())?;
+        Trainer::new(env, cfg)
+    };
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfg.episodes) };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes  {per_sec}  eta {eta}  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("{} {}", cfg.algo.paper_name(), env.name()));
+    bar.set_position(trainer.episode);
+    let mut recent = std::collections::VecDeque::with_capacity(100);
+    let every = if cfg.checkpoint_every == 0 { u64::MAX } else { cfg.checkpoint_every };
+    let started = std::time::Instant::now();
+    let first = trainer.episode;
+    let mut steps = 0u64;
+    let stop = stop_after.unwrap_or(u64::MAX).min(cfg.episodes);
+    if trainer.episode >= cfg.episodes {
+        eprintln!("run {} is already complete ({} episodes)", dir.display(), trainer.episode);
+        return Ok(());
+    }
+    while trainer.episode < stop {
+        let rec = trainer.run_episode();
+        steps += rec.stats.steps as u64;
+        if recent.len() == 100 {
+            recent.pop_front();
+        }
+        recent.push_back(rec.stats.end == EpisodeEnd::Goal);
+        if trainer.episode % 50 == 0 || trainer.episode == cfg.episodes {
+            let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len() as f64;
+            let eps = if rec.epsilon.is_nan() { String::new() } else { format!("ε {:.3}  ", rec.epsilon) };
+            bar.set_message(format!("{eps}goal {:.0}% (last 100)", 100.0 * success));
+            bar.set_position(trainer.episode);
+        }
+        if trainer.episode % every == 0 && trainer.episode < cfg.episodes {
+            save(&trainer, dir, toml_text, false)?;
+        }
+    }
+    let complete = trainer.episode >= cfg.episodes;
+    save(&trainer, dir, toml_text, complete)?;
+    bar.finish_and_clear();
+    if !complete {
+        eprintln!(
+            "stopped after {} of {} episodes; continue with: esrl train --resume {}",
+            trainer.episode,
+            cfg.episodes,
+            dir.display()
+        );
+    }
+    let secs = started.elapsed().as_secs_f64();
+    let done = trainer.episode - first;
+    let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len().max(1) as f64;
+    eprintln!(
+        "trained {} episodes ({} steps) in {:.1} s: {:.0} steps/s; goal in {:.0}% of the last {} episodes",
+        done,
+        steps,
+        secs,
+        steps as f64 / secs.max(1e-9),
+        100.0 * success,
+        recent.len()
+    );
+    eprintln!("run directory: {}", dir.display());
+    Ok(())
+}
+
+/// Policy file metadata: what the network is for and where it came from.
+pub fn policy_metadata<E: Environment>(
+    env: &E,
+    cfg: &TrainConfig,
+    rule: &str,
+    episode: u64,
+) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("env".into(), env.name());
+    m.insert("observation".into(), env.obs_layout());
+    m.insert("n_actions".into(), env.n_actions().to_string());
+    m.insert("algorithm".into(), cfg.algo.as_str().into());
+    m.insert("action_rule".into(), rule.into());
+    m.insert("seed".into(), cfg.seed.to_string());
+    m.insert("episodes".into(), episode.to_string());
+    m.insert("esrl_version".into(), env!("CARGO_PKG_VERSION").into());
+    m
+}
+
+fn save<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str, last: bool) -> Result<()> {
+    let policy = t.policy();
+    let meta = policy_metadata(t.env(), t.config(), policy.rule.as_str(), t.episode);
+    let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
+    write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
+    write_atomic(&dir.join("metrics.csv"), t.metrics_csv().as_bytes())?;
+    write_atomic(&dir.join("checkpoint.bin"), &t.checkpoint(toml_text))?;
+    if last {
+        write_atomic(&dir.join("policy.safetensors"), &bytes)?;
+    }
+    Ok(())
+}

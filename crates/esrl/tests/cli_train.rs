@@ -1,0 +1,117 @@
+//! `esrl train` end to end: run directory contents, resume bit-identity, clear errors.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn esrl(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("esrl-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn run_directory_has_config_metrics_policy_and_checkpoints() {
+    let d = dir("files");
+    let (ok, err) = esrl(&[
+        "train",
+        "--map",
+        "tiny",
+        "--episodes",
+        "120",
+        "--set",
+        "checkpoint_every=50",
+        "--out",
+        s(&d),
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+    let cfg = std::fs::read_to_string(d.join("config.toml")).unwrap();
+    assert!(cfg.contains("esrl 0.1.0") && cfg.contains("episodes = 120") && cfg.contains("lr = 0.0008"), "{cfg}");
+    let metrics = std::fs::read_to_string(d.join("metrics.csv")).unwrap();
+    let mut lines = metrics.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "episode,start_row,start_col,steps,return,discounted_return,outcome,epsilon,mean_loss,elapsed_s"
+    );
+    assert_eq!(lines.count(), 120);
+    for k in [50, 100, 120] {
+        assert!(d.join("checkpoints").join(format!("policy-{k:07}.safetensors")).exists());
+    }
+    let bytes = std::fs::read(d.join("policy.safetensors")).unwrap();
+    let (net, meta) = esrl_nn::from_safetensors(&bytes).unwrap();
+    assert_eq!(net.spec().describe(), "15-64-64-9");
+    assert_eq!(meta["env"], "racetrack:tiny");
+    assert_eq!(meta["algorithm"], "dqn");
+    // No temporary files are left behind.
+    assert!(std::fs::read_dir(&d).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().ends_with(".tmp")));
+    // A second run into the same directory is refused.
+    let (ok, err) = esrl(&["train", "--map", "tiny", "--episodes", "10", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("--resume"), "{err}");
+}
+
+#[test]
+fn stopped_and_resumed_run_ends_bit_identical() {
+    for algo in ["dqnpr", "a2c"] {
+        let (a, b) = (dir(&format!("full-{algo}")), dir(&format!("part-{algo}")));
+        let args = |d: &Path| {
+            vec![
+                "train".to_string(),
+                "--map".into(),
+                "tiny".into(),
+                "--algo".into(),
+                algo.into(),
+                "--episodes".into(),
+                "90".into(),
+                "--out".into(),
+                s(d).into(),
+                "--quiet".into(),
+            ]
+        };
+        let full: Vec<String> = args(&a);
+        let (ok, err) = esrl(&full.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(ok, "{err}");
+        let mut part = args(&b);
+        part.extend(["--stop-after".into(), "40".into()]);
+        let (ok, err) = esrl(&part.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(ok && err.contains("--resume"), "{err}");
+        assert!(!b.join("policy.safetensors").exists(), "a stopped run has no final policy yet");
+        let (ok, err) = esrl(&["train", "--resume", s(&b), "--quiet"]);
+        assert!(ok, "{err}");
+        assert_eq!(
+            std::fs::read(a.join("policy.safetensors")).unwrap(),
+            std::fs::read(b.join("policy.safetensors")).unwrap()
+        );
+        let strip = |p: &Path| -> Vec<String> {
+            std::fs::read_to_string(p.join("metrics.csv"))
+                .unwrap()
+                .lines()
+                .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+                .collect()
+        };
+        assert_eq!(strip(&a), strip(&b));
+    }
+}
+
+#[test]
+fn bad_configuration_names_the_field() {
+    let d = dir("bad");
+    let (ok, err) = esrl(&["train", "--map", "tiny", "--set", "dqn.tau=1.5", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("dqn.tau") && err.contains("(0, 1]"), "{err}");
+    let (ok, err) = esrl(&["train", "--algo", "sarsa", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("sarsa"), "{err}");
+    let cfg = d.with_extension("toml");
+    std::fs::write(&cfg, "[dqn]\nlearning_rate = 0.1\n").unwrap();
+    let (ok, err) = esrl(&["train", s(&cfg), "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains(s(&cfg)) && err.contains("learning_rate"), "{err}");
+    let (ok, err) = esrl(&["train", "--resume", s(&d.join("nothing")), "--quiet"]);
+    assert!(!ok && err.contains("not a run directory"), "{err}");
+}
