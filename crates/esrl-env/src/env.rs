@@ -179,6 +179,10 @@ pub trait FiniteEnvironment: Environment {
     fn transitions(&self, state: &Self::State, action: usize, out: &mut Vec<Outcome<Self::State>>);
     /// The initial distribution of one region, as (probability, state) pairs.
     fn initial_states(&self, region: usize) -> Vec<(f64, Self::State)>;
+    /// Names of the state variables (for exported models).
+    fn state_var_names(&self) -> Vec<&'static str>;
+    /// Values of the state variables of `state`, in the order of [`FiniteEnvironment::state_var_names`].
+    fn state_values(&self, state: &Self::State) -> Vec<i64>;
 }
 
 #[cfg(test)]

@@ -23,6 +23,8 @@ pub const GOAL: Rgb = Rgb(60, 170, 80);
 pub const INNER: Rgb = Rgb(215, 215, 205);
 /// Selected-region marking.
 pub const SELECTED: Rgb = Rgb(240, 200, 40);
+/// Outline of selected regions on heat maps (contrasts with the whole colour scale).
+pub const OUTLINE: Rgb = Rgb(235, 40, 40);
 /// Text and outlines.
 pub const INK: Rgb = Rgb(20, 20, 20);
 /// Background.

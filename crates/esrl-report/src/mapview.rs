@@ -77,7 +77,10 @@ impl MapPicture<'_> {
         let grid_y = margin + title_h;
         let width = (margin * 2.0 + w * cell + bar_w)
             .max(self.title.iter().map(|t| t.chars().count() as f64 * 8.0 * 2.0).fold(0.0, f64::max) + 2.0 * margin);
-        let height = grid_y + h * cell + legend_h + margin + if self.heat.is_some() { 0.0 } else { 10.0 };
+        let label_lines = self.heat.as_ref().map(|hv| hv.label.split_whitespace().count()).unwrap_or(0) as f64;
+        let bar_bottom = grid_y + (h * cell).max(120.0) + 6.0 + label_lines * 10.0;
+        let height =
+            (grid_y + h * cell + legend_h + if self.heat.is_some() { 0.0 } else { 10.0 }).max(bar_bottom) + margin;
         let mut p = Vec::new();
         for (i, t) in self.title.iter().enumerate() {
             p.push(Prim::Text {
@@ -304,7 +307,7 @@ mod tests {
         assert!(svg.contains(&color::scale(0.0).hex()));
         assert!(svg.contains(&color::scale(1.0).hex()));
         assert!(svg.contains("x=0 y=1: 0.0000"));
-        assert!(svg.contains(&format!("stroke=\"{}\"", color::SELECTED.hex())));
+        assert!(svg.contains(&format!("stroke=\"{}\"", color::OUTLINE.hex())));
         let png = pic.to_png();
         assert_eq!(&png[1..4], b"PNG");
     }

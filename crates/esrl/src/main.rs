@@ -3,6 +3,7 @@
 
 mod commands;
 mod maparg;
+mod policyarg;
 mod runconfig;
 
 use clap::{Parser, Subcommand};
@@ -28,6 +29,13 @@ enum Command {
     Env(commands::env::EnvCommand),
     /// Train a policy (DQN, DQNPR, dueling DQN or A2C) into a run directory.
     Train(commands::train::TrainArgs),
+    /// Check a policy per start region: goal probability and return, with guarantees.
+    Check(commands::check::CheckArgs),
+    /// Draw pictures from saved results.
+    #[command(subcommand)]
+    Plot(commands::check::PlotCommand),
+    /// Write a policy's induced Markov chain for Storm (DRN) and PRISM (explicit files).
+    ExportChain(commands::check::ExportArgs),
     /// Measure esrl's hot paths on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -41,6 +49,9 @@ fn main() {
         Command::Env(c) => commands::env::run(c),
         Command::Bench(c) => commands::bench::run(c),
         Command::Train(a) => commands::train::run(a),
+        Command::Check(a) => commands::check::run(a),
+        Command::Plot(c) => commands::check::plot(c),
+        Command::ExportChain(a) => commands::check::export(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -414,6 +414,14 @@ impl FiniteEnvironment for Racetrack {
         let (x, y) = self.region_cells[region];
         vec![(1.0, RtState::at_rest(x as i16, y as i16))]
     }
+
+    fn state_var_names(&self) -> Vec<&'static str> {
+        vec!["x", "y", "vx", "vy"]
+    }
+
+    fn state_values(&self, s: &RtState) -> Vec<i64> {
+        vec![s.x as i64, s.y as i64, s.vx as i64, s.vy as i64]
+    }
 }
 
 #[cfg(test)]

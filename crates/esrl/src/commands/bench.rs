@@ -17,6 +17,20 @@ pub enum BenchCommand {
     Nn(NnBenchArgs),
     /// The whole DQN training loop on a map: environment steps per second.
     Train(TrainBenchArgs),
+    /// Checking: simulation throughput on 1 and 2 threads, one evaluation stage, exact
+    /// analysis, and runs needed by the sequential methods versus Okamoto.
+    Check(CheckBenchArgs),
+}
+
+/// Arguments of `esrl bench check`.
+#[derive(Args, Debug)]
+pub struct CheckBenchArgs {
+    /// A trained policy (file or run directory) on the map; default: a random 15-64-64-9 network.
+    #[arg(long)]
+    policy: Option<String>,
+    /// Map.
+    #[arg(long, default_value = "maze")]
+    map: String,
 }
 
 /// Arguments of `esrl bench nn`.
@@ -70,6 +84,7 @@ pub fn run(c: BenchCommand) -> Result<()> {
         BenchCommand::Env(a) => bench_env(a),
         BenchCommand::Nn(a) => bench_nn(a),
         BenchCommand::Train(a) => bench_train(a),
+        BenchCommand::Check(a) => bench_check(a),
     }
 }
 
@@ -262,4 +277,99 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
         esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition()
     );
     Ok(())
+}
+
+fn bench_check(a: CheckBenchArgs) -> Result<()> {
+    use esrl_check::{check_exact, check_statistical, CheckTask, Method, Property};
+    use esrl_nn::{ActionRule, Head, Mlp, MlpSpec, Policy};
+    let env = Racetrack::load(&a.map, None)?;
+    let policy = match &a.policy {
+        Some(p) => crate::policyarg::load_policy(p, Some(&a.map), None, false)?.policy,
+        None => Policy {
+            net: Mlp::new(
+                MlpSpec { input: 15, hidden: vec![64, 64], output: 9, head: Head::Linear },
+                &mut Rng::stream(1, Purpose::Other, 0, 0),
+            ),
+            rule: ActionRule::Greedy,
+        },
+    };
+    let all: Vec<usize> = (0..env.n_regions()).collect();
+    let task = |method, eps: f64, props: Vec<Property>| CheckTask {
+        properties: props,
+        regions: all.clone(),
+        method,
+        eps_goal: eps,
+        eps_return: 1.0,
+        kappa: 0.05,
+        simultaneous: false,
+        seed: 1,
+        horizon: 100,
+        gamma: 0.99,
+    };
+    let stage = task(Method::Okamoto, 0.05, vec![Property::Goal]);
+    let steps = stage_steps(&env, &policy, &all);
+    let mut one = 0.0;
+    for threads in [1usize, 2] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+        let t0 = Instant::now();
+        let res = pool.install(|| check_statistical(&env, &policy, &stage, &|| {}))?;
+        let dt = t0.elapsed().as_secs_f64();
+        let runs: u64 = res.iter().map(|r| r.goal.as_ref().map_or(0, |e| e.runs)).sum();
+        let rate = steps as f64 / dt;
+        if threads == 1 {
+            one = rate;
+        }
+        println!(
+            "evaluation stage ({} regions, okamoto eps 0.05 kappa 0.05, goal; {runs} runs, {steps} steps) on {threads} thread(s): {dt:.2} s = {:.2} M steps/s{}",
+            all.len(),
+            rate / 1e6,
+            if threads > 1 { format!(" ({:.2}x one thread)", rate / one) } else { String::new() }
+        );
+    }
+    let t0 = Instant::now();
+    let (_, size) = check_exact(&env, &policy, &task(Method::Exact, 0.01, vec![Property::Goal, Property::Return]))?;
+    println!(
+        "exact analysis, all {} start cells, both properties: {:.1} ms ({} states, {} transitions)",
+        all.len(),
+        t0.elapsed().as_secs_f64() * 1e3,
+        size.states,
+        size.transitions
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
+    let bounds = env.rewards().return_bounds(0.99, 100);
+    let every_tenth: Vec<usize> = all.iter().copied().step_by(10).collect();
+    for (eps, prop, regions, label) in [
+        (0.05, Property::Goal, &all, "goal, eps 0.05, all regions"),
+        (0.01, Property::Goal, &all, "goal, eps 0.01, all regions"),
+        (1.0, Property::Return, &every_tenth, "return, eps 1, every 10th region"),
+    ] {
+        let mut t = task(Method::Okamoto, eps, vec![prop]);
+        t.eps_return = 1.0;
+        t.regions = regions.clone();
+        let range = if prop == Property::Goal { 1.0 } else { bounds.1 - bounds.0 };
+        let okamoto = esrl_check::stats::okamoto_runs(eps, 0.05, range) * regions.len() as u64;
+        t.method = if prop == Property::Goal { Method::ClopperPearson } else { Method::Bernstein };
+        let t0 = Instant::now();
+        let r = pool.install(|| check_statistical(&env, &policy, &t, &|| {}))?;
+        let seq: u64 = r.iter().map(|r| r.goal.as_ref().or(r.ret.as_ref()).map_or(0, |e| e.runs)).sum();
+        println!(
+            "runs, {label}: okamoto {okamoto}, sequential {} {seq} (ratio {:.3}; {:.1} s)",
+            t.method.as_str(),
+            seq as f64 / okamoto as f64,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+/// Simulated steps of one Okamoto stage (738 runs per region), counted single-threaded.
+fn stage_steps(env: &Racetrack, policy: &esrl_nn::Policy, all: &[usize]) -> u64 {
+    let mut steps = 0u64;
+    let mut buf = esrl_check::sim::SimBuffers::default();
+    let mut out = Vec::new();
+    for &r in all {
+        esrl_check::sim::simulate(env, policy, r, 1, 100, 0.99, 0, 738, &mut buf, &mut out);
+        steps += out.iter().map(|o| o.steps as u64).sum::<u64>();
+    }
+    steps
 }

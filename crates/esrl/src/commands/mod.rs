@@ -1,6 +1,7 @@
 //! One module per subcommand group.
 
 pub mod bench;
+pub mod check;
 pub mod env;
 pub mod maps;
 pub mod train;

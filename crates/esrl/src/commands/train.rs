@@ -200,6 +200,12 @@ pub fn policy_metadata<E: Environment>(
 ) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     m.insert("env".into(), env.name());
+    m.insert("map".into(), cfg.map.clone());
+    if let Some(noise) = cfg.noise {
+        m.insert("noise".into(), noise.to_string());
+    }
+    m.insert("horizon".into(), cfg.horizon.to_string());
+    m.insert("gamma".into(), cfg.gamma.to_string());
     m.insert("observation".into(), env.obs_layout());
     m.insert("n_actions".into(), env.n_actions().to_string());
     m.insert("algorithm".into(), cfg.algo.as_str().into());

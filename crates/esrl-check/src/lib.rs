@@ -1,0 +1,19 @@
+//! Deep statistical model checking (DSMC) of neural-network policies.
+//!
+//! A check is a [`task::CheckTask`] (properties, regions, method, ε, κ, seed) handed to a
+//! checker that returns a typed result per region. Following PRISM's split, the per-run
+//! *sampler* ([`sim`]: lockstep simulation with the network evaluating whole batches) is
+//! separate from the *method* ([`method`]: how many runs, and what they guarantee). For
+//! finite environments [`exact`] builds the policy-induced chain and solves it by backward
+//! induction, and [`export`] writes it for Storm and PRISM. The checker knows nothing about
+//! learners: it checks any [`esrl_nn::Policy`].
+
+pub mod exact;
+pub mod export;
+pub mod method;
+pub mod sim;
+pub mod stats;
+pub mod task;
+
+pub use method::{Estimate, Method, Property};
+pub use task::{check_exact, check_statistical, summarize, ChainSize, CheckTask, RegionResult, Summary, TaskError};

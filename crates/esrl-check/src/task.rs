@@ -1,0 +1,299 @@
+//! A check as a task (properties, regions, method, ε, κ, seed) handed to a checker that
+//! returns one typed result per region.
+
+use crate::exact::{build_chain, solve_regions};
+use crate::method::{Acc, Estimate, Method, Property, Rule};
+use crate::sim::{simulate, RunOutcome, SimBuffers};
+use esrl_env::{Environment, FiniteEnvironment};
+use esrl_nn::Policy;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// What to check and how.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckTask {
+    /// Properties to estimate.
+    pub properties: Vec<Property>,
+    /// Regions to check (indices).
+    pub regions: Vec<usize>,
+    /// Method (for the return property, `clopper-pearson` means `bernstein`).
+    pub method: Method,
+    /// Half-width ε for the goal probability.
+    pub eps_goal: f64,
+    /// Half-width ε for the discounted return.
+    pub eps_return: f64,
+    /// Error probability κ, per region unless `simultaneous`.
+    pub kappa: f64,
+    /// Divide κ over the regions (Bonferroni) for one guarantee over all of them.
+    pub simultaneous: bool,
+    /// Seed of the evaluation streams.
+    pub seed: u64,
+    /// Step limit T.
+    pub horizon: usize,
+    /// Discount γ.
+    pub gamma: f64,
+}
+
+/// Why a task cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TaskError {
+    /// κ outside (0, 1).
+    #[error("kappa = {0}: the error probability must lie strictly between 0 and 1, e.g. 0.05")]
+    Kappa(f64),
+    /// ε not positive.
+    #[error("eps = {0}: the half-width must be positive, e.g. 0.05 for probabilities")]
+    Eps(f64),
+    /// Unknown region.
+    #[error("region {0} does not exist (the environment has {1} regions)")]
+    Region(usize, usize),
+    /// Exact analysis requested where it is unavailable.
+    #[error(
+        "exact analysis needs a finite environment; use a statistical method (okamoto, clopper-pearson, bernstein)"
+    )]
+    NotFinite,
+    /// Policy and environment do not fit.
+    #[error("the policy expects {got_in} inputs and {got_out} actions, the environment has {want_in} and {want_out}; was it trained for another environment?")]
+    Shape {
+        /// Policy inputs.
+        got_in: usize,
+        /// Policy outputs.
+        got_out: usize,
+        /// Environment observation length.
+        want_in: usize,
+        /// Environment actions.
+        want_out: usize,
+    },
+}
+
+/// One region's verdict.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RegionResult {
+    /// Region index.
+    pub region: usize,
+    /// Its cell (row, column).
+    pub cell: (u16, u16),
+    /// Whether it is a selected region.
+    pub selected: bool,
+    /// Goal probability, if requested.
+    pub goal: Option<Estimate>,
+    /// Discounted return, if requested.
+    pub ret: Option<Estimate>,
+}
+
+impl CheckTask {
+    /// Checks the parameters against the environment and the policy.
+    pub fn validate<E: Environment>(&self, env: &E, policy: &Policy) -> Result<(), TaskError> {
+        if !(self.kappa > 0.0 && self.kappa < 1.0) {
+            return Err(TaskError::Kappa(self.kappa));
+        }
+        for e in [self.eps_goal, self.eps_return] {
+            if !(e > 0.0 && e.is_finite()) {
+                return Err(TaskError::Eps(e));
+            }
+        }
+        if let Some(&r) = self.regions.iter().find(|&&r| r >= env.n_regions()) {
+            return Err(TaskError::Region(r, env.n_regions()));
+        }
+        if policy.net.n_in() != env.obs_len() || policy.net.n_out() != env.n_actions() {
+            return Err(TaskError::Shape {
+                got_in: policy.net.n_in(),
+                got_out: policy.net.n_out(),
+                want_in: env.obs_len(),
+                want_out: env.n_actions(),
+            });
+        }
+        Ok(())
+    }
+
+    /// κ as used per region.
+    pub fn kappa_per_region(&self) -> f64 {
+        if self.simultaneous {
+            self.kappa / self.regions.len().max(1) as f64
+        } else {
+            self.kappa
+        }
+    }
+
+    /// The stopping rule of `property` for an environment with return bounds `bounds`.
+    pub fn rule(&self, property: Property, bounds: (f64, f64)) -> Rule {
+        let k = self.kappa_per_region();
+        match property {
+            Property::Goal => Rule::new(self.method, property, self.eps_goal, k, 0.0, 1.0),
+            Property::Return => {
+                let m = if self.method == Method::ClopperPearson { Method::Bernstein } else { self.method };
+                Rule::new(m, property, self.eps_return, k, bounds.0, bounds.1)
+            }
+        }
+    }
+
+    /// The guarantee of each requested property, in words.
+    pub fn guarantees<E: Environment>(&self, env: &E) -> Vec<(Property, String)> {
+        let bounds = env.rewards().return_bounds(self.gamma, self.horizon);
+        let over = self.simultaneous.then_some(self.regions.len());
+        self.properties
+            .iter()
+            .map(|&p| {
+                let text = if self.method == Method::Exact {
+                    "exact (backward induction on the induced Markov chain, T-step bounded)".to_string()
+                } else {
+                    self.rule(p, bounds).guarantee(over)
+                };
+                (p, text)
+            })
+            .collect()
+    }
+}
+
+/// Statistical check: simulates every requested region until each property's rule stops.
+/// Regions run in parallel on the current rayon pool; results are in task order and do not
+/// depend on the number of threads. `on_region` is called as regions finish.
+pub fn check_statistical<E: Environment>(
+    env: &E,
+    policy: &Policy,
+    task: &CheckTask,
+    on_region: &(dyn Fn() + Sync),
+) -> Result<Vec<RegionResult>, TaskError> {
+    task.validate(env, policy)?;
+    let bounds = env.rewards().return_bounds(task.gamma, task.horizon);
+    let results = task
+        .regions
+        .par_iter()
+        .map_init(SimBuffers::default, |buf, &region| {
+            let r = check_region(env, policy, task, region, bounds, buf);
+            on_region();
+            r
+        })
+        .collect();
+    Ok(results)
+}
+
+fn check_region<E: Environment>(
+    env: &E,
+    policy: &Policy,
+    task: &CheckTask,
+    region: usize,
+    bounds: (f64, f64),
+    buf: &mut SimBuffers,
+) -> RegionResult {
+    let rules: Vec<(Property, Rule)> = task.properties.iter().map(|&p| (p, task.rule(p, bounds))).collect();
+    let mut accs = vec![Acc::default(); rules.len()];
+    let mut done: Vec<Option<Estimate>> = vec![None; rules.len()];
+    let mut n = 0u64;
+    let mut outcomes: Vec<RunOutcome> = Vec::new();
+    while done.iter().any(Option::is_none) {
+        let target = rules
+            .iter()
+            .zip(&done)
+            .filter(|(_, d)| d.is_none())
+            .map(|((_, r), _)| r.next_look(n))
+            .min()
+            .expect("an open rule");
+        simulate(env, policy, region, task.seed, task.horizon, task.gamma, n, target, buf, &mut outcomes);
+        for (k, (p, rule)) in rules.iter().enumerate() {
+            if done[k].is_some() {
+                continue;
+            }
+            for o in &outcomes {
+                accs[k].push(match p {
+                    Property::Goal => o.goal as u8 as f64,
+                    Property::Return => o.ret,
+                });
+            }
+            if rule.next_look(n) == target {
+                done[k] = rule.check(&accs[k]);
+            }
+        }
+        n = target;
+    }
+    let mut goal = None;
+    let mut ret = None;
+    for ((p, _), d) in rules.iter().zip(done) {
+        match p {
+            Property::Goal => goal = d,
+            Property::Return => ret = d,
+        }
+    }
+    let cell = env.region_cells()[region];
+    RegionResult { region, cell, selected: env.selected()[region], goal, ret }
+}
+
+/// Size of an explored chain.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChainSize {
+    /// Reachable states (within T−1 steps).
+    pub states: usize,
+    /// Transitions.
+    pub transitions: usize,
+}
+
+/// Exact check: builds the induced chain once and solves it.
+pub fn check_exact<E: FiniteEnvironment>(
+    env: &E,
+    policy: &Policy,
+    task: &CheckTask,
+) -> Result<(Vec<RegionResult>, ChainSize), TaskError> {
+    task.validate(env, policy)?;
+    let chain = build_chain(env, policy, task.horizon);
+    let values = solve_regions(&chain, task.horizon, task.gamma);
+    let est = |v: f64| Estimate { value: v, lo: v, hi: v, runs: 0 };
+    let results = task
+        .regions
+        .iter()
+        .map(|&region| RegionResult {
+            region,
+            cell: env.region_cells()[region],
+            selected: env.selected()[region],
+            goal: task.properties.contains(&Property::Goal).then(|| est(values[region].goal)),
+            ret: task.properties.contains(&Property::Return).then(|| est(values[region].ret)),
+        })
+        .collect();
+    Ok((results, ChainSize { states: chain.states.len(), transitions: chain.edges.len() }))
+}
+
+/// Mean and (population) variance of one property over results, and the mean over the
+/// selected ones.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Mean over all checked regions.
+    pub mean: f64,
+    /// Variance over all checked regions.
+    pub variance: f64,
+    /// Mean over the selected regions (NaN if none).
+    pub mean_selected: f64,
+    /// Number of regions.
+    pub regions: usize,
+    /// Number of selected regions.
+    pub selected: usize,
+    /// Total runs simulated for this property.
+    pub runs: u64,
+}
+
+/// Summarises one property.
+pub fn summarize(results: &[RegionResult], property: Property) -> Option<Summary> {
+    let vals: Vec<(f64, bool, u64)> = results
+        .iter()
+        .filter_map(|r| {
+            let e = match property {
+                Property::Goal => r.goal.as_ref(),
+                Property::Return => r.ret.as_ref(),
+            }?;
+            Some((e.value, r.selected, e.runs))
+        })
+        .collect();
+    if vals.is_empty() {
+        return None;
+    }
+    let n = vals.len() as f64;
+    let mean = vals.iter().map(|v| v.0).sum::<f64>() / n;
+    let variance = vals.iter().map(|v| (v.0 - mean).powi(2)).sum::<f64>() / n;
+    let sel: Vec<f64> = vals.iter().filter(|v| v.1).map(|v| v.0).collect();
+    let mean_selected = if sel.is_empty() { f64::NAN } else { sel.iter().sum::<f64>() / sel.len() as f64 };
+    Some(Summary {
+        mean,
+        variance,
+        mean_selected,
+        regions: vals.len(),
+        selected: sel.len(),
+        runs: vals.iter().map(|v| v.2).sum(),
+    })
+}

@@ -1,0 +1,418 @@
+//! `esrl check`, `esrl plot heatmap` and `esrl export-chain`.
+
+use crate::maparg::load_racetrack;
+use crate::policyarg::{load_policy, LoadedPolicy};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use esrl_check::{
+    check_exact, check_statistical, summarize, ChainSize, CheckTask, Method, Property, RegionResult, Summary,
+};
+use esrl_env::{Environment, FiniteEnvironment, Racetrack};
+use esrl_report::mapview::{HeatValues, MapPicture};
+use esrl_report::write_atomic;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `esrl check`.
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    /// A policy file (safetensors) or a run directory (uses its policy.safetensors and config).
+    policy: String,
+    /// Map (default: the one the policy was trained on).
+    #[arg(long)]
+    map: Option<String>,
+    /// Racetrack noise (default: the run's, else the map's).
+    #[arg(long)]
+    noise: Option<f64>,
+    /// What to estimate per region: goal (probability of reaching the goal within T steps
+    /// without crashing), return (expected discounted return) or both.
+    #[arg(long, default_value = "both")]
+    property: String,
+    /// Regions: all, selected, or an overlay FILE of the map's shape with `#` on the cells to check.
+    #[arg(long, default_value = "all")]
+    regions: String,
+    /// okamoto (the paper's fixed n), clopper-pearson (sequential, sound; bernstein for
+    /// returns), bernstein (sequential, sound), wilson or chow-robbins (approximate), exact.
+    #[arg(long, default_value = "exact")]
+    method: String,
+    /// Half-width ε for the goal probability (the paper's final evaluation: 0.01).
+    #[arg(long, default_value_t = 0.01)]
+    eps: f64,
+    /// Half-width ε for the discounted return (the paper's: 1 for Racetrack).
+    #[arg(long, default_value_t = 1.0)]
+    eps_return: f64,
+    /// Error probability κ: P(error > ε) < κ.
+    #[arg(long, default_value_t = 0.05)]
+    kappa: f64,
+    /// One guarantee for all regions together (κ divided over them) instead of per region.
+    #[arg(long)]
+    simultaneous: bool,
+    /// Seed of the simulation streams.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Evaluate a stochastic (A2C) policy by its most likely action instead of sampling.
+    #[arg(long)]
+    greedy: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output directory [default: RUN/check, or POLICY.check].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// `esrl plot ...`
+#[derive(Subcommand, Debug)]
+pub enum PlotCommand {
+    /// Redraw the heat maps of a results.json.
+    Heatmap(HeatmapArgs),
+}
+
+/// Arguments of `esrl plot heatmap`.
+#[derive(Args, Debug)]
+pub struct HeatmapArgs {
+    /// A results.json written by `esrl check`.
+    results: PathBuf,
+    /// Output folder [default: beside results.json].
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Arguments of `esrl export-chain`.
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// A policy file or run directory.
+    policy: String,
+    /// Map (default: the one the policy was trained on).
+    #[arg(long)]
+    map: Option<String>,
+    /// Racetrack noise (default: the run's, else the map's).
+    #[arg(long)]
+    noise: Option<f64>,
+    /// Evaluate a stochastic policy by its most likely action.
+    #[arg(long)]
+    greedy: bool,
+    /// Output directory (chain.drn for Storm; chain.tra/.lab/.sta/.srew for PRISM).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Everything a check wrote, as results.json.
+#[derive(Serialize, Deserialize, Debug)]
+pub struct ResultsFile {
+    /// esrl version.
+    pub esrl_version: String,
+    /// The policy file.
+    pub policy: String,
+    /// Environment name.
+    pub env: String,
+    /// Map name or path.
+    pub map: String,
+    /// Noise.
+    pub noise: f64,
+    /// Action rule.
+    pub action_rule: String,
+    /// The task.
+    pub task: CheckTask,
+    /// The guarantee of each property.
+    pub guarantees: Vec<(Property, String)>,
+    /// Exact analysis: size of the chain.
+    pub chain: Option<ChainSize>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Threads used.
+    pub threads: usize,
+    /// Summary of the goal probability.
+    pub goal_summary: Option<Summary>,
+    /// Summary of the return.
+    pub return_summary: Option<Summary>,
+    /// Per-region results.
+    pub regions: Vec<RegionResult>,
+}
+
+fn parse_properties(s: &str) -> Result<Vec<Property>> {
+    Ok(match s {
+        "goal" => vec![Property::Goal],
+        "return" => vec![Property::Return],
+        "both" => vec![Property::Goal, Property::Return],
+        other => bail!("--property {other}: use goal, return or both"),
+    })
+}
+
+fn parse_regions(s: &str, env: &Racetrack) -> Result<Vec<usize>> {
+    Ok(match s {
+        "all" => (0..env.n_regions()).collect(),
+        "selected" => {
+            let v: Vec<usize> = (0..env.n_regions()).filter(|&r| env.selected()[r]).collect();
+            if v.is_empty() {
+                bail!("--regions selected: map {} has no selected regions; give an overlay file", env.map_name());
+            }
+            v
+        }
+        file => {
+            let text = std::fs::read_to_string(file)
+                .with_context(|| format!("--regions {file}: not all, selected, or a readable overlay file"))?;
+            let mask = esrl_env::grid::parse_overlay(file, &text, env.layout(), env.region_cells())?;
+            let v: Vec<usize> = (0..env.n_regions()).filter(|&r| mask[r]).collect();
+            if v.is_empty() {
+                bail!("{file}: no region cell is marked with #");
+            }
+            v
+        }
+    })
+}
+
+fn resolve_env(lp: &LoadedPolicy) -> Result<Racetrack> {
+    let map = lp.map.clone().with_context(|| {
+        format!("{}: the policy does not say which map it was trained on; give --map", lp.path.display())
+    })?;
+    load_racetrack(&map, lp.noise, None)
+}
+
+/// `esrl check`.
+pub fn run(a: CheckArgs) -> Result<()> {
+    let lp = load_policy(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;
+    let env = resolve_env(&lp)?;
+    let method = Method::parse(&a.method).with_context(|| {
+        format!("--method {}: use okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact", a.method)
+    })?;
+    let task = CheckTask {
+        properties: parse_properties(&a.property)?,
+        regions: parse_regions(&a.regions, &env)?,
+        method,
+        eps_goal: a.eps,
+        eps_return: a.eps_return,
+        kappa: a.kappa,
+        simultaneous: a.simultaneous,
+        seed: a.seed,
+        horizon: lp.horizon,
+        gamma: lp.gamma,
+    };
+    task.validate(&env, &lp.policy)?;
+    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let out = a.out.clone().unwrap_or_else(|| match &lp.run_dir {
+        Some(d) => d.join("check"),
+        None => lp.path.with_extension("check"),
+    });
+    let started = std::time::Instant::now();
+    let (results, chain) = if method == Method::Exact {
+        let (r, c) = check_exact(&env, &lp.policy, &task)?;
+        (r, Some(c))
+    } else {
+        let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(task.regions.len() as u64) };
+        bar.set_style(
+            ProgressStyle::with_template("checking [{bar:30}] {pos}/{len} regions  eta {eta}")
+                .expect("template")
+                .progress_chars("=> "),
+        );
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("thread pool")?;
+        let r = pool.install(|| check_statistical(&env, &lp.policy, &task, &|| bar.inc(1)))?;
+        bar.finish_and_clear();
+        (r, None)
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let file = ResultsFile {
+        esrl_version: env!("CARGO_PKG_VERSION").into(),
+        policy: lp.path.display().to_string(),
+        env: env.name(),
+        map: lp.map.clone().unwrap_or_default(),
+        noise: env.noise(),
+        action_rule: lp.policy.rule.as_str().into(),
+        guarantees: task.guarantees(&env),
+        goal_summary: summarize(&results, Property::Goal),
+        return_summary: summarize(&results, Property::Return),
+        task,
+        chain,
+        seconds,
+        threads: if method == Method::Exact { 1 } else { threads },
+        regions: results,
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    write_outputs(&env, &file, &out)?;
+    print_summary(&file, &out);
+    Ok(())
+}
+
+fn print_summary(f: &ResultsFile, out: &Path) {
+    eprintln!(
+        "{} on {} (noise {}), {} regions, method {}",
+        f.policy,
+        f.env,
+        f.noise,
+        f.regions.len(),
+        f.task.method.as_str()
+    );
+    if let Some(c) = &f.chain {
+        eprintln!("induced chain: {} states, {} transitions", c.states, c.transitions);
+    }
+    for (name, s) in [("goal probability", &f.goal_summary), ("discounted return", &f.return_summary)] {
+        if let Some(s) = s {
+            let sel = if s.selected > 0 {
+                format!(", selected ({}) mean {:.4}", s.selected, s.mean_selected)
+            } else {
+                String::new()
+            };
+            let runs = if s.runs > 0 { format!(", {} runs", s.runs) } else { String::new() };
+            eprintln!("{name}: mean {:.4}, variance {:.4}{sel}{runs}", s.mean, s.variance);
+        }
+    }
+    for (p, g) in &f.guarantees {
+        eprintln!("guarantee ({}): {g}", p.as_str());
+    }
+    eprintln!("{:.2} s; results in {}", f.seconds, out.display());
+}
+
+fn csv(f: &ResultsFile) -> String {
+    let mut s =
+        String::from("region,row,col,selected,goal,goal_lo,goal_hi,goal_runs,return,return_lo,return_hi,return_runs\n");
+    for r in &f.regions {
+        let cols = |e: &Option<esrl_check::Estimate>| match e {
+            Some(e) => format!("{},{},{},{}", e.value, e.lo, e.hi, e.runs),
+            None => ",,,".into(),
+        };
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{}",
+            r.region,
+            r.cell.0,
+            r.cell.1,
+            r.selected as u8,
+            cols(&r.goal),
+            cols(&r.ret)
+        );
+    }
+    s
+}
+
+fn write_outputs(env: &Racetrack, f: &ResultsFile, out: &Path) -> Result<()> {
+    write_atomic(&out.join("results.json"), serde_json::to_string_pretty(f)?.as_bytes())?;
+    write_atomic(&out.join("results.csv"), csv(f).as_bytes())?;
+    write_heatmaps(env, f, out)
+}
+
+fn write_heatmaps(env: &Racetrack, f: &ResultsFile, out: &Path) -> Result<()> {
+    let bounds = env.rewards().return_bounds(f.task.gamma, f.task.horizon);
+    for p in &f.task.properties {
+        let mut values = vec![f64::NAN; env.n_regions()];
+        for r in &f.regions {
+            let e = match p {
+                Property::Goal => &r.goal,
+                Property::Return => &r.ret,
+            };
+            if let Some(e) = e {
+                values[r.region] = e.value;
+            }
+        }
+        let (lo, hi, label) = match p {
+            Property::Goal => (0.0, 1.0, "goal probability".to_string()),
+            Property::Return => (bounds.0, bounds.1, "expected discounted return".to_string()),
+        };
+        let guarantee = f.guarantees.iter().find(|g| g.0 == *p).map(|g| g.1.clone()).unwrap_or_default();
+        let eps = match p {
+            Property::Goal => f.task.eps_goal,
+            Property::Return => f.task.eps_return,
+        };
+        let method_line = if f.task.method == Method::Exact {
+            "method: exact".to_string()
+        } else {
+            format!("method: {}  eps {}  kappa {}", f.task.method.as_str(), eps, f.task.kappa)
+        };
+        let short_guarantee: String = guarantee.chars().take(90).collect();
+        let pic = MapPicture {
+            layout: env.layout(),
+            region_cells: env.region_cells(),
+            selected: Some(env.selected()),
+            heat: Some(HeatValues { values, lo, hi, label }),
+            title: vec![
+                format!(
+                    "{} on {} - {}",
+                    Path::new(&f.policy).file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+                    f.env,
+                    p.as_str()
+                ),
+                method_line,
+                short_guarantee,
+            ],
+        };
+        let stem = format!("heatmap-{}", p.as_str());
+        write_atomic(&out.join(format!("{stem}.png")), &pic.to_png())?;
+        write_atomic(&out.join(format!("{stem}.svg")), pic.to_svg().as_bytes())?;
+    }
+    Ok(())
+}
+
+/// `esrl plot ...`.
+pub fn plot(c: PlotCommand) -> Result<()> {
+    match c {
+        PlotCommand::Heatmap(a) => {
+            let text =
+                std::fs::read_to_string(&a.results).with_context(|| format!("cannot read {}", a.results.display()))?;
+            let f: ResultsFile = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not an esrl results.json", a.results.display()))?;
+            let env = load_racetrack(&f.map, Some(f.noise), None)?;
+            if let Some(r) =
+                f.regions.iter().find(|r| r.region >= env.n_regions() || env.region_cells()[r.region] != r.cell)
+            {
+                bail!(
+                    "{}: region {} does not match map {} (was the map file changed?)",
+                    a.results.display(),
+                    r.region,
+                    f.map
+                );
+            }
+            let out = a.out.clone().unwrap_or_else(|| a.results.parent().unwrap_or(Path::new(".")).to_path_buf());
+            std::fs::create_dir_all(&out)?;
+            write_heatmaps(&env, &f, &out)?;
+            eprintln!("wrote heat maps to {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+/// `esrl export-chain`.
+pub fn export(a: ExportArgs) -> Result<()> {
+    let lp = load_policy(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;
+    let env = resolve_env(&lp)?;
+    let task = CheckTask {
+        properties: vec![Property::Goal],
+        regions: (0..env.n_regions()).collect(),
+        method: Method::Exact,
+        eps_goal: 0.01,
+        eps_return: 1.0,
+        kappa: 0.05,
+        simultaneous: false,
+        seed: 0,
+        horizon: lp.horizon,
+        gamma: lp.gamma,
+    };
+    task.validate(&env, &lp.policy)?;
+    let chain = esrl_check::exact::build_chain(&env, &lp.policy, lp.horizon);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    let header = format!(
+        "Exported by esrl {} from {} on {} (noise {}); T = {}.\nCheck e.g. P=? [F<={} \"goal\"] per initial state.",
+        env!("CARGO_PKG_VERSION"),
+        lp.path.display(),
+        env.name(),
+        env.noise(),
+        lp.horizon,
+        lp.horizon
+    );
+    write_atomic(&a.out.join("chain.drn"), esrl_check::export::to_drn(&env, &chain, &header).as_bytes())?;
+    let [tra, lab, sta, srew] = esrl_check::export::to_prism(&env, &chain);
+    for (ext, text) in [("tra", tra), ("lab", lab), ("sta", sta), ("srew", srew)] {
+        write_atomic(&a.out.join(format!("chain.{ext}")), text.as_bytes())?;
+    }
+    eprintln!(
+        "chain with {} states (+ goal, crash) and {} transitions written to {} (chain.drn for Storm; chain.tra/.lab/.sta/.srew for PRISM)",
+        chain.states.len(),
+        chain.edges.len(),
+        a.out.display()
+    );
+    let _ = <Racetrack as FiniteEnvironment>::state_var_names(&env);
+    Ok(())
+}
