@@ -131,7 +131,7 @@ impl MapPicture<'_> {
                         y,
                         w: cell,
                         h: cell,
-                        color: color::SELECTED,
+                        color: color::OUTLINE,
                         width: (cell / 8.0).max(1.0).floor(),
                     });
                 }
