@@ -174,6 +174,27 @@ fn resolve_env(lp: &LoadedPolicy) -> Result<Racetrack> {
     load_racetrack(&map, lp.noise, None)
 }
 
+/// The exact check of a finished run directory, into RUN/check (used after training).
+pub fn check_finished_run(dir: &Path) -> Result<()> {
+    run(CheckArgs {
+        policy: dir.display().to_string(),
+        map: None,
+        noise: None,
+        property: "both".into(),
+        regions: "all".into(),
+        method: "exact".into(),
+        eps: 0.01,
+        eps_return: 1.0,
+        kappa: 0.05,
+        simultaneous: false,
+        seed: 1,
+        greedy: false,
+        threads: None,
+        out: None,
+        quiet: true,
+    })
+}
+
 /// `esrl check`.
 pub fn run(a: CheckArgs) -> Result<()> {
     let lp = load_policy(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;

@@ -49,6 +49,9 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Skip the exact check of the final policy (written to RUN/check).
+    #[arg(long)]
+    no_check: bool,
 }
 
 /// `esrl train`.
@@ -96,7 +99,11 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     let env = Racetrack::load(&cfg.map, cfg.noise)?;
     let opts = RunOptions { resuming, force: a.force, quiet: a.quiet, stop_after: a.stop_after };
-    train(&env, &cfg, &dir, &toml_text, opts)
+    let complete = train(&env, &cfg, &dir, &toml_text, opts)?;
+    if complete && !a.no_check {
+        crate::commands::check::check_finished_run(&dir)?;
+    }
+    Ok(())
 }
 
 /// How `train` treats the run directory and the terminal.
@@ -107,7 +114,8 @@ struct RunOptions {
     stop_after: Option<u64>,
 }
 
-fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str, o: RunOptions) -> Result<()> {
+/// Trains; returns whether the run is complete.
+fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str, o: RunOptions) -> Result<bool> {
     let RunOptions { resuming, force, quiet, stop_after } = o;
     let ckpt_path = dir.join("checkpoint.bin");
     let mut trainer = if resuming {
@@ -145,7 +153,7 @@ fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str
     let stop = stop_after.unwrap_or(u64::MAX).min(cfg.episodes);
     if trainer.episode >= cfg.episodes {
         eprintln!("run {} is already complete ({} episodes)", dir.display(), trainer.episode);
-        return Ok(());
+        return Ok(true);
     }
     while trainer.episode < stop {
         let rec = trainer.run_episode();
@@ -188,7 +196,7 @@ fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str
         recent.len()
     );
     eprintln!("run directory: {}", dir.display());
-    Ok(())
+    Ok(complete)
 }
 
 /// Policy file metadata: what the network is for and where it came from.

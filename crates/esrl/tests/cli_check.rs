@@ -1,0 +1,182 @@
+//! `esrl check`, `esrl plot heatmap` and `esrl export-chain` end to end, and checking a
+//! policy written the way PyTorch writes an `nn.Sequential`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn esrl(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("esrl-check-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn results(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn check_a_trained_run_exactly_and_statistically() {
+    let run = dir("run");
+    let (ok, err) = esrl(&["train", "--map", "tiny", "--episodes", "300", "--out", s(&run), "--quiet"]);
+    assert!(ok, "{err}");
+    let (ok, err) = esrl(&["check", s(&run), "--quiet"]);
+    assert!(ok, "{err}");
+    assert!(err.contains("induced chain:"), "{err}");
+    let out = run.join("check");
+    for f in [
+        "results.json",
+        "results.csv",
+        "heatmap-goal.png",
+        "heatmap-goal.svg",
+        "heatmap-return.png",
+        "heatmap-return.svg",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let exact = results(&out.join("results.json"));
+    assert_eq!(exact["regions"].as_array().unwrap().len(), 19);
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 20);
+    // Statistical check of the same policy: the exact values lie in (nearly) all intervals.
+    let stat_dir = dir("stat");
+    let (ok, err) = esrl(&[
+        "check",
+        s(&run),
+        "--method",
+        "clopper-pearson",
+        "--eps",
+        "0.05",
+        "--eps-return",
+        "10",
+        "--out",
+        s(&stat_dir),
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+    let stat = results(&stat_dir.join("results.json"));
+    let mut misses = 0;
+    for (e, r) in exact["regions"].as_array().unwrap().iter().zip(stat["regions"].as_array().unwrap()) {
+        for key in ["goal", "ret"] {
+            let v = e[key]["value"].as_f64().unwrap();
+            let (lo, hi) = (r[key]["lo"].as_f64().unwrap(), r[key]["hi"].as_f64().unwrap());
+            misses += (v < lo - 1e-9 || v > hi + 1e-9) as usize;
+            assert!(r[key]["runs"].as_u64().unwrap() > 0);
+        }
+    }
+    assert!(misses <= 2, "{misses} of 38 intervals miss the exact value");
+    assert!(stat["guarantees"][0][1].as_str().unwrap().contains("Clopper"));
+    // Redraw from saved results.
+    let pics = dir("pics");
+    let (ok, err) = esrl(&["plot", "heatmap", s(&stat_dir.join("results.json")), "--out", s(&pics)]);
+    assert!(ok, "{err}");
+    assert_eq!(&std::fs::read(pics.join("heatmap-goal.png")).unwrap()[1..4], b"PNG");
+    // Export the chain.
+    let chain = dir("chain");
+    let (ok, err) = esrl(&["export-chain", s(&run), "--out", s(&chain)]);
+    assert!(ok, "{err}");
+    let drn = std::fs::read_to_string(chain.join("chain.drn")).unwrap();
+    assert!(drn.contains("@type: DTMC") && drn.contains("init start_2_0"));
+    for ext in ["tra", "lab", "sta", "srew"] {
+        assert!(chain.join(format!("chain.{ext}")).exists());
+    }
+}
+
+#[test]
+fn impossible_parameters_are_refused() {
+    let run = dir("bad");
+    let (ok, err) = esrl(&["train", "--map", "tiny", "--episodes", "5", "--out", s(&run), "--quiet"]);
+    assert!(ok, "{err}");
+    let (ok, err) = esrl(&["check", s(&run), "--kappa", "1.2"]);
+    assert!(!ok && err.contains("kappa = 1.2"), "{err}");
+    let (ok, err) = esrl(&["check", s(&run), "--method", "magic"]);
+    assert!(!ok && err.contains("--method magic"), "{err}");
+    let (ok, err) = esrl(&["check", s(&run), "--map", "maze"]);
+    assert!(ok, "a tiny-trained 15-input policy runs on maze too: {err}");
+    let (ok, err) =
+        esrl(&["check", s(&run.join("policy.safetensors")), "--regions", "selected", "--map", "barto-small"]);
+    assert!(!ok && err.contains("no selected regions"), "{err}");
+    let (ok, err) = esrl(&["check", "/nonexistent/policy.safetensors"]);
+    assert!(!ok && err.contains("cannot read policy file"), "{err}");
+}
+
+/// Reads an `nn.Sequential`-named file directly with the safetensors crate and builds the
+/// network layer by layer, independently of esrl's loader.
+fn sequential_reference(path: &Path) -> esrl_nn::Mlp {
+    use safetensors::SafeTensors;
+    let bytes = std::fs::read(path).unwrap();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let f32s = |n: &str| -> Vec<f32> {
+        st.tensor(n).unwrap().data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    };
+    let spec = esrl_nn::MlpSpec { input: 15, hidden: vec![8, 8], output: 9, head: esrl_nn::Head::Linear };
+    let mut net = esrl_nn::Mlp::zeros(spec);
+    for (slot, idx) in net.slots().to_vec().iter().zip([0, 2, 4]) {
+        net.params[slot.w..slot.b].copy_from_slice(&f32s(&format!("{idx}.weight")));
+        net.params[slot.b..slot.b + slot.n_out].copy_from_slice(&f32s(&format!("{idx}.bias")));
+    }
+    net
+}
+
+#[test]
+fn foreign_sequential_policy_is_checked_exactly() {
+    let have_python =
+        Command::new("python3").args(["-c", "import numpy, safetensors"]).status().is_ok_and(|s| s.success());
+    if !have_python {
+        assert!(
+            std::env::var_os("ESRL_PYTHON_TESTS").is_none(),
+            "ESRL_PYTHON_TESTS is set but python3 lacks numpy/safetensors"
+        );
+        eprintln!("skipped: python3 with numpy and safetensors not available (CI installs them)");
+        return;
+    }
+    let d = dir("torch");
+    std::fs::create_dir_all(&d).unwrap();
+    let seq = d.join("sequential.safetensors");
+    // What torch.nn.Sequential(Linear(15,8), ReLU(), Linear(8,8), ReLU(), Linear(8,9)).state_dict()
+    // saved with safetensors looks like: positional names, float32, weight [out, in].
+    let script = format!(
+        "import numpy as np\nfrom safetensors.numpy import save_file\nr = np.random.default_rng(3)\nt = {{}}\nfor i, (a, b) in zip([0, 2, 4], [(15, 8), (8, 8), (8, 9)]):\n    t[f'{{i}}.weight'] = (r.standard_normal((b, a)) * 0.3).astype('float32')\n    t[f'{{i}}.bias'] = (r.standard_normal(b) * 0.1).astype('float32')\nsave_file(t, '{}')\n",
+        seq.display()
+    );
+    let st = Command::new("python3").args(["-c", &script]).status().unwrap();
+    assert!(st.success());
+    let conv = d.join("policy.safetensors");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/from_sequential.py");
+    let st = Command::new("python3")
+        .args([s(&repo), s(&seq), s(&conv), "--env", "racetrack:tiny", "--map", "tiny"])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = d.join("check");
+    let (ok, err) = esrl(&["check", s(&conv), "--out", s(&out), "--quiet"]);
+    assert!(ok, "{err}");
+    let got = results(&out.join("results.json"));
+    let env = esrl_env::Racetrack::load("tiny", None).unwrap();
+    let policy = esrl_nn::Policy { net: sequential_reference(&seq), rule: esrl_nn::ActionRule::Greedy };
+    let task = esrl_check::CheckTask {
+        properties: vec![esrl_check::Property::Goal, esrl_check::Property::Return],
+        regions: (0..19).collect(),
+        method: esrl_check::Method::Exact,
+        eps_goal: 0.01,
+        eps_return: 1.0,
+        kappa: 0.05,
+        simultaneous: false,
+        seed: 1,
+        horizon: 100,
+        gamma: 0.99,
+    };
+    let (want, _) = esrl_check::check_exact(&env, &policy, &task).unwrap();
+    for (g, w) in got["regions"].as_array().unwrap().iter().zip(&want) {
+        assert_eq!(g["goal"]["value"].as_f64().unwrap(), w.goal.as_ref().unwrap().value);
+        assert_eq!(g["ret"]["value"].as_f64().unwrap(), w.ret.as_ref().unwrap().value);
+    }
+}
