@@ -15,6 +15,8 @@ pub mod replay;
 pub mod sumtree;
 pub mod trainer;
 
-pub use config::{A2cConfig, Algo, ConfigError, DqnConfig, ReplayKind, TrainConfig};
+pub use config::{
+    A2cConfig, Algo, ConfigError, DqnConfig, Objective, ReplayKind, StageKind, StagesConfig, TrainConfig,
+};
 pub use episode::{EpisodeEnd, EpisodeStats};
 pub use trainer::{EpisodeRecord, Learner, Trainer};

@@ -124,6 +124,14 @@ impl<'e, E: Environment> Trainer<'e, E> {
         }
     }
 
+    /// Transitions held per region in the replay buffer (None for A2C).
+    pub fn replay_region_counts(&self) -> Option<Vec<u64>> {
+        match &self.learner {
+            Learner::Dqn(d) => Some(d.buffer.region_counts().to_vec()),
+            Learner::A2c(_) => None,
+        }
+    }
+
     /// Per grid cell: how many states on it were used for learning.
     pub fn used_per_cell(&self) -> &[u64] {
         match &self.learner {

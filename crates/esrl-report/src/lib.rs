@@ -5,8 +5,10 @@
 //! ([`svg::Svg`]). Output files are written atomically ([`write_atomic`]): to a temporary file
 //! beside the target, then renamed, so no reader ever sees half a file.
 
+pub mod barchart;
 pub mod canvas;
 pub mod color;
+mod draw;
 pub mod mapview;
 pub mod svg;
 

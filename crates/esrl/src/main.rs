@@ -36,6 +36,8 @@ enum Command {
     Plot(commands::check::PlotCommand),
     /// Write a policy's induced Markov chain for Storm (DRN) and PRISM (explicit files).
     ExportChain(commands::check::ExportArgs),
+    /// Compare runs: check each final policy and tabulate the paper's measures per variant.
+    Compare(commands::compare::CompareArgs),
     /// Measure esrl's hot paths on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -50,6 +52,7 @@ fn main() {
         Command::Bench(c) => commands::bench::run(c),
         Command::Train(a) => commands::train::run(a),
         Command::Check(a) => commands::check::run(a),
+        Command::Compare(a) => commands::compare::run(a),
         Command::Plot(c) => commands::check::plot(c),
         Command::ExportChain(a) => commands::check::export(a),
     };

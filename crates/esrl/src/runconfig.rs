@@ -35,6 +35,11 @@ pub fn set_dotted(table: &mut toml::Table, key: &str, value: &str) -> Result<()>
     Ok(())
 }
 
+/// Deserialises a table without validating it.
+pub fn to_config_unchecked(table: toml::Table, source: &str) -> Result<TrainConfig> {
+    toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| anyhow!("{source}: {}", e.message().trim()))
+}
+
 /// Deserialises and validates a table into a configuration; `source` names it in errors.
 pub fn to_config(table: toml::Table, source: &str) -> Result<TrainConfig> {
     let mut cfg: TrainConfig = toml::Value::Table(table)

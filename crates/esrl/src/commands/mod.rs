@@ -2,6 +2,8 @@
 
 pub mod bench;
 pub mod check;
+pub mod compare;
 pub mod env;
 pub mod maps;
+pub mod stagefiles;
 pub mod train;

@@ -1,11 +1,12 @@
 //! `esrl train`: train a policy into a run directory, resumable and bit-reproducible.
 
-use crate::runconfig::{read_table, set_dotted, to_config, to_toml};
+use crate::runconfig::{read_table, set_dotted, to_config, to_config_unchecked, to_toml};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use esrl_env::{Environment, Racetrack};
 use esrl_learn::{EpisodeEnd, TrainConfig, Trainer};
 use esrl_report::write_atomic;
+use esrl_stages::Evaluator;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -30,6 +31,13 @@ pub struct TrainArgs {
     /// Racetrack noise [config: noise; default the map's].
     #[arg(long)]
     noise: Option<f64>,
+    /// Evaluation stages: none, eid (reweight start regions) or epr (reweight replay)
+    /// [config: stages.kind]. Episodes default to M = P + N·L.
+    #[arg(long)]
+    stages: Option<String>,
+    /// Objective of the stages: goal (probability) or return [config: stages.objective].
+    #[arg(long)]
+    objective: Option<String>,
     /// Override any field, e.g. --set dqn.lr=0.001 --set hidden=[128,128] (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -37,7 +45,7 @@ pub struct TrainArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue the run in this directory from its last checkpoint.
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "map", "algo", "episodes", "seed", "noise", "set", "out"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "map", "algo", "episodes", "seed", "noise", "set", "out", "stages", "objective"])]
     resume: Option<PathBuf>,
     /// Replace an existing run directory.
     #[arg(long)]
@@ -77,12 +85,21 @@ pub fn run(a: TrainArgs) -> Result<()> {
             flag("episodes", a.episodes.map(|v| v.to_string()))?;
             flag("seed", a.seed.map(|v| v.to_string()))?;
             flag("noise", a.noise.map(|v| v.to_string()))?;
+            flag("stages.kind", a.stages.clone().map(|m| format!("{m:?}")))?;
+            flag("stages.objective", a.objective.clone().map(|m| format!("{m:?}")))?;
             for s in &a.set {
                 let (k, v) =
                     s.split_once('=').with_context(|| format!("--set {s}: expected KEY=VALUE, e.g. dqn.lr=0.001"))?;
                 set_dotted(&mut table, k.trim(), v.trim())?;
             }
             let source = a.config.clone().unwrap_or_else(|| "command line".into());
+            // With stages and no explicit episode count, train for M = P + N·L.
+            if !table.contains_key("episodes") {
+                let probe = to_config_unchecked(table.clone(), &source)?;
+                if probe.stages.kind != esrl_learn::StageKind::None {
+                    table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
+                }
+            }
             let cfg = to_config(table, &source)?;
             let map_stem =
                 Path::new(&cfg.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
@@ -99,7 +116,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     let env = Racetrack::load(&cfg.map, cfg.noise)?;
     let opts = RunOptions { resuming, force: a.force, quiet: a.quiet, stop_after: a.stop_after };
-    let complete = train(&env, &cfg, &dir, &toml_text, opts)?;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let complete = if cfg.stages.method == "exact" {
+        train(&env, &cfg, &esrl_stages::Exact, &dir, &toml_text, opts)?
+    } else {
+        train(&env, &cfg, &esrl_stages::Statistical { threads }, &dir, &toml_text, opts)?
+    };
     if complete && !a.no_check {
         crate::commands::check::check_finished_run(&dir)?;
     }
@@ -115,7 +137,14 @@ struct RunOptions {
 }
 
 /// Trains; returns whether the run is complete.
-fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str, o: RunOptions) -> Result<bool> {
+fn train<E: Environment, V: Evaluator<E>>(
+    env: &E,
+    cfg: &TrainConfig,
+    evaluator: &V,
+    dir: &Path,
+    toml_text: &str,
+    o: RunOptions,
+) -> Result<bool> {
     let RunOptions { resuming, force, quiet, stop_after } = o;
     let ckpt_path = dir.join("checkpoint.bin");
     let mut trainer = if resuming {
@@ -143,7 +172,7 @@ fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str
             .expect("valid template")
             .progress_chars("=> "),
     );
-    bar.set_prefix(format!("{} {}", cfg.algo.paper_name(), env.name()));
+    bar.set_prefix(format!("{} {}", cfg.variant_name(), env.name()));
     bar.set_position(trainer.episode);
     let mut recent = std::collections::VecDeque::with_capacity(100);
     let every = if cfg.checkpoint_every == 0 { u64::MAX } else { cfg.checkpoint_every };
@@ -155,25 +184,49 @@ fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str
         eprintln!("run {} is already complete ({} episodes)", dir.display(), trainer.episode);
         return Ok(true);
     }
-    while trainer.episode < stop {
-        let rec = trainer.run_episode();
-        steps += rec.stats.steps as u64;
-        if recent.len() == 100 {
-            recent.pop_front();
-        }
-        recent.push_back(rec.stats.end == EpisodeEnd::Goal);
-        if trainer.episode % 50 == 0 || trainer.episode == cfg.episodes {
-            let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len() as f64;
-            let eps = if rec.epsilon.is_nan() { String::new() } else { format!("ε {:.3}  ", rec.epsilon) };
-            bar.set_message(format!("{eps}goal {:.0}% (last 100)", 100.0 * success));
-            bar.set_position(trainer.episode);
-        }
-        if trainer.episode % every == 0 && trainer.episode < cfg.episodes {
-            save(&trainer, dir, toml_text, false)?;
-        }
-    }
+    let mut stage_seconds = 0.0;
+    let result = esrl_stages::train(
+        &mut trainer,
+        evaluator,
+        stop,
+        |t, rec| {
+            steps += rec.stats.steps as u64;
+            if recent.len() == 100 {
+                recent.pop_front();
+            }
+            recent.push_back(rec.stats.end == EpisodeEnd::Goal);
+            if t.episode % 50 == 0 || t.episode == cfg.episodes {
+                let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len() as f64;
+                let eps = if rec.epsilon.is_nan() { String::new() } else { format!("ε {:.3}  ", rec.epsilon) };
+                bar.set_message(format!("{eps}goal {:.0}% (last 100)", 100.0 * success));
+                bar.set_position(t.episode);
+            }
+            if t.episode % every == 0 && t.episode < cfg.episodes {
+                save(t, dir, toml_text, false).map_err(|e| format!("{e:#}"))?;
+            }
+            Ok(())
+        },
+        |t, outcome| {
+            stage_seconds += outcome.seconds;
+            let mean = outcome.values.iter().sum::<f64>() / outcome.values.len().max(1) as f64;
+            if !quiet {
+                bar.suspend(|| {
+                    eprintln!(
+                        "stage {}/{} after {} episodes: mean E {:.4} ({:.2} s)",
+                        outcome.index, cfg.stages.count, outcome.episode, mean, outcome.seconds
+                    )
+                });
+            }
+            crate::commands::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))
+        },
+    );
+    result?;
     let complete = trainer.episode >= cfg.episodes;
     save(&trainer, dir, toml_text, complete)?;
+    crate::commands::stagefiles::write_intensity(&trainer, dir)?;
+    if !cfg.stages.stage_points().is_empty() {
+        crate::commands::stagefiles::write_stage_summary(dir)?;
+    }
     bar.finish_and_clear();
     if !complete {
         eprintln!(
@@ -187,11 +240,13 @@ fn train<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, toml_text: &str
     let done = trainer.episode - first;
     let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len().max(1) as f64;
     eprintln!(
-        "trained {} episodes ({} steps) in {:.1} s: {:.0} steps/s; goal in {:.0}% of the last {} episodes",
+        "{}: trained {} episodes ({} steps) in {:.1} s ({:.1} s in evaluation stages): {:.0} steps/s; goal in {:.0}% of the last {} episodes",
+        cfg.variant_name(),
         done,
         steps,
         secs,
-        steps as f64 / secs.max(1e-9),
+        stage_seconds,
+        steps as f64 / (secs - stage_seconds).max(1e-9),
         100.0 * success,
         recent.len()
     );
@@ -217,6 +272,7 @@ pub fn policy_metadata<E: Environment>(
     m.insert("observation".into(), env.obs_layout());
     m.insert("n_actions".into(), env.n_actions().to_string());
     m.insert("algorithm".into(), cfg.algo.as_str().into());
+    m.insert("variant".into(), cfg.variant_name());
     m.insert("action_rule".into(), rule.into());
     m.insert("seed".into(), cfg.seed.to_string());
     m.insert("episodes".into(), episode.to_string());

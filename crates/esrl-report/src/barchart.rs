@@ -1,0 +1,142 @@
+//! Bar charts with error bars (comparisons over seeds), as PNG and SVG.
+
+use crate::color;
+use crate::draw::{render_png, render_svg, Prim};
+
+/// One bar: a mean with an interval, and optionally the best seed's value.
+#[derive(Clone, Debug)]
+pub struct Bar {
+    /// Label under the bar.
+    pub label: String,
+    /// Height (e.g. mean over seeds).
+    pub value: f64,
+    /// Lower end of the error bar.
+    pub lo: f64,
+    /// Upper end of the error bar.
+    pub hi: f64,
+    /// A marker (e.g. the best seed).
+    pub marker: Option<f64>,
+}
+
+/// A bar chart.
+#[derive(Clone, Debug)]
+pub struct BarChart {
+    /// Title.
+    pub title: String,
+    /// What the bars measure.
+    pub ylabel: String,
+    /// The bars.
+    pub bars: Vec<Bar>,
+    /// A note under the chart.
+    pub note: String,
+}
+
+impl BarChart {
+    fn primitives(&self) -> (f64, f64, Vec<Prim>) {
+        let (left, top, plot_h, bar_w, gap) = (70.0, 50.0, 260.0, 70.0, 30.0);
+        let width = (left + self.bars.len() as f64 * (bar_w + gap) + gap).max(480.0);
+        let height = top + plot_h + 90.0;
+        let mut lo = self.bars.iter().map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value))).fold(0.0, f64::min);
+        let mut hi = self.bars.iter().map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value))).fold(0.0, f64::max);
+        if hi - lo < 1e-12 {
+            hi += 1.0;
+            lo -= 0.0;
+        }
+        let pad = 0.05 * (hi - lo);
+        let (lo, hi) = (if lo < 0.0 { lo - pad } else { lo }, hi + pad);
+        let y_of = |v: f64| top + plot_h * (hi - v) / (hi - lo);
+        let mut p = vec![
+            Prim::Text { x: 12.0, y: 12.0, size: 16.0, anchor: "start", text: self.title.clone() },
+            Prim::Text { x: 12.0, y: 32.0, size: 8.0, anchor: "start", text: self.ylabel.clone() },
+        ];
+        // Axis with 5 ticks.
+        for k in 0..=4 {
+            let v = lo + (hi - lo) * k as f64 / 4.0;
+            let y = y_of(v);
+            p.push(Prim::Rect {
+                x: left - 4.0,
+                y,
+                w: width - left - 10.0,
+                h: 1.0,
+                fill: color::Rgb(225, 225, 225),
+                tip: None,
+            });
+            let t = if (hi - lo).abs() >= 20.0 { format!("{v:.0}") } else { format!("{v:.3}") };
+            p.push(Prim::Text { x: left - 8.0, y: y - 4.0, size: 8.0, anchor: "end", text: t });
+        }
+        let zero = y_of(0.0f64.clamp(lo, hi));
+        for (i, b) in self.bars.iter().enumerate() {
+            let x = left + gap + i as f64 * (bar_w + gap);
+            let (y0, y1) = (y_of(b.value).min(zero), y_of(b.value).max(zero));
+            p.push(Prim::Rect {
+                x,
+                y: y0,
+                w: bar_w,
+                h: (y1 - y0).max(1.0),
+                fill: color::scale(0.35 + 0.5 * i as f64 / self.bars.len().max(1) as f64),
+                tip: Some(format!("{}: {:.4} [{:.4}, {:.4}]", b.label, b.value, b.lo, b.hi)),
+            });
+            let cx = x + bar_w / 2.0;
+            let (ylo, yhi) = (y_of(b.lo), y_of(b.hi));
+            p.push(Prim::Rect { x: cx - 1.0, y: yhi, w: 2.0, h: (ylo - yhi).max(1.0), fill: color::INK, tip: None });
+            p.push(Prim::Rect { x: cx - 8.0, y: yhi, w: 16.0, h: 2.0, fill: color::INK, tip: None });
+            p.push(Prim::Rect { x: cx - 8.0, y: ylo - 1.0, w: 16.0, h: 2.0, fill: color::INK, tip: None });
+            if let Some(m) = b.marker {
+                let y = y_of(m);
+                p.push(Prim::Rect {
+                    x: cx - 5.0,
+                    y: y - 5.0,
+                    w: 10.0,
+                    h: 10.0,
+                    fill: color::OUTLINE,
+                    tip: Some(format!("best seed: {m:.4}")),
+                });
+            }
+            p.push(Prim::Text { x: cx, y: top + plot_h + 8.0, size: 8.0, anchor: "middle", text: b.label.clone() });
+            p.push(Prim::Text {
+                x: cx,
+                y: top + plot_h + 20.0,
+                size: 8.0,
+                anchor: "middle",
+                text: format!("{:.3}", b.value),
+            });
+        }
+        p.push(Prim::Text { x: 12.0, y: height - 24.0, size: 8.0, anchor: "start", text: self.note.clone() });
+        (width, height, p)
+    }
+
+    /// The chart as PNG bytes.
+    pub fn to_png(&self) -> Vec<u8> {
+        let (w, h, p) = self.primitives();
+        render_png(w, h, &p)
+    }
+
+    /// The chart as SVG.
+    pub fn to_svg(&self) -> String {
+        let (w, h, p) = self.primitives();
+        render_svg(w, h, &p)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bars_show_values_intervals_and_best_markers() {
+        let c = BarChart {
+            title: "t".into(),
+            ylabel: "goal probability".into(),
+            bars: vec![
+                Bar { label: "DQN".into(), value: 0.5, lo: 0.4, hi: 0.6, marker: Some(0.62) },
+                Bar { label: "EID^G_DQN".into(), value: 0.7, lo: 0.65, hi: 0.75, marker: None },
+            ],
+            note: "mean ± 95% CI over seeds".into(),
+        };
+        let svg = c.to_svg();
+        assert!(svg.contains("DQN: 0.5000 [0.4000, 0.6000]"));
+        assert!(svg.contains("best seed: 0.6200"));
+        assert!(svg.contains("EID^G_DQN"));
+        assert_eq!(&c.to_png()[1..4], b"PNG");
+    }
+}

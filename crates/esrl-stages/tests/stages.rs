@@ -1,0 +1,144 @@
+//! Evaluation stages: the formulas of eq. 15 and 16, the schedule, fairness between a
+//! learner and its variants, start-region frequencies under EID, and resume across stages.
+
+use esrl_env::{Environment, Racetrack};
+use esrl_learn::{Algo, Objective, StageKind, TrainConfig, Trainer};
+use esrl_stages::{eid_weights, epr_priorities, train, Exact, Statistical};
+
+fn config(algo: Algo, kind: StageKind, seed: u64) -> TrainConfig {
+    let mut c = TrainConfig { map: "tiny".into(), algo, seed, ..TrainConfig::default() };
+    c.stages.kind = kind;
+    c.stages.objective = Objective::Goal;
+    c.stages.pretrain = 60;
+    c.stages.interval = 40;
+    c.stages.count = 2;
+    c.episodes = c.stages.total_episodes();
+    c.dqn.eps_decay = 0.99;
+    c.apply_algo();
+    c.validate().unwrap();
+    c
+}
+
+fn run<'e>(env: &'e Racetrack, cfg: &TrainConfig) -> Trainer<'e, Racetrack> {
+    let mut t = Trainer::new(env, cfg);
+    train(&mut t, &Exact, cfg.episodes, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+    t
+}
+
+type Row = (u32, u32, u64, u64);
+
+fn rows(t: &Trainer<Racetrack>, n: usize) -> Vec<Row> {
+    t.records[..n]
+        .iter()
+        .map(|r| (r.region, r.stats.steps, r.stats.ret.to_bits(), r.stats.mean_loss.to_bits()))
+        .collect()
+}
+
+#[test]
+fn formulas_of_eq_15_and_16() {
+    assert_eq!(eid_weights(&[0.0, 1.0, 0.5], 0.2), vec![1.2, 0.2, 0.7]);
+    let p = epr_priorities(&[0.0, 1.0, 0.5], 0.2, 2.0);
+    assert!((p[0] - 1.44).abs() < 1e-12 && (p[1] - 0.04).abs() < 1e-12 && (p[2] - 0.49).abs() < 1e-12);
+}
+
+#[test]
+fn schedule_has_n_stages_every_l_episodes_after_p() {
+    let c = config(Algo::Dqn, StageKind::Eid, 1);
+    assert_eq!(c.stages.stage_points(), vec![60, 100]);
+    assert_eq!(c.episodes, 140);
+    let mut bad = c.clone();
+    bad.episodes = 150;
+    assert!(bad.validate().unwrap_err().to_string().contains("M = P + N·L"));
+}
+
+#[test]
+fn variants_agree_with_their_learner_for_the_first_p_episodes() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let p = 60;
+    let dqn = run(&env, &config(Algo::Dqn, StageKind::None, 5));
+    let eid = run(&env, &config(Algo::Dqn, StageKind::Eid, 5));
+    let epr = run(&env, &config(Algo::Dqn, StageKind::Epr, 5));
+    assert_eq!(rows(&eid, p), rows(&dqn, p), "EID differs from DQN before the first stage");
+    assert_eq!(rows(&epr, p), rows(&dqn, p), "EPR differs from DQN before the first stage");
+    // After the first stage they go their own ways.
+    assert_ne!(rows(&eid, 140), rows(&dqn, 140));
+    assert_ne!(rows(&epr, 140), rows(&dqn, 140));
+    // The same for dueling DQN.
+    let ddqn = run(&env, &config(Algo::Ddqn, StageKind::None, 5));
+    let eid_d = run(&env, &config(Algo::Ddqn, StageKind::Eid, 5));
+    assert_eq!(rows(&eid_d, p), rows(&ddqn, p));
+    // Every algorithm, DQNPR and A2C included, draws the same start cells in those episodes.
+    let starts = |t: &Trainer<Racetrack>| t.records[..p].iter().map(|r| r.region).collect::<Vec<_>>();
+    for algo in [Algo::Dqnpr, Algo::A2c, Algo::Ddqn] {
+        let t = run(&env, &config(algo, StageKind::None, 5));
+        assert_eq!(starts(&t), starts(&dqn), "{algo:?}");
+    }
+    let a2c_eid = run(&env, &config(Algo::A2c, StageKind::Eid, 5));
+    assert_eq!(starts(&a2c_eid), starts(&dqn));
+}
+
+#[test]
+fn eid_draws_start_regions_in_proportion_to_the_weights() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let mut cfg = config(Algo::A2c, StageKind::Eid, 2);
+    cfg.stages.pretrain = 10;
+    cfg.stages.interval = 20_000;
+    cfg.stages.count = 1;
+    cfg.episodes = cfg.stages.total_episodes();
+    let mut t = Trainer::new(&env, &cfg);
+    let mut weights = Vec::new();
+    let mut before = Vec::new();
+    train(
+        &mut t,
+        &Exact,
+        cfg.episodes,
+        |_, _| Ok(()),
+        |t, o| {
+            weights = o.distribution.clone();
+            before = t.start_counts.clone();
+            Ok(())
+        },
+    )
+    .unwrap();
+    let n: u64 = t.start_counts.iter().zip(&before).map(|(a, b)| a - b).sum();
+    assert_eq!(n, 20_000);
+    for (k, w) in weights.iter().enumerate() {
+        let c = (t.start_counts[k] - before[k]) as f64;
+        let sd = (n as f64 * w * (1.0 - w)).sqrt();
+        assert!((c - n as f64 * w).abs() < 5.0 * sd + 1.0, "region {k}: {c} starts, expected {}", n as f64 * w);
+    }
+    // Weights follow eq. 15: (1 − E + 0.2), normalised; a region with E = 1 gets 0.2/Σ.
+    assert!(weights.iter().all(|&w| w > 0.0));
+}
+
+#[test]
+fn statistical_and_exact_stages_both_run_and_resume_is_bit_identical_across_a_stage() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let cfg = config(Algo::Dqn, StageKind::Epr, 9);
+    let full = {
+        let mut t = Trainer::new(&env, &cfg);
+        train(&mut t, &Statistical { threads: 2 }, cfg.episodes, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+        t
+    };
+    // Stop right at the first stage point (the stage has run), checkpoint, resume.
+    let mut part = Trainer::new(&env, &cfg);
+    train(&mut part, &Statistical { threads: 1 }, 60, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+    let bytes = part.checkpoint("c");
+    let mut resumed = Trainer::resume(&env, &cfg, "c", &bytes).unwrap();
+    let mut stages_seen = 0;
+    train(
+        &mut resumed,
+        &Statistical { threads: 2 },
+        cfg.episodes,
+        |_, _| Ok(()),
+        |_, _| {
+            stages_seen += 1;
+            Ok(())
+        },
+    )
+    .unwrap();
+    assert_eq!(stages_seen, 1, "the stage at episode 60 must not run again");
+    assert_eq!(resumed.policy().net.params, full.policy().net.params);
+    assert_eq!(rows(&resumed, 140), rows(&full, 140));
+    assert!(env.n_regions() > 0);
+}

@@ -1,0 +1,170 @@
+//! Files of evaluation stages and training intensity in a run directory.
+
+use anyhow::{Context, Result};
+use esrl_env::{Cell, Environment};
+use esrl_learn::{Objective, TrainConfig, Trainer};
+use esrl_report::mapview::{HeatValues, MapPicture};
+use esrl_report::write_atomic;
+use esrl_stages::StageOutcome;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Writes `stages/stage-NN/`: the stage's E per region (JSON, CSV, heat map), the new start or
+/// replay distribution, and `stage.json` with its episode count and wall time.
+pub fn write_stage<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, o: &StageOutcome) -> Result<()> {
+    let sdir = dir.join("stages").join(format!("stage-{:02}", o.index));
+    std::fs::create_dir_all(&sdir).with_context(|| format!("cannot create {}", sdir.display()))?;
+    let selected = env.selected();
+    let sel: Vec<f64> = o.values.iter().zip(selected).filter(|(_, &s)| s).map(|(v, _)| *v).collect();
+    let mean = o.values.iter().sum::<f64>() / o.values.len().max(1) as f64;
+    let mean_sel = if sel.is_empty() { f64::NAN } else { sel.iter().sum::<f64>() / sel.len() as f64 };
+    let dist_kind = match cfg.stages.kind {
+        esrl_learn::StageKind::Eid => "start",
+        esrl_learn::StageKind::Epr => "replay",
+        esrl_learn::StageKind::None => "none",
+    };
+    let mut csv = format!("region,row,col,selected,E,estimate,lo,hi,runs,{dist_kind}_probability\n");
+    for (k, r) in o.results.iter().enumerate() {
+        let e = r.goal.as_ref().or(r.ret.as_ref());
+        let (v, lo, hi, runs) = e.map_or((f64::NAN, f64::NAN, f64::NAN, 0), |e| (e.value, e.lo, e.hi, e.runs));
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{}",
+            r.region,
+            r.cell.0,
+            r.cell.1,
+            r.selected as u8,
+            o.values[k],
+            v,
+            lo,
+            hi,
+            runs,
+            o.distribution.get(k).copied().unwrap_or(f64::NAN)
+        );
+    }
+    write_atomic(&sdir.join("evaluation.csv"), csv.as_bytes())?;
+    let json = serde_json::json!({
+        "variant": cfg.variant_name(),
+        "stage": o.index,
+        "episode": o.episode,
+        "seconds": o.seconds,
+        "objective": match cfg.stages.objective { Objective::Goal => "goal", Objective::Return => "return" },
+        "method": cfg.stages.method,
+        "eps": cfg.stages.eps,
+        "kappa": cfg.stages.kappa,
+        "mean_E": mean,
+        "mean_E_selected": if mean_sel.is_nan() { serde_json::Value::Null } else { mean_sel.into() },
+        "E": o.values,
+        "distribution_kind": dist_kind,
+        "distribution": o.distribution,
+        "regions": o.results,
+    });
+    write_atomic(&sdir.join("stage.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+    let label = match cfg.stages.objective {
+        Objective::Goal => "E = goal probability",
+        Objective::Return => "E = normalised return",
+    };
+    let pic = MapPicture {
+        layout: env.layout(),
+        region_cells: env.region_cells(),
+        selected: Some(selected),
+        heat: Some(HeatValues { values: o.values.clone(), lo: 0.0, hi: 1.0, label: label.into() }),
+        title: vec![
+            format!("{} on {}: stage {} after {} episodes", cfg.variant_name(), env.name(), o.index, o.episode),
+            format!("method {}  eps {}  kappa {}", cfg.stages.method, cfg.stages.eps, cfg.stages.kappa),
+        ],
+    };
+    write_atomic(&sdir.join("evaluation.png"), &pic.to_png())?;
+    write_atomic(&sdir.join("evaluation.svg"), pic.to_svg().as_bytes())?;
+    if !o.distribution.is_empty() {
+        let max = o.distribution.iter().copied().fold(0.0, f64::max);
+        let pic = MapPicture {
+            heat: Some(HeatValues {
+                values: o.distribution.clone(),
+                lo: 0.0,
+                hi: max,
+                label: format!("{dist_kind} probability"),
+            }),
+            title: vec![format!("{}: {} distribution after stage {}", cfg.variant_name(), dist_kind, o.index)],
+            ..pic
+        };
+        write_atomic(&sdir.join("distribution.png"), &pic.to_png())?;
+        write_atomic(&sdir.join("distribution.svg"), pic.to_svg().as_bytes())?;
+    }
+    write_stage_summary(dir)
+}
+
+/// Rebuilds `stages/summary.csv` from every `stage-NN/stage.json`.
+pub fn write_stage_summary(dir: &Path) -> Result<()> {
+    let sdir = dir.join("stages");
+    let mut rows = Vec::new();
+    if let Ok(entries) = std::fs::read_dir(&sdir) {
+        for e in entries.flatten() {
+            let p = e.path().join("stage.json");
+            if let Ok(text) = std::fs::read_to_string(&p) {
+                let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}", p.display()))?;
+                rows.push((
+                    v["stage"].as_u64().unwrap_or(0),
+                    v["episode"].as_u64().unwrap_or(0),
+                    v["seconds"].as_f64().unwrap_or(f64::NAN),
+                    v["mean_E"].as_f64().unwrap_or(f64::NAN),
+                    v["mean_E_selected"].as_f64().unwrap_or(f64::NAN),
+                ));
+            }
+        }
+    }
+    rows.sort_by_key(|r| r.0);
+    let mut csv = String::from("stage,episode,seconds,mean_E,mean_E_selected\n");
+    for r in rows {
+        let _ = writeln!(csv, "{},{},{:.3},{:.6},{:.6}", r.0, r.1, r.2, r.3, r.4);
+    }
+    std::fs::create_dir_all(&sdir)?;
+    write_atomic(&sdir.join("summary.csv"), csv.as_bytes())?;
+    Ok(())
+}
+
+/// Writes training intensity: per cell, episodes started there and states on it used for
+/// learning (CSV and two heat maps).
+pub fn write_intensity<E: Environment>(t: &Trainer<E>, dir: &Path) -> Result<()> {
+    let env = t.env();
+    let layout = env.layout();
+    let mut starts = vec![0u64; layout.cells.len()];
+    for (k, &(r, c)) in env.region_cells().iter().enumerate() {
+        starts[r as usize * layout.width + c as usize] = t.start_counts[k];
+    }
+    let used = t.used_per_cell();
+    let mut csv = String::from("row,col,cell,episodes_started,states_used_for_learning\n");
+    for i in 0..layout.cells.len() {
+        if layout.cells[i] == Cell::Wall {
+            continue;
+        }
+        let kind = match layout.cells[i] {
+            Cell::Free => "free",
+            Cell::Start => "start",
+            Cell::Goal => "goal",
+            Cell::Inner => "inner",
+            Cell::Wall => "wall",
+        };
+        let _ = writeln!(csv, "{},{},{kind},{},{}", i / layout.width, i % layout.width, starts[i], used[i]);
+    }
+    write_atomic(&dir.join("intensity.csv"), csv.as_bytes())?;
+    let name = t.config().variant_name();
+    for (stem, per_cell, label) in [
+        ("intensity-starts", &starts, "episodes started"),
+        ("intensity-used", &used.to_vec(), "states used for learning"),
+    ] {
+        let values: Vec<f64> =
+            env.region_cells().iter().map(|&(r, c)| per_cell[r as usize * layout.width + c as usize] as f64).collect();
+        let max = values.iter().copied().fold(0.0, f64::max);
+        let pic = MapPicture {
+            layout,
+            region_cells: env.region_cells(),
+            selected: Some(env.selected()),
+            heat: Some(HeatValues { values, lo: 0.0, hi: max.max(1.0), label: label.into() }),
+            title: vec![format!("{name} on {}: {label} per cell ({} episodes)", env.name(), t.episode)],
+        };
+        write_atomic(&dir.join(format!("{stem}.png")), &pic.to_png())?;
+        write_atomic(&dir.join(format!("{stem}.svg")), pic.to_svg().as_bytes())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,101 @@
+//! `esrl train --stages` and `esrl compare` end to end.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn esrl(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("esrl-stages-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+const SMALL: [&str; 6] = ["--set", "stages.pretrain=100", "--set", "stages.interval=50", "--set", "stages.count=2"];
+
+#[test]
+fn stages_write_their_files_and_compare_tabulates_variants() {
+    let mut dirs = Vec::new();
+    for (kind, seed) in [("none", "1"), ("none", "2"), ("eid", "1"), ("eid", "2"), ("epr", "1")] {
+        let d = dir(&format!("{kind}-{seed}"));
+        let mut args =
+            vec!["train", "--map", "tiny", "--stages", kind, "--seed", seed, "--out", s(&d), "--quiet", "--no-check"];
+        args.extend(SMALL);
+        if kind == "none" {
+            args.extend(["--episodes", "200"]);
+        }
+        let (ok, _, err) = esrl(&args);
+        assert!(ok, "{err}");
+        if kind != "none" {
+            for f in [
+                "stage-01/stage.json",
+                "stage-01/evaluation.csv",
+                "stage-01/evaluation.png",
+                "stage-02/distribution.svg",
+                "summary.csv",
+            ] {
+                assert!(d.join("stages").join(f).exists(), "{kind}: {f}");
+            }
+            let summary = std::fs::read_to_string(d.join("stages/summary.csv")).unwrap();
+            assert_eq!(summary.lines().count(), 3, "{summary}");
+            let stage: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(d.join("stages/stage-01/stage.json")).unwrap()).unwrap();
+            assert_eq!(stage["episode"], 100);
+            let dist: f64 = stage["distribution"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).sum();
+            assert!((dist - 1.0).abs() < 1e-9);
+        }
+        for f in ["intensity.csv", "intensity-starts.png", "intensity-used.svg"] {
+            assert!(d.join(f).exists(), "{f}");
+        }
+        let intensity = std::fs::read_to_string(d.join("intensity.csv")).unwrap();
+        let started: u64 =
+            intensity.lines().skip(1).map(|l| l.split(',').nth(3).unwrap().parse::<u64>().unwrap()).sum();
+        assert_eq!(started, 200, "every episode starts somewhere");
+        dirs.push(d);
+    }
+    let meta = std::fs::read(dirs[2].join("policy.safetensors")).unwrap();
+    assert!(String::from_utf8_lossy(&meta[..600]).contains("EID^G_DQN"));
+    let out = dir("compare");
+    let mut args = vec!["compare", "--out", s(&out)];
+    args.extend(dirs.iter().map(|d| s(d)));
+    let (ok, stdout, err) = esrl(&args);
+    assert!(ok, "{err}");
+    assert!(
+        stdout.contains("| tiny | DQN | 2 |")
+            && stdout.contains("| tiny | EID^G_DQN | 2 |")
+            && stdout.contains("| tiny | EPR^G_DQN | 1 |"),
+        "{stdout}"
+    );
+    let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 3 * 5);
+    for m in ["goal_mean", "goal_mean_selected", "return_mean", "return_variance", "return_mean_selected"] {
+        assert!(out.join(format!("{m}.png")).exists() && out.join(format!("{m}.svg")).exists(), "{m}");
+    }
+}
+
+#[test]
+fn impossible_stage_settings_are_refused() {
+    let d = dir("bad");
+    let (ok, _, err) =
+        esrl(&["train", "--map", "tiny", "--algo", "dqnpr", "--stages", "epr", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("EPR replaces the TD priorities"), "{err}");
+    let (ok, _, err) =
+        esrl(&["train", "--map", "tiny", "--stages", "eid", "--episodes", "99", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("M = P + N·L"), "{err}");
+    let (ok, _, err) =
+        esrl(&["train", "--map", "tiny", "--stages", "eid", "--set", "stages.kappa=0", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("stages.kappa"), "{err}");
+    let (ok, _, err) = esrl(&["train", "--map", "tiny", "--stages", "sometimes", "--out", s(&d), "--quiet"]);
+    assert!(!ok && err.contains("sometimes"), "{err}");
+}
