@@ -9,10 +9,12 @@
 
 pub mod env;
 pub mod grid;
+pub mod minigrid;
 pub mod racetrack;
 pub mod rng;
 
 pub use env::{Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults, Transition};
 pub use grid::{Cell, GridLayout};
+pub use minigrid::{MgState, MiniGrid};
 pub use racetrack::{Racetrack, RtState};
 pub use rng::{Purpose, Rng};
