@@ -211,12 +211,14 @@ impl StagesConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Environment kind: `racetrack` (or `minigrid`).
+    /// Environment kind: `racetrack` or `minigrid`.
     pub env: String,
-    /// Racetrack map (shipped name or .track path) or MiniGrid layout.
+    /// Racetrack map (shipped name or .track path) or MiniGrid layout (`zigzag` or a file).
     pub map: String,
     /// Racetrack noise; `None`: the map's default.
     pub noise: Option<f64>,
+    /// MiniGrid: number of moving obstacles (6).
+    pub obstacles: usize,
     /// Algorithm.
     pub algo: Algo,
     /// Training episodes M (110,000).
@@ -245,6 +247,7 @@ impl Default for TrainConfig {
             env: "racetrack".into(),
             map: "maze".into(),
             noise: None,
+            obstacles: 6,
             algo: Algo::Dqn,
             episodes: 110_000,
             seed: 1,
@@ -306,6 +309,9 @@ impl TrainConfig {
         let err =
             |field: &str, value: String, fix: &str| Err(ConfigError { field: field.into(), value, fix: fix.into() });
         let prob = |v: f64| (0.0..=1.0).contains(&v);
+        if self.env != "racetrack" && self.env != "minigrid" {
+            return err("env", self.env.clone(), "use racetrack or minigrid");
+        }
         if self.episodes == 0 {
             return err("episodes", "0".into(), "train for at least 1 episode");
         }

@@ -12,6 +12,10 @@ pub struct LoadedPolicy {
     pub path: PathBuf,
     /// The run directory, if one was given.
     pub run_dir: Option<PathBuf>,
+    /// Environment kind (`racetrack` or `minigrid`).
+    pub env_kind: String,
+    /// MiniGrid obstacle count.
+    pub obstacles: usize,
     /// Map to use (flag, else run config, else metadata).
     pub map: Option<String>,
     /// Noise to use (flag, else run config, else metadata; None = map default).
@@ -47,6 +51,9 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
     };
     let mut cfg_map = None;
     let mut cfg_noise = None;
+    let parsed = meta.get("env").and_then(|e| crate::maparg::parse_env_name(e));
+    let mut env_kind = parsed.as_ref().map(|p| p.0.clone()).unwrap_or_else(|| "racetrack".into());
+    let mut obstacles = parsed.as_ref().map(|p| p.2).unwrap_or(6);
     let (mut horizon, mut gamma) = (100usize, 0.99f64);
     if let Some(d) = &run_dir {
         let text = std::fs::read_to_string(d.join("config.toml")).context("run directory without config.toml")?;
@@ -55,19 +62,24 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
         cfg_noise = t.get("noise").and_then(|v| v.as_float());
         horizon = t.get("horizon").and_then(|v| v.as_integer()).unwrap_or(100) as usize;
         gamma = t.get("gamma").and_then(|v| v.as_float()).unwrap_or(0.99);
+        if let Some(k) = t.get("env").and_then(|v| v.as_str()) {
+            env_kind = k.to_string();
+        }
+        if let Some(o) = t.get("obstacles").and_then(|v| v.as_integer()) {
+            obstacles = o as usize;
+        }
     } else {
         horizon = meta.get("horizon").and_then(|v| v.parse().ok()).unwrap_or(horizon);
         gamma = meta.get("gamma").and_then(|v| v.parse().ok()).unwrap_or(gamma);
     }
-    let meta_map = meta
-        .get("map")
-        .cloned()
-        .or_else(|| meta.get("env").and_then(|e| e.strip_prefix("racetrack:")).map(str::to_string));
+    let meta_map = meta.get("map").cloned().or_else(|| parsed.as_ref().map(|p| p.1.clone()));
     let meta_noise = meta.get("noise").and_then(|v| v.parse().ok());
     Ok(LoadedPolicy {
         policy: Policy { net, rule },
         path,
         run_dir,
+        env_kind,
+        obstacles,
         map: map.map(str::to_string).or(cfg_map).or(meta_map),
         noise: noise.or(cfg_noise).or(meta_noise),
         horizon,

@@ -23,6 +23,8 @@ use crate::racetrack::{parse_track, ParseError};
 use crate::rng::Rng;
 use std::path::Path;
 
+/// Most cells of a layout (the step keeps an occupancy bit set of this size on the stack).
+pub const MAX_CELLS: usize = 4096;
 /// Most obstacles a state can hold.
 pub const MAX_OBSTACLES: usize = 12;
 /// Number of actions.
@@ -112,8 +114,10 @@ pub struct MiniGrid {
     name: String,
     layout: GridLayout,
     n_obstacles: usize,
-    /// Per cell (row-major, index y·W + x): wall or goal (never enterable by an obstacle).
-    static_blocked: Vec<bool>,
+    /// Walls and goal (never enterable by an obstacle) as a bit set (bit y·W + x).
+    static_mask: Vec<u64>,
+    /// Per cell: its in-grid 3 × 3 neighbours (row-major order of the offsets), and how many.
+    neighbours: Vec<([u16; 8], u8)>,
     region_cells: Vec<(u16, u16)>,
     selected: Vec<bool>,
     /// Observation of the empty grid (walls, goal, empty cells), x-major, without the counter.
@@ -139,8 +143,10 @@ impl MiniGrid {
         if layout.cells.contains(&Cell::Inner) {
             return Err(MiniGridError::Invalid(format!("{name}: `i` cells have no meaning in MiniGrid; use . or x")));
         }
-        if layout.width > 255 || layout.height > 255 {
-            return Err(MiniGridError::Invalid(format!("{name}: layouts are limited to 255 x 255 cells")));
+        if layout.width > 255 || layout.height > 255 || layout.cells.len() > MAX_CELLS {
+            return Err(MiniGridError::Invalid(format!(
+                "{name}: layouts are limited to 255 x 255 and {MAX_CELLS} cells in all"
+            )));
         }
         let free: Vec<usize> =
             (0..layout.cells.len()).filter(|&i| matches!(layout.cells[i], Cell::Free | Cell::Start)).collect();
@@ -151,7 +157,30 @@ impl MiniGrid {
                 free.len()
             )));
         }
-        let static_blocked = layout.cells.iter().map(|c| matches!(c, Cell::Wall | Cell::Goal)).collect();
+        let static_blocked: Vec<bool> = layout.cells.iter().map(|c| matches!(c, Cell::Wall | Cell::Goal)).collect();
+        let mut static_mask = vec![0u64; layout.cells.len().div_ceil(64)];
+        for (i, &b) in static_blocked.iter().enumerate() {
+            if b {
+                static_mask[i / 64] |= 1 << (i % 64);
+            }
+        }
+        let neighbours = (0..layout.cells.len())
+            .map(|i| {
+                let (x, y) = ((i % layout.width) as i64, (i / layout.width) as i64);
+                let mut n = [0u16; 8];
+                let mut m = 0u8;
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let (cx, cy) = (x + dx, y + dy);
+                        if (dx, dy) != (0, 0) && layout.get(cy, cx).is_some() {
+                            n[m as usize] = (cy as usize * layout.width + cx as usize) as u16;
+                            m += 1;
+                        }
+                    }
+                }
+                (n, m)
+            })
+            .collect();
         let region_cells = free.iter().map(|&i| ((i / layout.width) as u16, (i % layout.width) as u16)).collect();
         let (w, h) = (layout.width, layout.height);
         let mut base_obs = vec![0.0; w * h * 3];
@@ -170,7 +199,8 @@ impl MiniGrid {
             name: name.to_string(),
             layout,
             n_obstacles,
-            static_blocked,
+            static_mask,
+            neighbours,
             region_cells,
             selected: vec![false; n_regions],
             base_obs,
@@ -218,16 +248,40 @@ impl MiniGrid {
             .then(|| y as usize * self.layout.width + x as usize)
     }
 
-    /// Whether cell (x, y) is free of walls, the goal, the agent at `agent` and obstacles
-    /// `obs` (the cell an obstacle may move to).
+    /// Rule 2: each obstacle of `next` in turn moves to a uniformly random empty cell of its
+    /// 3 × 3 neighbourhood. Occupancy (walls and goal, the agent of `s`, the obstacles as they
+    /// move) is a bit set of `W` words on the stack.
     #[inline]
-    fn empty_for_obstacle(&self, x: i32, y: i32, agent: (u8, u8), obs: &[(u8, u8)]) -> bool {
-        match self.idx(x, y) {
-            None => false,
-            Some(i) => {
-                !self.static_blocked[i]
-                    && (x, y) != (agent.0 as i32, agent.1 as i32)
-                    && !obs.iter().any(|&(ox, oy)| (ox as i32, oy as i32) == (x, y))
+    fn move_obstacles<const W: usize>(&self, s: &MgState, next: &mut MgState, rng: &mut Rng) {
+        let w = self.layout.width;
+        let mut occ = [0u64; W];
+        occ[..self.static_mask.len()].copy_from_slice(&self.static_mask);
+        let at = |i: usize| (i / 64, 1u64 << (i % 64));
+        let (k, b) = at(s.y as usize * w + s.x as usize);
+        occ[k] |= b;
+        for &(ox, oy) in s.obstacles() {
+            let (k, b) = at(oy as usize * w + ox as usize);
+            occ[k] |= b;
+        }
+        for o in next.obstacles[..s.n_obstacles as usize].iter_mut() {
+            let here = o.1 as usize * w + o.0 as usize;
+            let (nb, m) = &self.neighbours[here];
+            let mut cand = [0u16; 8];
+            let mut c = 0;
+            for &j in &nb[..*m as usize] {
+                let (k, b) = at(j as usize);
+                if occ[k] & b == 0 {
+                    cand[c] = j;
+                    c += 1;
+                }
+            }
+            if c > 0 {
+                let to = cand[rng.index(c)] as usize;
+                let (k, b) = at(here);
+                occ[k] &= !b;
+                let (k, b) = at(to);
+                occ[k] |= b;
+                *o = ((to % w) as u8, (to / w) as u8);
             }
         }
     }
@@ -303,23 +357,10 @@ impl Environment for MiniGrid {
             Some(i) => self.layout.cells[i] == Cell::Wall || obstacle_at(s.obstacles(), fx, fy),
         };
         // 2. Obstacles move in turn to a uniformly random empty 3x3 neighbour.
-        let n = s.n_obstacles as usize;
-        for k in 0..n {
-            let (ox, oy) = (next.obstacles[k].0 as i32, next.obstacles[k].1 as i32);
-            let mut cand = [(0u8, 0u8); 8];
-            let mut m = 0;
-            for ddy in -1..=1 {
-                for ddx in -1..=1 {
-                    let (cx, cy) = (ox + ddx, oy + ddy);
-                    if (ddx, ddy) != (0, 0) && self.empty_for_obstacle(cx, cy, (s.x, s.y), &next.obstacles[..n]) {
-                        cand[m] = (cx as u8, cy as u8);
-                        m += 1;
-                    }
-                }
-            }
-            if m > 0 {
-                next.obstacles[k] = cand[rng.index(m)];
-            }
+        if self.static_mask.len() <= 4 {
+            self.move_obstacles::<4>(s, &mut next, rng);
+        } else {
+            self.move_obstacles::<{ MAX_CELLS / 64 }>(s, &mut next, rng);
         }
         // 3. The agent turns or moves.
         let mut status = Status::Running;

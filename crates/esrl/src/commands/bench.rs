@@ -67,6 +67,9 @@ pub struct TrainBenchArgs {
 /// Arguments of `esrl bench env`.
 #[derive(Args, Debug)]
 pub struct EnvBenchArgs {
+    /// racetrack or minigrid (the zig-zag layout with six obstacles).
+    #[arg(long, default_value = "racetrack")]
+    env: String,
     /// Map to measure on.
     #[arg(long, default_value = "maze")]
     map: String,
@@ -88,7 +91,46 @@ pub fn run(c: BenchCommand) -> Result<()> {
     }
 }
 
+/// Steps per second with random actions, restarting from a random region at the end of an
+/// episode or at T.
+fn step_rate<E: Environment>(env: &E, steps: u64) -> f64 {
+    let horizon = env.task_defaults().horizon;
+    let mut env_rng = Rng::stream(1, Purpose::Environment, 0, 0);
+    let mut act_rng = Rng::stream(1, Purpose::Exploration, 0, 0);
+    let mut s = env.sample_initial(0, &mut env_rng);
+    let mut t = 0;
+    let start = Instant::now();
+    for _ in 0..steps {
+        let tr = env.step(&s, act_rng.index(env.n_actions()), &mut env_rng);
+        t += 1;
+        if tr.status.is_terminal() || t == horizon {
+            s = env.sample_initial(act_rng.index(env.n_regions()), &mut env_rng);
+            t = 0;
+        } else {
+            s = tr.state;
+        }
+    }
+    steps as f64 / start.elapsed().as_secs_f64()
+}
+
 fn bench_env(a: EnvBenchArgs) -> Result<()> {
+    if a.env == "minigrid" {
+        let g = esrl_env::MiniGrid::load(None, 6)?;
+        println!(
+            "MiniGrid step (zig-zag, 6 obstacles, random actions): {:.2} M steps/s",
+            step_rate(&g, a.steps / 5) / 1e6
+        );
+        let s = g.sample_initial(0, &mut Rng::seed_from_u64(1));
+        let mut obs = vec![0f32; g.obs_len()];
+        let n = a.steps / 10;
+        let t0 = Instant::now();
+        for _ in 0..n {
+            g.observe(black_box(&s), &mut obs);
+            black_box(&obs);
+        }
+        println!("MiniGrid observe (385 numbers): {:.1} M/s", n as f64 / t0.elapsed().as_secs_f64() / 1e6);
+        return Ok(());
+    }
     let t = Racetrack::load(&a.map, None)?;
     let horizon = t.task_defaults().horizon;
     // Step: random actions, restart from a uniformly random region on termination or at T.

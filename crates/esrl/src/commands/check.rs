@@ -1,13 +1,13 @@
 //! `esrl check`, `esrl plot heatmap` and `esrl export-chain`.
 
-use crate::maparg::load_racetrack;
+use crate::maparg::{load_env, AnyEnv};
 use crate::policyarg::{load_policy, LoadedPolicy};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use esrl_check::{
     check_exact, check_statistical, summarize, ChainSize, CheckTask, Method, Property, RegionResult, Summary,
 };
-use esrl_env::{Environment, FiniteEnvironment, Racetrack};
+use esrl_env::{Environment, Racetrack};
 use esrl_report::mapview::{HeatValues, MapPicture};
 use esrl_report::write_atomic;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -33,16 +33,18 @@ pub struct CheckArgs {
     /// Regions: all, selected, or an overlay FILE of the map's shape with `#` on the cells to check.
     #[arg(long, default_value = "all")]
     regions: String,
-    /// okamoto (the paper's fixed n), clopper-pearson (sequential, sound; bernstein for
-    /// returns), bernstein (sequential, sound), wilson or chow-robbins (approximate), exact.
-    #[arg(long, default_value = "exact")]
+    /// auto (exact where the state space is finite, else clopper-pearson), okamoto (the
+    /// paper's fixed n), clopper-pearson (sequential, sound; bernstein for returns), bernstein
+    /// (sequential, sound), wilson or chow-robbins (approximate), exact.
+    #[arg(long, default_value = "auto")]
     method: String,
     /// Half-width ε for the goal probability (the paper's final evaluation: 0.01).
     #[arg(long, default_value_t = 0.01)]
     eps: f64,
-    /// Half-width ε for the discounted return (the paper's: 1 for Racetrack).
-    #[arg(long, default_value_t = 1.0)]
-    eps_return: f64,
+    /// Half-width ε for the discounted return [default: 1 for Racetrack, as in the paper;
+    /// 0.01 for MiniGrid].
+    #[arg(long)]
+    eps_return: Option<f64>,
     /// Error probability κ: P(error > ε) < κ.
     #[arg(long, default_value_t = 0.05)]
     kappa: f64,
@@ -113,8 +115,14 @@ pub struct ResultsFile {
     pub env: String,
     /// Map name or path.
     pub map: String,
-    /// Noise.
+    /// Environment kind (racetrack, minigrid).
+    #[serde(default = "racetrack_kind")]
+    pub env_kind: String,
+    /// Racetrack noise as given (NaN: the map's default).
     pub noise: f64,
+    /// MiniGrid obstacles.
+    #[serde(default)]
+    pub obstacles: usize,
     /// Action rule.
     pub action_rule: String,
     /// The task.
@@ -135,6 +143,10 @@ pub struct ResultsFile {
     pub regions: Vec<RegionResult>,
 }
 
+fn racetrack_kind() -> String {
+    "racetrack".into()
+}
+
 fn parse_properties(s: &str) -> Result<Vec<Property>> {
     Ok(match s {
         "goal" => vec![Property::Goal],
@@ -144,13 +156,13 @@ fn parse_properties(s: &str) -> Result<Vec<Property>> {
     })
 }
 
-fn parse_regions(s: &str, env: &Racetrack) -> Result<Vec<usize>> {
+fn parse_regions<E: Environment>(s: &str, env: &E) -> Result<Vec<usize>> {
     Ok(match s {
         "all" => (0..env.n_regions()).collect(),
         "selected" => {
             let v: Vec<usize> = (0..env.n_regions()).filter(|&r| env.selected()[r]).collect();
             if v.is_empty() {
-                bail!("--regions selected: map {} has no selected regions; give an overlay file", env.map_name());
+                bail!("--regions selected: {} has no selected regions; give an overlay file", env.name());
             }
             v
         }
@@ -167,24 +179,25 @@ fn parse_regions(s: &str, env: &Racetrack) -> Result<Vec<usize>> {
     })
 }
 
-fn resolve_env(lp: &LoadedPolicy) -> Result<Racetrack> {
+fn resolve_env(lp: &LoadedPolicy) -> Result<AnyEnv> {
     let map = lp.map.clone().with_context(|| {
         format!("{}: the policy does not say which map it was trained on; give --map", lp.path.display())
     })?;
-    load_racetrack(&map, lp.noise, None)
+    load_env(&lp.env_kind, &map, lp.noise, lp.obstacles)
 }
 
-/// The exact check of a finished run directory, into RUN/check (used after training).
-pub fn check_finished_run(dir: &Path) -> Result<()> {
+/// The check of a finished run directory, into RUN/check (used after training): exact for
+/// finite environments; else the goal probability by sequential Clopper–Pearson, ε = 0.05.
+pub fn check_finished_run(dir: &Path, finite: bool) -> Result<()> {
     run(CheckArgs {
         policy: dir.display().to_string(),
         map: None,
         noise: None,
-        property: "both".into(),
+        property: if finite { "both".into() } else { "goal".into() },
         regions: "all".into(),
-        method: "exact".into(),
-        eps: 0.01,
-        eps_return: 1.0,
+        method: "auto".into(),
+        eps: if finite { 0.01 } else { 0.05 },
+        eps_return: None,
         kappa: 0.05,
         simultaneous: false,
         seed: 1,
@@ -195,26 +208,43 @@ pub fn check_finished_run(dir: &Path) -> Result<()> {
     })
 }
 
+/// Exact analysis, where the environment is finite.
+type ExactFn<E> = fn(&E, &esrl_nn::Policy, &CheckTask) -> Result<(Vec<RegionResult>, ChainSize), esrl_check::TaskError>;
+
 /// `esrl check`.
 pub fn run(a: CheckArgs) -> Result<()> {
-    let lp = load_policy(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;
+    let mut lp = load_policy(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;
     let env = resolve_env(&lp)?;
-    let method = Method::parse(&a.method).with_context(|| {
-        format!("--method {}: use okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact", a.method)
-    })?;
+    if let AnyEnv::Racetrack(e) = &env {
+        lp.noise = Some(e.noise());
+    }
+    match &env {
+        AnyEnv::Racetrack(e) => check_env(e, Some(check_exact::<Racetrack> as ExactFn<Racetrack>), &lp, &a),
+        AnyEnv::MiniGrid(e) => check_env(e, None, &lp, &a),
+    }
+}
+
+fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPolicy, a: &CheckArgs) -> Result<()> {
+    let method = match a.method.as_str() {
+        "auto" if exact.is_some() => Method::Exact,
+        "auto" => Method::ClopperPearson,
+        m => Method::parse(m).with_context(|| {
+            format!("--method {m}: use auto, okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact")
+        })?,
+    };
     let task = CheckTask {
         properties: parse_properties(&a.property)?,
-        regions: parse_regions(&a.regions, &env)?,
+        regions: parse_regions(&a.regions, env)?,
         method,
         eps_goal: a.eps,
-        eps_return: a.eps_return,
+        eps_return: a.eps_return.unwrap_or(if lp.env_kind == "minigrid" { 0.01 } else { 1.0 }),
         kappa: a.kappa,
         simultaneous: a.simultaneous,
         seed: a.seed,
         horizon: lp.horizon,
         gamma: lp.gamma,
     };
-    task.validate(&env, &lp.policy)?;
+    task.validate(env, &lp.policy)?;
     let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let out = a.out.clone().unwrap_or_else(|| match &lp.run_dir {
         Some(d) => d.join("check"),
@@ -222,7 +252,8 @@ pub fn run(a: CheckArgs) -> Result<()> {
     });
     let started = std::time::Instant::now();
     let (results, chain) = if method == Method::Exact {
-        let (r, c) = check_exact(&env, &lp.policy, &task)?;
+        let exact = exact.ok_or(esrl_check::TaskError::NotFinite)?;
+        let (r, c) = exact(env, &lp.policy, &task)?;
         (r, Some(c))
     } else {
         let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(task.regions.len() as u64) };
@@ -232,7 +263,7 @@ pub fn run(a: CheckArgs) -> Result<()> {
                 .progress_chars("=> "),
         );
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("thread pool")?;
-        let r = pool.install(|| check_statistical(&env, &lp.policy, &task, &|| bar.inc(1)))?;
+        let r = pool.install(|| check_statistical(env, &lp.policy, &task, &|| bar.inc(1)))?;
         bar.finish_and_clear();
         (r, None)
     };
@@ -241,10 +272,12 @@ pub fn run(a: CheckArgs) -> Result<()> {
         esrl_version: env!("CARGO_PKG_VERSION").into(),
         policy: lp.path.display().to_string(),
         env: env.name(),
+        env_kind: lp.env_kind.clone(),
         map: lp.map.clone().unwrap_or_default(),
-        noise: env.noise(),
+        noise: lp.noise.unwrap_or(f64::NAN),
+        obstacles: lp.obstacles,
         action_rule: lp.policy.rule.as_str().into(),
-        guarantees: task.guarantees(&env),
+        guarantees: task.guarantees(env),
         goal_summary: summarize(&results, Property::Goal),
         return_summary: summarize(&results, Property::Return),
         task,
@@ -254,7 +287,7 @@ pub fn run(a: CheckArgs) -> Result<()> {
         regions: results,
     };
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_outputs(&env, &file, &out)?;
+    write_outputs(env, &file, &out)?;
     print_summary(&file, &out);
     Ok(())
 }
@@ -310,13 +343,13 @@ fn csv(f: &ResultsFile) -> String {
     s
 }
 
-fn write_outputs(env: &Racetrack, f: &ResultsFile, out: &Path) -> Result<()> {
+fn write_outputs<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Result<()> {
     write_atomic(&out.join("results.json"), serde_json::to_string_pretty(f)?.as_bytes())?;
     write_atomic(&out.join("results.csv"), csv(f).as_bytes())?;
     write_heatmaps(env, f, out)
 }
 
-fn write_heatmaps(env: &Racetrack, f: &ResultsFile, out: &Path) -> Result<()> {
+fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Result<()> {
     let bounds = env.rewards().return_bounds(f.task.gamma, f.task.horizon);
     for p in &f.task.properties {
         let mut values = vec![f64::NAN; env.n_regions()];
@@ -375,20 +408,16 @@ pub fn plot(c: PlotCommand) -> Result<()> {
                 std::fs::read_to_string(&a.results).with_context(|| format!("cannot read {}", a.results.display()))?;
             let f: ResultsFile = serde_json::from_str(&text)
                 .with_context(|| format!("{} is not an esrl results.json", a.results.display()))?;
-            let env = load_racetrack(&f.map, Some(f.noise), None)?;
-            if let Some(r) =
-                f.regions.iter().find(|r| r.region >= env.n_regions() || env.region_cells()[r.region] != r.cell)
-            {
-                bail!(
-                    "{}: region {} does not match map {} (was the map file changed?)",
-                    a.results.display(),
-                    r.region,
-                    f.map
-                );
-            }
+            let noise = (!f.noise.is_nan()).then_some(f.noise);
+            let env = load_env(&f.env_kind, &f.map, noise, f.obstacles)?;
             let out = a.out.clone().unwrap_or_else(|| a.results.parent().unwrap_or(Path::new(".")).to_path_buf());
             std::fs::create_dir_all(&out)?;
-            write_heatmaps(&env, &f, &out)?;
+            crate::with_env!(&env, e => {
+                if let Some(r) = f.regions.iter().find(|r| r.region >= e.n_regions() || e.region_cells()[r.region] != r.cell) {
+                    bail!("{}: region {} does not match map {} (was the map file changed?)", a.results.display(), r.region, f.map);
+                }
+                write_heatmaps(e, &f, &out)?
+            });
             eprintln!("wrote heat maps to {}", out.display());
             Ok(())
         }
@@ -398,7 +427,9 @@ pub fn plot(c: PlotCommand) -> Result<()> {
 /// `esrl export-chain`.
 pub fn export(a: ExportArgs) -> Result<()> {
     let lp = load_policy(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;
-    let env = resolve_env(&lp)?;
+    let AnyEnv::Racetrack(env) = resolve_env(&lp)? else {
+        bail!("export-chain needs a finite environment (Racetrack); MiniGrid's state space is too large to enumerate");
+    };
     let task = CheckTask {
         properties: vec![Property::Goal],
         regions: (0..env.n_regions()).collect(),
@@ -434,6 +465,5 @@ pub fn export(a: ExportArgs) -> Result<()> {
         chain.edges.len(),
         a.out.display()
     );
-    let _ = <Racetrack as FiniteEnvironment>::state_var_names(&env);
     Ok(())
 }

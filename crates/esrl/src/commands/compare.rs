@@ -1,7 +1,7 @@
 //! `esrl compare`: check the final policies of several runs with one method and tabulate
 //! the paper's measures per variant (mean ± 95% interval over seeds, and the best seed).
 
-use crate::maparg::load_racetrack;
+use crate::maparg::{load_env, AnyEnv};
 use crate::policyarg::load_policy;
 use crate::runconfig::to_config;
 use anyhow::{bail, Context, Result};
@@ -20,21 +20,38 @@ pub struct CompareArgs {
     /// Run directories (several variants, several seeds each).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
-    /// Checking method (exact where available; else e.g. okamoto).
-    #[arg(long, default_value = "exact")]
+    /// Checking method: auto (exact where the state space is finite, else okamoto with
+    /// --eps), or any method of `esrl check`.
+    #[arg(long, default_value = "auto")]
     method: String,
     /// Half-width for goal probabilities (statistical methods; the paper's final: 0.01).
     #[arg(long, default_value_t = 0.01)]
     eps: f64,
-    /// Half-width for returns (statistical methods; the paper's: 1).
-    #[arg(long, default_value_t = 1.0)]
-    eps_return: f64,
+    /// Half-width for returns [default: 1 for Racetrack, as in the paper; 0.01 for MiniGrid].
+    #[arg(long)]
+    eps_return: Option<f64>,
     /// Error probability κ.
     #[arg(long, default_value_t = 0.05)]
     kappa: f64,
     /// Output directory.
     #[arg(long, default_value = "compare")]
     out: PathBuf,
+}
+
+/// The check task of a comparison for one run.
+fn task_for<E: Environment>(env: &E, method: Method, a: &CompareArgs, cfg: &esrl_learn::TrainConfig) -> CheckTask {
+    CheckTask {
+        properties: vec![Property::Goal, Property::Return],
+        regions: (0..env.n_regions()).collect(),
+        method,
+        eps_goal: a.eps,
+        eps_return: a.eps_return.unwrap_or(if cfg.env == "minigrid" { 0.01 } else { 1.0 }),
+        kappa: a.kappa,
+        simultaneous: false,
+        seed: 1,
+        horizon: cfg.horizon,
+        gamma: cfg.gamma,
+    }
 }
 
 /// The measures of one run.
@@ -73,7 +90,14 @@ fn t975(df: usize) -> f64 {
 
 /// `esrl compare`.
 pub fn run(a: CompareArgs) -> Result<()> {
-    let method = Method::parse(&a.method).with_context(|| format!("--method {}: unknown", a.method))?;
+    let method = Method::parse(&a.method).with_context(|| {
+        format!("--method {}: use auto, exact, okamoto, clopper-pearson, bernstein, wilson or chow-robbins", a.method)
+    });
+    if a.method != "auto" {
+        method.as_ref().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+    }
+    let method = || -> Result<Method> { Method::parse(&a.method).context("method") };
+    let mut methods_used = Vec::new();
     let mut runs = Vec::new();
     for dir in &a.runs {
         let text = std::fs::read_to_string(dir.join("config.toml"))
@@ -83,23 +107,32 @@ pub fn run(a: CompareArgs) -> Result<()> {
             &dir.display().to_string(),
         )?;
         let lp = load_policy(&dir.display().to_string(), None, None, false)?;
-        let env = load_racetrack(&cfg.map, cfg.noise, None)?;
-        let task = CheckTask {
-            properties: vec![Property::Goal, Property::Return],
-            regions: (0..env.n_regions()).collect(),
-            method,
-            eps_goal: a.eps,
-            eps_return: a.eps_return,
-            kappa: a.kappa,
-            simultaneous: false,
-            seed: 1,
-            horizon: cfg.horizon,
-            gamma: cfg.gamma,
-        };
-        let results = if method == Method::Exact {
-            check_exact(&env, &lp.policy, &task)?.0
-        } else {
-            check_statistical(&env, &lp.policy, &task, &|| {})?
+        let env = load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)?;
+        let (results, map_name) = match &env {
+            AnyEnv::Racetrack(e) => {
+                let m = if a.method == "auto" { Method::Exact } else { method()? };
+                let task = task_for(e, m, &a, &cfg);
+                let r = if m == Method::Exact {
+                    check_exact(e, &lp.policy, &task)?.0
+                } else {
+                    check_statistical(e, &lp.policy, &task, &|| {})?
+                };
+                methods_used.push(m);
+                (r, e.map_name().to_string())
+            }
+            AnyEnv::MiniGrid(e) => {
+                let m = if a.method == "auto" { Method::Okamoto } else { method()? };
+                if m == Method::Exact {
+                    bail!(
+                        "{}: exact analysis needs a finite environment; MiniGrid needs a statistical method",
+                        dir.display()
+                    );
+                }
+                let task = task_for(e, m, &a, &cfg);
+                let pool = rayon::ThreadPoolBuilder::new().build()?;
+                methods_used.push(m);
+                (pool.install(|| check_statistical(e, &lp.policy, &task, &|| {}))?, e.layout_name().to_string())
+            }
         };
         let g = summarize(&results, Property::Goal).context("no goal results")?;
         let r = summarize(&results, Property::Return).context("no return results")?;
@@ -115,7 +148,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
         runs.push(RunMeasures {
             dir: dir.display().to_string(),
             variant: cfg.variant_name(),
-            map: env.map_name().to_string(),
+            map: map_name,
             seed: cfg.seed,
             values: [r.mean, r.variance, r.mean_selected, g.mean, g.mean_selected],
         });
@@ -135,10 +168,12 @@ pub fn run(a: CompareArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let mut csv = String::from("map,variant,seeds,measure,mean,ci95_low,ci95_high,best,best_seed\n");
+    methods_used.dedup();
+    let method = methods_used[0];
     let mut md = format!(
         "# esrl compare\n\nFinal policies checked with `{}`{}. Each cell: mean ± 95% interval over seeds (Student t), then the best seed in brackets (the paper reports the best).\n\n",
-        method.as_str(),
-        if method == Method::Exact { String::new() } else { format!(" (ε = {}, returns ε = {}, κ = {})", a.eps, a.eps_return, a.kappa) }
+        methods_used.iter().map(|m| m.as_str()).collect::<Vec<_>>().join("`, `"),
+        if method == Method::Exact { String::new() } else { format!(" (ε = {}, κ = {})", a.eps, a.kappa) }
     );
     let _ =
         writeln!(md, "| map | variant | seeds | {} |", MEASURES.iter().map(|m| m.1).collect::<Vec<_>>().join(" | "));

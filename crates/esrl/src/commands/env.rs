@@ -8,7 +8,7 @@ use crate::maparg::load_racetrack;
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::N_ACTIONS;
-use esrl_env::{Environment, FiniteEnvironment, Racetrack};
+use esrl_env::{Environment, FiniteEnvironment, MgState, MiniGrid, Purpose, Racetrack, Rng};
 use serde::Deserialize;
 use std::fmt::Write as _;
 use std::io::{BufRead, Write};
@@ -23,15 +23,37 @@ pub enum EnvCommand {
     Transitions(TransitionsArgs),
     /// Observation vector. Reads {"state":[x,y,vx,vy]}; writes {"obs":[15 numbers]}:
     /// x, y, vx, vy, eight wall distances, goal offset (dx, dy) and its Manhattan distance.
+    /// MiniGrid (--env minigrid): the 385 numbers of the fully observable encoding.
     Observe(ObserveArgs),
+}
+
+/// Which environment a command speaks to.
+#[derive(Args, Debug)]
+pub struct EnvSelect {
+    /// racetrack, or minigrid: states {"agent":[x,y],"dir":d,"obstacles":[[x,y],...],"steps":n}
+    /// (x = column), actions 0 left, 1 right, 2 forward; transitions are *sampled* (the
+    /// obstacles move at random): --samples successors per query.
+    #[arg(long, default_value = "racetrack")]
+    env: String,
+    /// MiniGrid: number of obstacles of the layout (states must list exactly that many).
+    #[arg(long, default_value_t = 6)]
+    obstacles: usize,
 }
 
 /// Arguments of `esrl env transitions`.
 #[derive(Args, Debug)]
 pub struct TransitionsArgs {
-    /// A shipped map name or a .track file.
+    #[command(flatten)]
+    select: EnvSelect,
+    /// A shipped map name or a .track file (MiniGrid: zigzag or a layout file).
     #[arg(long, default_value = "maze")]
     map: String,
+    /// MiniGrid: sampled successors per query.
+    #[arg(long, default_value_t = 1)]
+    samples: u32,
+    /// MiniGrid: seed of the sampling streams (one stream per query line and sample).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     /// Probability that an action fails (default: the map's, e.g. maze 0.1).
     #[arg(long)]
     noise: Option<f64>,
@@ -40,9 +62,62 @@ pub struct TransitionsArgs {
 /// Arguments of `esrl env observe`.
 #[derive(Args, Debug)]
 pub struct ObserveArgs {
-    /// A shipped map name or a .track file.
+    #[command(flatten)]
+    select: EnvSelect,
+    /// A shipped map name or a .track file (MiniGrid: zigzag or a layout file).
     #[arg(long, default_value = "maze")]
     map: String,
+}
+
+#[derive(Deserialize)]
+struct MgJson {
+    agent: [u8; 2],
+    dir: u8,
+    #[serde(default)]
+    obstacles: Vec<[u8; 2]>,
+    #[serde(default)]
+    steps: u16,
+}
+
+#[derive(Deserialize)]
+struct MgQuery {
+    state: MgJson,
+    #[serde(default)]
+    action: Option<i64>,
+}
+
+fn mg_state(env: &MiniGrid, j: &MgJson) -> Result<MgState, String> {
+    if j.obstacles.len() != env.n_obstacles() {
+        return Err(format!(
+            "the state lists {} obstacles, the environment has {} (set --obstacles)",
+            j.obstacles.len(),
+            env.n_obstacles()
+        ));
+    }
+    let mut s = MgState {
+        x: j.agent[0],
+        y: j.agent[1],
+        dir: j.dir,
+        n_obstacles: j.obstacles.len() as u8,
+        steps: j.steps,
+        ..Default::default()
+    };
+    for (k, o) in j.obstacles.iter().enumerate() {
+        s.obstacles[k] = (o[0], o[1]);
+    }
+    env.validate(&s)?;
+    Ok(s)
+}
+
+fn mg_json(s: &MgState, out: &mut String) {
+    let _ = write!(out, "{{\"agent\":[{},{}],\"dir\":{},\"obstacles\":[", s.x, s.y, s.dir);
+    for (k, (x, y)) in s.obstacles().iter().enumerate() {
+        if k > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "[{x},{y}]");
+    }
+    let _ = write!(out, "],\"steps\":{}}}", s.steps);
 }
 
 #[derive(Deserialize)]
@@ -55,9 +130,45 @@ struct Query {
 /// `esrl env ...`.
 pub fn run(c: EnvCommand) -> Result<()> {
     match c {
+        EnvCommand::Transitions(a) if a.select.env == "minigrid" => {
+            let env = minigrid(&a.select, &a.map)?;
+            let (samples, seed) = (a.samples, a.seed);
+            let mut line = 0u64;
+            serve(|q: MgQuery, out| {
+                line += 1;
+                let s = mg_state(&env, &q.state)?;
+                let a = q.action.ok_or("missing \"action\" (0 left, 1 right, 2 forward)")?;
+                if !(0..3).contains(&a) {
+                    return Err(format!("action {a} is not 0 (left), 1 (right) or 2 (forward)"));
+                }
+                out.push_str("{\"samples\":[");
+                for k in 0..samples {
+                    if k > 0 {
+                        out.push(',');
+                    }
+                    let mut rng = Rng::stream(seed, Purpose::Other, line, k as u64);
+                    let t = env.step(&s, a as usize, &mut rng);
+                    out.push_str("{\"state\":");
+                    mg_json(&t.state, out);
+                    let _ = write!(out, ",\"reward\":{},\"status\":\"{}\"}}", t.reward, t.status.as_str());
+                }
+                out.push_str("]}");
+                Ok(())
+            })
+        }
         EnvCommand::Transitions(a) => {
             let t = load_racetrack(&a.map, a.noise, None)?;
             serve(|q, out| transitions_line(&t, q, out))
+        }
+        EnvCommand::Observe(a) if a.select.env == "minigrid" => {
+            let env = minigrid(&a.select, &a.map)?;
+            let mut obs = vec![0f32; env.obs_len()];
+            serve(|q: MgQuery, out| {
+                let s = mg_state(&env, &q.state)?;
+                env.observe(&s, &mut obs);
+                write_obs(&obs, out);
+                Ok(())
+            })
         }
         EnvCommand::Observe(a) => {
             let t = load_racetrack(&a.map, None, None)?;
@@ -66,8 +177,24 @@ pub fn run(c: EnvCommand) -> Result<()> {
     }
 }
 
+fn minigrid(sel: &EnvSelect, map: &str) -> Result<MiniGrid> {
+    let layout = if map == "maze" || map == "zigzag" { None } else { Some(map) };
+    Ok(MiniGrid::load(layout, sel.obstacles)?)
+}
+
+fn write_obs(obs: &[f32], out: &mut String) {
+    out.push_str("{\"obs\":[");
+    for (i, v) in obs.iter().enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "{v}");
+    }
+    out.push_str("]}");
+}
+
 /// Reads queries line by line, answers each with `answer`, writes errors as error lines.
-fn serve(mut answer: impl FnMut(Query, &mut String) -> Result<(), String>) -> Result<()> {
+fn serve<Q: serde::de::DeserializeOwned>(mut answer: impl FnMut(Q, &mut String) -> Result<(), String>) -> Result<()> {
     let stdin = std::io::stdin();
     let mut input = stdin.lock();
     let stdout = std::io::stdout();
@@ -86,7 +213,7 @@ fn serve(mut answer: impl FnMut(Query, &mut String) -> Result<(), String>) -> Re
             continue;
         }
         reply.clear();
-        let result = serde_json::from_str::<Query>(text).map_err(|e| e.to_string()).and_then(|q| answer(q, &mut reply));
+        let result = serde_json::from_str::<Q>(text).map_err(|e| e.to_string()).and_then(|q| answer(q, &mut reply));
         if let Err(msg) = result {
             reply.clear();
             let _ = write!(reply, "{{\"error\":{}}}", serde_json::to_string(&format!("line {line_no}: {msg}"))?);
@@ -141,13 +268,6 @@ fn observe_line(t: &Racetrack, q: Query, out: &mut String) -> Result<(), String>
     let s = t.validate(x, y, vx, vy).map_err(|e| e.to_string())?;
     let mut obs = [0f32; esrl_env::racetrack::OBS_LEN];
     t.observe(&s, &mut obs);
-    out.push_str("{\"obs\":[");
-    for (i, v) in obs.iter().enumerate() {
-        if i > 0 {
-            out.push(',');
-        }
-        let _ = write!(out, "{v}");
-    }
-    out.push_str("]}");
+    write_obs(&obs, out);
     Ok(())
 }

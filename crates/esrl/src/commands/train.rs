@@ -1,9 +1,10 @@
 //! `esrl train`: train a policy into a run directory, resumable and bit-reproducible.
 
+use crate::maparg::{load_env, AnyEnv};
 use crate::runconfig::{read_table, set_dotted, to_config, to_config_unchecked, to_toml};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use esrl_env::{Environment, Racetrack};
+use esrl_env::Environment;
 use esrl_learn::{EpisodeEnd, TrainConfig, Trainer};
 use esrl_report::write_atomic;
 use esrl_stages::Evaluator;
@@ -16,7 +17,12 @@ use std::path::{Path, PathBuf};
 pub struct TrainArgs {
     /// TOML configuration (see a run directory's config.toml for every field).
     config: Option<String>,
-    /// Map: a shipped name or a .track file [config: map; default maze].
+    /// Environment: racetrack or minigrid [config: env; default racetrack]. MiniGrid takes
+    /// the paper's MiniGrid settings unless set: layout zigzag, 6 obstacles, hidden [128,128],
+    /// lr 1e-4, 40,000 episodes, 3 stages.
+    #[arg(long)]
+    env: Option<String>,
+    /// Map: a shipped name or a .track file (MiniGrid: a layout file) [config: map; default maze / zigzag].
     #[arg(long)]
     map: Option<String>,
     /// Algorithm: dqn, dqnpr, ddqn (dueling) or a2c [config: algo; default dqn].
@@ -80,6 +86,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 }
                 Ok(())
             };
+            flag("env", a.env.clone().map(|m| format!("{m:?}")))?;
             flag("map", a.map.clone().map(|m| format!("{m:?}")))?;
             flag("algo", a.algo.clone().map(|m| format!("{m:?}")))?;
             flag("episodes", a.episodes.map(|v| v.to_string()))?;
@@ -93,6 +100,28 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 set_dotted(&mut table, k.trim(), v.trim())?;
             }
             let source = a.config.clone().unwrap_or_else(|| "command line".into());
+            // MiniGrid: the paper's MiniGrid settings where the user gave none.
+            if table.get("env").and_then(|v| v.as_str()) == Some("minigrid") {
+                let defaults: [(&str, &str); 4] =
+                    [("map", "\"zigzag\""), ("hidden", "[128, 128]"), ("dqn.lr", "0.0001"), ("stages.count", "3")];
+                for (k, v) in defaults {
+                    let (section, key) = k.split_once('.').map_or((None, k), |(s, k)| (Some(s), k));
+                    let present = match section {
+                        None => table.contains_key(key),
+                        Some(sec) => table.get(sec).and_then(|t| t.as_table()).is_some_and(|t| t.contains_key(key)),
+                    };
+                    if !present {
+                        set_dotted(&mut table, k, v)?;
+                    }
+                }
+                if !table.contains_key("episodes") {
+                    set_dotted(&mut table, "episodes", "40000")?;
+                    let probe = to_config_unchecked(table.clone(), &source)?;
+                    if probe.stages.kind != esrl_learn::StageKind::None {
+                        table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
+                    }
+                }
+            }
             // With stages and no explicit episode count, train for M = P + N·L.
             if !table.contains_key("episodes") {
                 let probe = to_config_unchecked(table.clone(), &source)?;
@@ -111,19 +140,20 @@ pub fn run(a: TrainArgs) -> Result<()> {
             (cfg, dir, text, false)
         }
     };
-    if cfg.env != "racetrack" {
-        bail!("env `{}` is not available yet; use env = \"racetrack\"", cfg.env);
-    }
-    let env = Racetrack::load(&cfg.map, cfg.noise)?;
     let opts = RunOptions { resuming, force: a.force, quiet: a.quiet, stop_after: a.stop_after };
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let complete = if cfg.stages.method == "exact" {
-        train(&env, &cfg, &esrl_stages::Exact, &dir, &toml_text, opts)?
-    } else {
-        train(&env, &cfg, &esrl_stages::Statistical { threads }, &dir, &toml_text, opts)?
+    let statistical = esrl_stages::Statistical { threads };
+    let exact_stages = cfg.stages.method == "exact";
+    let complete = match load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)? {
+        AnyEnv::Racetrack(env) if exact_stages => train(&env, &cfg, &esrl_stages::Exact, &dir, &toml_text, opts)?,
+        AnyEnv::Racetrack(env) => train(&env, &cfg, &statistical, &dir, &toml_text, opts)?,
+        AnyEnv::MiniGrid(_) if exact_stages && cfg.stages.kind != esrl_learn::StageKind::None => {
+            bail!("stages.method = exact needs a finite environment; MiniGrid stages need a statistical method (okamoto, clopper-pearson, ...)")
+        }
+        AnyEnv::MiniGrid(env) => train(&env, &cfg, &statistical, &dir, &toml_text, opts)?,
     };
     if complete && !a.no_check {
-        crate::commands::check::check_finished_run(&dir)?;
+        crate::commands::check::check_finished_run(&dir, cfg.env == "racetrack")?;
     }
     Ok(())
 }
@@ -263,6 +293,7 @@ pub fn policy_metadata<E: Environment>(
 ) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     m.insert("env".into(), env.name());
+    m.insert("obstacles".into(), cfg.obstacles.to_string());
     m.insert("map".into(), cfg.map.clone());
     if let Some(noise) = cfg.noise {
         m.insert("noise".into(), noise.to_string());
