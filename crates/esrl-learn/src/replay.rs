@@ -212,6 +212,8 @@ pub struct RegionPriorities {
     pub weights: Option<Vec<f64>>,
     /// Slots of each region's transitions (kept only once weights exist).
     members: Vec<Vec<u32>>,
+    /// Sum tree over regions of count × priority (O(log regions) per draw and update).
+    mass: SumTree,
 }
 
 impl RegionPriorities {
@@ -226,8 +228,26 @@ impl RegionPriorities {
             if let Some(p) = list.iter().position(|&s| s as usize == slot) {
                 list.swap_remove(p);
             }
+            self.refresh(old as usize);
         }
-        self.members[buffer.get(slot).region as usize].push(slot as u32);
+        let region = buffer.get(slot).region as usize;
+        self.members[region].push(slot as u32);
+        self.refresh(region);
+    }
+
+    /// Recomputes one region's leaf of the mass tree.
+    fn refresh(&mut self, region: usize) {
+        if let Some(w) = &self.weights {
+            self.mass.set(region, self.members[region].len() as f64 * w[region]);
+        }
+    }
+
+    fn rebuild(&mut self) {
+        self.mass = SumTree::new();
+        for r in 0..self.members.len() {
+            let w = self.weights.as_ref().map_or(0.0, |w| w[r]);
+            self.mass.set(r, self.members[r].len() as f64 * w);
+        }
     }
 
     /// Installs new region priorities (after an evaluation stage).
@@ -239,29 +259,17 @@ impl RegionPriorities {
             }
         }
         self.weights = Some(weights);
+        self.rebuild();
     }
 
     /// Draws a slot: uniform over the buffer before the first stage, else region ∝
     /// count × priority, then uniform within the region.
     pub fn sample<S: Copy + StateCodec>(&self, buffer: &ReplayBuffer<S>, rng: &mut Rng) -> usize {
-        let Some(w) = &self.weights else {
+        if self.weights.is_none() {
             return rng.index(buffer.len());
-        };
-        let total: f64 = self.members.iter().zip(w).map(|(m, &p)| m.len() as f64 * p).sum();
-        let mut u = rng.uniform() * total;
-        let mut last = 0;
-        for (k, (m, &p)) in self.members.iter().zip(w).enumerate() {
-            if m.is_empty() || p <= 0.0 {
-                continue;
-            }
-            last = k;
-            let mass = m.len() as f64 * p;
-            if u < mass {
-                return m[rng.index(m.len())] as usize;
-            }
-            u -= mass;
         }
-        let m = &self.members[last];
+        let region = self.mass.find(rng.uniform() * self.mass.total());
+        let m = &self.members[region];
         m[rng.index(m.len())] as usize
     }
 
@@ -297,7 +305,9 @@ impl RegionPriorities {
             }
             members.push(m);
         }
-        Ok(RegionPriorities { weights: Some(weights), members })
+        let mut rp = RegionPriorities { weights: Some(weights), members, mass: SumTree::new() };
+        rp.rebuild();
+        Ok(rp)
     }
 }
 
