@@ -180,3 +180,27 @@ fn foreign_sequential_policy_is_checked_exactly() {
         assert_eq!(g["ret"]["value"].as_f64().unwrap(), w.ret.as_ref().unwrap().value);
     }
 }
+
+#[test]
+fn storm_confirms_the_exact_goal_probabilities() {
+    let have_storm = Command::new("python3").args(["-c", "import stormpy"]).status().is_ok_and(|s| s.success());
+    if !have_storm {
+        assert!(std::env::var_os("ESRL_PYTHON_TESTS").is_none(), "ESRL_PYTHON_TESTS is set but python3 lacks stormpy");
+        eprintln!("skipped: stormpy not available (CI installs it)");
+        return;
+    }
+    let run = dir("storm");
+    let (ok, err) = esrl(&["train", "--map", "tiny", "--episodes", "400", "--out", s(&run), "--quiet"]);
+    assert!(ok, "{err}");
+    let chain = dir("storm-chain");
+    let (ok, err) = esrl(&["export-chain", s(&run), "--out", s(&chain)]);
+    assert!(ok, "{err}");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/storm_check.py");
+    let out = Command::new("python3")
+        .args([s(&script), s(&chain.join("chain.drn")), s(&run.join("check/results.json"))])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("19 regions"), "{text}");
+}
