@@ -124,7 +124,17 @@ impl MapPicture<'_> {
                 });
             }
             p.push(Prim::Outline { x: bx, y: grid_y, w: 18.0, h: bh, color: color::INK, width: 1.0 });
-            let fmt = |v: f64| if v.abs() >= 100.0 { format!("{v:.0}") } else { format!("{v:.2}") };
+            let fmt = |v: f64| {
+                if v == 0.0 {
+                    "0".to_string()
+                } else if v.abs() >= 100.0 {
+                    format!("{v:.0}")
+                } else if v.abs() >= 0.01 {
+                    format!("{v:.2}")
+                } else {
+                    format!("{v:.1e}")
+                }
+            };
             p.push(Prim::Text { x: bx + 24.0, y: grid_y, size: 8.0, anchor: "start", text: fmt(hv.hi) });
             p.push(Prim::Text {
                 x: bx + 24.0,
