@@ -34,7 +34,8 @@ pub struct BarChart {
 impl BarChart {
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
         let (left, top, plot_h, bar_w, gap) = (70.0, 50.0, 260.0, 70.0, 30.0);
-        let width = (left + self.bars.len() as f64 * (bar_w + gap) + gap).max(480.0);
+        let text_w = (self.title.chars().count() as f64 * 16.0).max(self.note.chars().count() as f64 * 8.0) + 24.0;
+        let width = (left + self.bars.len() as f64 * (bar_w + gap) + gap).max(480.0).max(text_w);
         let height = top + plot_h + 90.0;
         let mut lo = self.bars.iter().map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value))).fold(0.0, f64::min);
         let mut hi = self.bars.iter().map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value))).fold(0.0, f64::max);
