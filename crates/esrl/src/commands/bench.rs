@@ -120,6 +120,10 @@ fn bench_env(a: EnvBenchArgs) -> Result<()> {
             "MiniGrid step (zig-zag, 6 obstacles, random actions): {:.2} M steps/s",
             step_rate(&g, a.steps / 5) / 1e6
         );
+        for n in [0, 3] {
+            let g = esrl_env::MiniGrid::load(None, n)?;
+            println!("  for scale, with {n} obstacles: {:.2} M steps/s", step_rate(&g, a.steps / 10) / 1e6);
+        }
         let s = g.sample_initial(0, &mut Rng::seed_from_u64(1));
         let mut obs = vec![0f32; g.obs_len()];
         let n = a.steps / 10;

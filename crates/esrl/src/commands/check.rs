@@ -293,14 +293,8 @@ fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPoli
 }
 
 fn print_summary(f: &ResultsFile, out: &Path) {
-    eprintln!(
-        "{} on {} (noise {}), {} regions, method {}",
-        f.policy,
-        f.env,
-        f.noise,
-        f.regions.len(),
-        f.task.method.as_str()
-    );
+    let noise = if f.noise.is_nan() { String::new() } else { format!(" (noise {})", f.noise) };
+    eprintln!("{} on {}{noise}, {} regions, method {}", f.policy, f.env, f.regions.len(), f.task.method.as_str());
     if let Some(c) = &f.chain {
         eprintln!("induced chain: {} states, {} transitions", c.states, c.transitions);
     }
