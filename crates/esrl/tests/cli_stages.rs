@@ -31,10 +31,8 @@ fn stages_write_their_files_and_compare_tabulates_variants() {
         let d = dir(&format!("{kind}-{seed}"));
         let mut args =
             vec!["train", "--map", "tiny", "--stages", kind, "--seed", seed, "--out", s(&d), "--quiet", "--no-check"];
+        // No --episodes: baselines too train for M = P + N·L = 100 + 2·50.
         args.extend(SMALL);
-        if kind == "none" {
-            args.extend(["--episodes", "200"]);
-        }
         let (ok, _, err) = esrl(&args);
         assert!(ok, "{err}");
         if kind != "none" {

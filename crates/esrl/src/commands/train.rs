@@ -28,7 +28,8 @@ pub struct TrainArgs {
     /// Algorithm: dqn, dqnpr, ddqn (dueling) or a2c [config: algo; default dqn].
     #[arg(long)]
     algo: Option<String>,
-    /// Training episodes M [config: episodes; default 110000, the paper's].
+    /// Training episodes M [config: episodes; default M = P + N·L of the stage schedule:
+    /// 110,000 for Racetrack, 40,000 for MiniGrid, as in the paper; baselines included].
     #[arg(long)]
     episodes: Option<u64>,
     /// Master seed [config: seed; default 1].
@@ -38,7 +39,7 @@ pub struct TrainArgs {
     #[arg(long)]
     noise: Option<f64>,
     /// Evaluation stages: none, eid (reweight start regions) or epr (reweight replay)
-    /// [config: stages.kind]. Episodes default to M = P + N·L.
+    /// [config: stages.kind].
     #[arg(long)]
     stages: Option<String>,
     /// Objective of the stages: goal (probability) or return [config: stages.objective].
@@ -114,20 +115,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
                         set_dotted(&mut table, k, v)?;
                     }
                 }
-                if !table.contains_key("episodes") {
-                    set_dotted(&mut table, "episodes", "40000")?;
-                    let probe = to_config_unchecked(table.clone(), &source)?;
-                    if probe.stages.kind != esrl_learn::StageKind::None {
-                        table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
-                    }
-                }
             }
-            // With stages and no explicit episode count, train for M = P + N·L.
+            // Without an explicit episode count, every variant, baselines included, trains for
+            // M = P + N·L of the stage schedule (the paper's 110,000 for Racetrack, 40,000 for
+            // MiniGrid with the default schedules), so variants stay comparable.
             if !table.contains_key("episodes") {
                 let probe = to_config_unchecked(table.clone(), &source)?;
-                if probe.stages.kind != esrl_learn::StageKind::None {
-                    table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
-                }
+                table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
             }
             let cfg = to_config(table, &source)?;
             let map_stem =
