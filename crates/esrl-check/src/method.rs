@@ -291,6 +291,20 @@ impl Rule {
 mod tests {
     use super::*;
 
+    /// Feeds `sample(i)` for the i-th run to `rule`, look by look, until it stops.
+    fn run_rule(rule: &Rule, sample: impl Fn(u64) -> f64) -> Estimate {
+        let mut acc = Acc::default();
+        loop {
+            let look = rule.next_look(acc.n);
+            while acc.n < look {
+                acc.push(sample(acc.n));
+            }
+            if let Some(e) = rule.check(&acc) {
+                return e;
+            }
+        }
+    }
+
     #[test]
     fn okamoto_rule_uses_exactly_the_paper_run_count() {
         let r = Rule::new(Method::Okamoto, Property::Goal, 0.05, 0.05, 0.0, 1.0);
@@ -301,16 +315,7 @@ mod tests {
     #[test]
     fn sequential_cp_stops_early_at_extreme_probabilities() {
         let r = Rule::new(Method::ClopperPearson, Property::Goal, 0.05, 0.05, 0.0, 1.0);
-        let mut acc = Acc::default();
-        let mut stop = None;
-        while stop.is_none() {
-            let look = r.next_look(acc.n);
-            while acc.n < look {
-                acc.push(1.0);
-            }
-            stop = r.check(&acc);
-        }
-        let e = stop.unwrap();
+        let e = run_rule(&r, |_| 1.0);
         // All successes: p̂ − lo = 1 − (κ/36)^(1/n) <= 0.05 at an early look needs n >= 129.
         assert!(e.runs >= 129 && e.runs < 300, "{e:?}");
         // The worst case ends below Okamoto's fixed n.
@@ -318,18 +323,7 @@ mod tests {
         assert_eq!(e.hi, 1.0);
         assert!(1.0 - e.lo <= 0.05);
         // Worst case (p = 1/2) still ends with a narrow interval at the cap.
-        let mut acc = Acc::default();
-        let mut stop = None;
-        let mut i = 0u64;
-        while stop.is_none() {
-            let look = r.next_look(acc.n);
-            while acc.n < look {
-                acc.push((i % 2) as f64);
-                i += 1;
-            }
-            stop = r.check(&acc);
-        }
-        let e = stop.unwrap();
+        let e = run_rule(&r, |i| (i % 2) as f64);
         assert!((e.hi - e.value).max(e.value - e.lo) <= 0.05 + 1e-9, "{e:?}");
         assert!(e.runs <= r.max_runs());
     }
@@ -339,19 +333,8 @@ mod tests {
         let (lo, hi) = (-333.6, 100.0);
         let okamoto = Rule::new(Method::Okamoto, Property::Return, 1.0, 0.05, lo, hi).max_runs();
         let r = Rule::new(Method::Bernstein, Property::Return, 1.0, 0.05, lo, hi);
-        let mut acc = Acc::default();
-        let mut stop = None;
-        let mut i = 0u64;
-        while stop.is_none() {
-            let look = r.next_look(acc.n);
-            while acc.n < look {
-                // Returns 90 or 80 (standard deviation 5).
-                acc.push(if i.is_multiple_of(2) { 90.0 } else { 80.0 });
-                i += 1;
-            }
-            stop = r.check(&acc);
-        }
-        let e = stop.unwrap();
+        // Returns 90 or 80 (standard deviation 5).
+        let e = run_rule(&r, |i| if i.is_multiple_of(2) { 90.0 } else { 80.0 });
         assert!((e.hi - e.value) <= 1.0 + 1e-9);
         assert!(e.runs * 10 < okamoto, "{} runs vs okamoto {okamoto}", e.runs);
     }

@@ -76,13 +76,21 @@ impl Policy {
         let out = self.net.forward(obs, batch, ws);
         let n = self.net.n_out();
         actions.clear();
-        let mut p = vec![0.0; n];
+        // Softmax scratch on the stack for the usual action counts (no allocation per call).
+        let mut stack = [0f32; 16];
+        let mut heap = Vec::new();
+        let p: &mut [f32] = if n <= stack.len() {
+            &mut stack[..n]
+        } else {
+            heap.resize(n, 0.0);
+            &mut heap
+        };
         for (b, row) in out.chunks_exact(n).enumerate() {
             actions.push(match self.rule {
                 ActionRule::Greedy => argmax(row),
                 ActionRule::Sample => {
-                    softmax(row, &mut p);
-                    sample_index(&p, u[b])
+                    softmax(row, p);
+                    sample_index(p, u[b])
                 }
             });
         }
