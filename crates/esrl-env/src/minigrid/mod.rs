@@ -116,8 +116,9 @@ pub struct MiniGrid {
     n_obstacles: usize,
     /// Walls and goal (never enterable by an obstacle) as a bit set (bit y·W + x).
     static_mask: Vec<u64>,
-    /// Per cell: its in-grid 3 × 3 neighbours (row-major order of the offsets), and how many.
-    neighbours: Vec<([u16; 8], u8)>,
+    /// Per cell: its in-grid 3 × 3 neighbours (row-major order of the offsets) as
+    /// (cell index, x, y), so a move needs no division, and how many there are.
+    neighbours: Vec<([Neighbour; 8], u8)>,
     region_cells: Vec<(u16, u16)>,
     selected: Vec<bool>,
     /// Observation of the empty grid (walls, goal, empty cells), x-major, without the counter.
@@ -130,6 +131,14 @@ const WALL: [f32; 3] = [2.0, 5.0, 0.0];
 const GOAL: [f32; 3] = [8.0, 1.0, 0.0];
 const OBSTACLE: [f32; 3] = [6.0, 2.0, 0.0];
 const AGENT_TYPE: f32 = 10.0;
+
+/// A neighbouring cell: index y·W + x, and its coordinates.
+#[derive(Clone, Copy, Debug, Default)]
+struct Neighbour {
+    idx: u16,
+    x: u8,
+    y: u8,
+}
 
 impl MiniGrid {
     /// Builds the environment from a layout (`x` wall, `.` free, `g` goal; `s` counts as free)
@@ -167,13 +176,14 @@ impl MiniGrid {
         let neighbours = (0..layout.cells.len())
             .map(|i| {
                 let (x, y) = ((i % layout.width) as i64, (i / layout.width) as i64);
-                let mut n = [0u16; 8];
+                let mut n = [Neighbour::default(); 8];
                 let mut m = 0u8;
                 for dy in -1..=1 {
                     for dx in -1..=1 {
                         let (cx, cy) = (x + dx, y + dy);
                         if (dx, dy) != (0, 0) && layout.get(cy, cx).is_some() {
-                            n[m as usize] = (cy as usize * layout.width + cx as usize) as u16;
+                            let idx = (cy as usize * layout.width + cx as usize) as u16;
+                            n[m as usize] = Neighbour { idx, x: cx as u8, y: cy as u8 };
                             m += 1;
                         }
                     }
@@ -266,22 +276,21 @@ impl MiniGrid {
         for o in next.obstacles[..s.n_obstacles as usize].iter_mut() {
             let here = o.1 as usize * w + o.0 as usize;
             let (nb, m) = &self.neighbours[here];
-            let mut cand = [0u16; 8];
+            // Branch-free collection of the empty neighbours (the test is unpredictable).
+            let mut cand = [0u8; 8];
             let mut c = 0;
-            for &j in &nb[..*m as usize] {
-                let (k, b) = at(j as usize);
-                if occ[k] & b == 0 {
-                    cand[c] = j;
-                    c += 1;
-                }
+            for (q, n) in nb[..*m as usize].iter().enumerate() {
+                let (k, b) = at(n.idx as usize);
+                cand[c] = q as u8;
+                c += (occ[k] & b == 0) as usize;
             }
             if c > 0 {
-                let to = cand[rng.index(c)] as usize;
+                let to = nb[cand[rng.index(c)] as usize];
                 let (k, b) = at(here);
                 occ[k] &= !b;
-                let (k, b) = at(to);
+                let (k, b) = at(to.idx as usize);
                 occ[k] |= b;
-                *o = ((to % w) as u8, (to / w) as u8);
+                *o = (to.x, to.y);
             }
         }
     }
