@@ -1,5 +1,7 @@
 //! Adam (Kingma and Ba) over a flat parameter vector, in PyTorch's formulation.
 
+use crate::kernels::{adam_update, AdamStep};
+
 /// Moments below this are set to zero (far below any value that moves a parameter).
 const TINY: f32 = 1e-30;
 
@@ -37,16 +39,10 @@ impl Adam {
         let bc2 = 1.0 - (self.beta2 as f64).powi(self.t.min(i32::MAX as u64) as i32);
         let step = (self.lr as f64 / bc1) as f32;
         let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(self.m.iter_mut()).zip(self.v.iter_mut()) {
-            // Moments that decay into the subnormal range (dead units) are flushed to zero:
-            // subnormal arithmetic is ~100x slower on x86 and would slow training over time.
-            let m1 = b1 * *m + (1.0 - b1) * g;
-            let v1 = b2 * *v + (1.0 - b2) * g * g;
-            *m = if m1.abs() < TINY { 0.0 } else { m1 };
-            *v = if v1 < TINY { 0.0 } else { v1 };
-            *p -= step * *m / (v.sqrt() * inv_sqrt_bc2 + eps);
-        }
+        // Moments that decay into the subnormal range (dead units) are flushed to zero:
+        // subnormal arithmetic is ~100x slower on x86 and would slow training over time.
+        let c = AdamStep { step, inv_sqrt_bc2, b1: self.beta1, b2: self.beta2, eps: self.eps, tiny: TINY };
+        adam_update(params, grads, &mut self.m, &mut self.v, c);
     }
 }
 

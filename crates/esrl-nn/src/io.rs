@@ -69,10 +69,12 @@ pub fn to_safetensors(net: &Mlp, extra: &BTreeMap<String, String>) -> Vec<u8> {
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     let slots = net.slots();
     for (i, s) in slots[..slots.len() - 1].iter().enumerate() {
-        tensors.push((format!("hidden.{i}.weight"), vec![s.n_out, s.n_in], bytes_of(s.w..s.b)));
+        let w: Vec<u8> = net.weight(i).iter().flat_map(|v| v.to_le_bytes()).collect();
+        tensors.push((format!("hidden.{i}.weight"), vec![s.n_out, s.n_in], w));
         tensors.push((format!("hidden.{i}.bias"), vec![s.n_out], bytes_of(s.b..s.b + s.n_out)));
     }
     let h = slots[slots.len() - 1];
+    debug_assert!(!h.input_major, "the head is stored [out × in]");
     match spec.head {
         Head::Linear => {
             tensors.push(("out.weight".into(), vec![h.n_out, h.n_in], bytes_of(h.w..h.b)));
@@ -184,7 +186,7 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
         let (n_in, n_out) = dims[l];
         check(&format!("{name}.weight"), ws, &[n_out, n_in])?;
         check(&format!("{name}.bias"), bs, &[n_out])?;
-        net.params[slots[l].w..slots[l].b].copy_from_slice(wd);
+        net.set_weight(l, wd);
         net.params[slots[l].b..slots[l].b + n_out].copy_from_slice(bd);
     }
     let h = slots[slots.len() - 1];

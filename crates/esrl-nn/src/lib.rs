@@ -11,6 +11,7 @@
 pub mod adam;
 mod gemm;
 pub mod io;
+mod kernels;
 pub mod mlp;
 pub mod policy;
 

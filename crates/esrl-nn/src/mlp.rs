@@ -1,11 +1,17 @@
 //! The multilayer perceptron: dense layers, ReLU on hidden layers, a linear or dueling head.
 //!
-//! All parameters live in one flat `Vec<f32>` (per layer: weight `[out × in]` row-major, as
-//! PyTorch's `nn.Linear.weight`, then bias `[out]`), so Adam, soft target updates, copies and
-//! checkpoints are single loops. The dueling head is stored as one output layer of
-//! `n_actions + 1` rows: the advantage rows, then the value row.
+//! All parameters live in one flat `Vec<f32>` (per layer: weight, then bias `[out]`), so Adam,
+//! soft target updates, copies and checkpoints are single loops. Weights are `[out × in]`
+//! row-major, as PyTorch's `nn.Linear.weight`, except the first layer of a network with hidden
+//! layers and at least [`INPUT_MAJOR_MIN_INPUTS`] inputs, which is stored input-major (`[in × out]`, [`LayerSlot::input_major`]): an input that
+//! differs from a reference row in a few entries (a MiniGrid grid, where only the agent and the
+//! obstacles differ between states) then costs a few contiguous weight rows instead of a dense
+//! product ([`Mlp::forward`] picks that path by itself). [`Mlp::weight`] and
+//! [`Mlp::set_weight`] always speak PyTorch's layout. The dueling head is stored as one output
+//! layer of `n_actions + 1` rows: the advantage rows, then the value row.
 
 use crate::gemm::{dot, gemm, Mat};
+use crate::kernels;
 use esrl_env::Rng;
 
 /// The output head.
@@ -80,6 +86,20 @@ pub struct LayerSlot {
     pub w: usize,
     /// Offset of the bias vector.
     pub b: usize,
+    /// The weight is stored `[in × out]` (input-major) rather than `[out × in]`.
+    pub input_major: bool,
+}
+
+impl LayerSlot {
+    /// Position in the flat vector of the weight from input `i` to output `o`.
+    #[inline]
+    pub fn weight_index(&self, o: usize, i: usize) -> usize {
+        if self.input_major {
+            self.w + i * self.n_out + o
+        } else {
+            self.w + o * self.n_in + i
+        }
+    }
 }
 
 /// A multilayer perceptron with its parameters.
@@ -103,18 +123,46 @@ pub struct Workspace {
     /// Gradient buffers of the current and next layer.
     d_cur: Vec<f32>,
     d_next: Vec<f32>,
+    /// When the last forward pass took the sparse path: each row of the input as row 0 plus
+    /// these (input index, difference) entries.
+    sparse: Option<SparseRows>,
 }
+
+/// The rows of a batch as differences from its first row: `start[b]..start[b + 1]` index
+/// the entries of row `b` in `idx`/`val` (row 0 has none).
+#[derive(Clone, Debug, Default)]
+struct SparseRows {
+    start: Vec<usize>,
+    idx: Vec<u32>,
+    val: Vec<f32>,
+}
+
+impl SparseRows {
+    /// Fills `self` with the differences of every row of `x` from row 0; `false` (and
+    /// `self` unusable) once more than `budget` entries differ.
+    fn build(&mut self, x: &[f32], n_in: usize, batch: usize, budget: usize) -> bool {
+        let mut ok = false;
+        kernels::diff_from_first_row(x, n_in, batch, budget, &mut self.start, &mut self.idx, &mut self.val, &mut ok);
+        ok
+    }
+}
+
+/// The first layer is stored input-major (and may take the sparse path) from this many
+/// inputs on; smaller inputs (Racetrack's 15 features) are dense and keep PyTorch's layout.
+pub const INPUT_MAJOR_MIN_INPUTS: usize = 64;
+
+/// The sparse path is taken when at most one input entry in this many differs from row 0.
+const SPARSE_RATIO: usize = 8;
 
 impl Mlp {
     /// A network with PyTorch's default `nn.Linear` initialisation (Kaiming-uniform with
     /// a = √5): weights and biases uniform in ±1/√fan_in, from the given stream.
     pub fn new(spec: MlpSpec, rng: &mut Rng) -> Self {
         let mut m = Mlp::zeros(spec);
-        for s in m.slots.clone() {
+        for (l, s) in m.slots.clone().into_iter().enumerate() {
             let bound = 1.0 / (s.n_in as f64).sqrt();
-            for p in &mut m.params[s.w..s.w + s.n_in * s.n_out] {
-                *p = ((rng.uniform() * 2.0 - 1.0) * bound) as f32;
-            }
+            let w: Vec<f32> = (0..s.n_in * s.n_out).map(|_| ((rng.uniform() * 2.0 - 1.0) * bound) as f32).collect();
+            m.set_weight(l, &w);
             for p in &mut m.params[s.b..s.b + s.n_out] {
                 *p = ((rng.uniform() * 2.0 - 1.0) * bound) as f32;
             }
@@ -126,8 +174,10 @@ impl Mlp {
     pub fn zeros(spec: MlpSpec) -> Self {
         let mut slots = Vec::new();
         let mut off = 0;
-        for (n_in, n_out) in spec.layer_dims() {
-            slots.push(LayerSlot { n_in, n_out, w: off, b: off + n_in * n_out });
+        let has_hidden = !spec.hidden.is_empty();
+        for (l, (n_in, n_out)) in spec.layer_dims().into_iter().enumerate() {
+            let input_major = l == 0 && has_hidden && n_in >= INPUT_MAJOR_MIN_INPUTS;
+            slots.push(LayerSlot { n_in, n_out, w: off, b: off + n_in * n_out, input_major });
             off += n_in * n_out + n_out;
         }
         Mlp { spec, slots, params: vec![0.0; off] }
@@ -143,6 +193,28 @@ impl Mlp {
         &self.slots
     }
 
+    /// Layer `l`'s weight in PyTorch's layout (`[out × in]` row-major), whatever its storage.
+    pub fn weight(&self, l: usize) -> Vec<f32> {
+        let s = self.slots[l];
+        let mut w = Vec::with_capacity(s.n_in * s.n_out);
+        for o in 0..s.n_out {
+            w.extend((0..s.n_in).map(|i| self.params[s.weight_index(o, i)]));
+        }
+        w
+    }
+
+    /// Sets layer `l`'s weight from PyTorch's layout (`[out × in]` row-major).
+    /// Panics if `w` has the wrong length.
+    pub fn set_weight(&mut self, l: usize, w: &[f32]) {
+        let s = self.slots[l];
+        assert_eq!(w.len(), s.n_in * s.n_out, "set_weight: wrong length for layer {l}");
+        for (o, row) in w.chunks_exact(s.n_in).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                self.params[s.weight_index(o, i)] = v;
+            }
+        }
+    }
+
     /// Input size.
     pub fn n_in(&self) -> usize {
         self.spec.input
@@ -155,6 +227,11 @@ impl Mlp {
 
     /// Batched forward pass over `batch` rows of `x` (row-major `batch × input`).
     /// Returns the outputs (`batch × output`), kept in `ws` for [`Mlp::backward`].
+    ///
+    /// When few input entries differ from the first row (at most one in [`SPARSE_RATIO`]),
+    /// the first layer is computed as `W·x₀` plus, per row, the weight rows of the entries
+    /// that differ: the same function, rounded differently, and several times faster on
+    /// MiniGrid grids. The choice depends on the data only, so results stay reproducible.
     pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
         assert_eq!(x.len(), batch * self.spec.input, "forward: input has the wrong length");
         let n_layers = self.slots.len();
@@ -162,6 +239,10 @@ impl Mlp {
         ws.acts.resize_with(n_layers + 1, Vec::new);
         ws.acts[0].clear();
         ws.acts[0].extend_from_slice(x);
+        let first = self.slots[0];
+        let mut sparse = ws.sparse.take().unwrap_or_default();
+        let use_sparse =
+            first.input_major && batch > 1 && sparse.build(x, first.n_in, batch, batch * first.n_in / SPARSE_RATIO);
         for (l, s) in self.slots.iter().enumerate() {
             let (prev, rest) = ws.acts.split_at_mut(l + 1);
             let input = &prev[l];
@@ -171,22 +252,25 @@ impl Mlp {
             for row in y.chunks_exact_mut(s.n_out) {
                 row.copy_from_slice(bias);
             }
-            gemm(
-                batch,
-                s.n_in,
-                s.n_out,
-                Mat { data: input, rs: s.n_in, cs: 1 },
-                Mat { data: &self.params[s.w..s.w + s.n_in * s.n_out], rs: 1, cs: s.n_in },
-                1.0,
-                y,
-                s.n_out,
-            );
+            let w = &self.params[s.w..s.w + s.n_in * s.n_out];
+            if l == 0 && use_sparse {
+                // Row 0 densely (skipping zero inputs), then each row from row 0.
+                kernels::sparse_forward(y, w, &input[..s.n_in], &sparse.start, &sparse.idx, &sparse.val);
+            } else {
+                let wm = if s.input_major {
+                    Mat { data: w, rs: s.n_out, cs: 1 }
+                } else {
+                    Mat { data: w, rs: 1, cs: s.n_in }
+                };
+                gemm(batch, s.n_in, s.n_out, Mat { data: input, rs: s.n_in, cs: 1 }, wm, 1.0, y, s.n_out);
+            }
             if l + 1 < n_layers {
                 for v in y.iter_mut() {
                     *v = v.max(0.0);
                 }
             }
         }
+        ws.sparse = use_sparse.then_some(sparse);
         let raw = &ws.acts[n_layers];
         ws.out.resize(batch * self.spec.output, 0.0);
         combine_head(self.spec.head, self.spec.output, raw, &mut ws.out);
@@ -209,23 +293,40 @@ impl Mlp {
             let s = self.slots[l];
             let input = &ws.acts[l];
             let dy = &ws.d_cur;
-            // dW = dYᵀ · X
-            gemm(
-                s.n_out,
-                batch,
-                s.n_in,
-                Mat { data: dy, rs: 1, cs: s.n_out },
-                Mat { data: input, rs: s.n_in, cs: 1 },
-                0.0,
-                &mut grads[s.w..s.w + s.n_in * s.n_out],
-                s.n_in,
-            );
-            let db = &mut grads[s.b..s.b + s.n_out];
-            db.fill(0.0);
+            let (gw, gb) = grads[s.w..s.b + s.n_out].split_at_mut(s.n_in * s.n_out);
+            gb.fill(0.0);
             for row in dy.chunks_exact(s.n_out) {
-                for (g, v) in db.iter_mut().zip(row) {
+                for (g, v) in gb.iter_mut().zip(row) {
                     *g += v;
                 }
+            }
+            match (&ws.sparse, s.input_major) {
+                // dWᵀ = x₀ ⊗ Σ_b dY_b + Σ_b Σ_j Δ_bj ⊗ dY_b (input-major rows).
+                (Some(sp), true) if l == 0 => {
+                    kernels::sparse_weight_grad(gw, gb, dy, &input[..s.n_in], &sp.start, &sp.idx, &sp.val)
+                }
+                // dWᵀ = Xᵀ · dY
+                (_, true) => gemm(
+                    s.n_in,
+                    batch,
+                    s.n_out,
+                    Mat { data: input, rs: 1, cs: s.n_in },
+                    Mat { data: dy, rs: s.n_out, cs: 1 },
+                    0.0,
+                    gw,
+                    s.n_out,
+                ),
+                // dW = dYᵀ · X
+                (_, false) => gemm(
+                    s.n_out,
+                    batch,
+                    s.n_in,
+                    Mat { data: dy, rs: 1, cs: s.n_out },
+                    Mat { data: input, rs: s.n_in, cs: 1 },
+                    0.0,
+                    gw,
+                    s.n_in,
+                ),
             }
             if l == 0 {
                 break;
@@ -242,11 +343,7 @@ impl Mlp {
                 &mut ws.d_next,
                 s.n_in,
             );
-            for (d, &a) in ws.d_next.iter_mut().zip(input.iter()) {
-                if a <= 0.0 {
-                    *d = 0.0;
-                }
-            }
+            kernels::relu_backward(&mut ws.d_next, input);
             std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
         }
     }
@@ -261,6 +358,18 @@ impl Mlp {
         for (l, s) in self.slots.iter().enumerate() {
             scratch.b.clear();
             let w = &self.params[s.w..s.w + s.n_in * s.n_out];
+            if s.input_major {
+                // Σ_j x_j · (row j of the input-major weight), skipping zero inputs; ReLU.
+                scratch.b.extend_from_slice(&self.params[s.b..s.b + s.n_out]);
+                kernels::input_major_matvec(&mut scratch.b, w, &scratch.a);
+                if l + 1 < n_layers {
+                    for v in scratch.b.iter_mut() {
+                        *v = v.max(0.0);
+                    }
+                }
+                std::mem::swap(&mut scratch.a, &mut scratch.b);
+                continue;
+            }
             for o in 0..s.n_out {
                 let v = self.params[s.b + o] + dot(&w[o * s.n_in..(o + 1) * s.n_in], &scratch.a);
                 scratch.b.push(if l + 1 < n_layers { v.max(0.0) } else { v });
@@ -280,9 +389,7 @@ impl Mlp {
     /// Moves this network towards `online`: θ' ← τ·θ + (1 − τ)·θ' (soft target update).
     pub fn soft_update_from(&mut self, online: &Mlp, tau: f32) {
         assert_eq!(self.params.len(), online.params.len());
-        for (t, &o) in self.params.iter_mut().zip(&online.params) {
-            *t = tau * o + (1.0 - tau) * *t;
-        }
+        kernels::soft_update(&mut self.params, &online.params, tau);
     }
 }
 
@@ -351,7 +458,7 @@ mod tests {
             for (o, yo) in y.iter_mut().enumerate() {
                 let mut v = params[s.b + o];
                 for i in 0..s.n_in {
-                    v += params[s.w + o * s.n_in + i] * a[i];
+                    v += params[s.weight_index(o, i)] * a[i];
                 }
                 *yo = if l + 1 < n_layers { v.max(0.0) } else { v };
             }
@@ -367,23 +474,47 @@ mod tests {
         }
     }
 
-    fn check_gradients(head: Head) {
-        let spec = MlpSpec { input: 5, hidden: vec![7, 6], output: 4, head };
+    /// A batch whose rows are a random row with at most `changes` entries altered (sparse
+    /// relative to row 0), or fully random rows when `changes` is `None`.
+    fn batch_rows(rng: &mut Rng, n_in: usize, batch: usize, changes: Option<usize>) -> Vec<f32> {
+        let mut draw = || (rng.uniform() * 4.0 - 2.0) as f32;
+        let base: Vec<f32> = (0..n_in).map(|i| if i % 3 == 0 { 0.0 } else { draw() }).collect();
+        let mut x = Vec::with_capacity(batch * n_in);
+        for b in 0..batch {
+            match changes {
+                None => x.extend((0..n_in).map(|_| draw())),
+                Some(c) => {
+                    let mut row = base.clone();
+                    if b > 0 {
+                        for k in 0..c {
+                            row[(b * 7 + k * 5) % n_in] = draw();
+                        }
+                    }
+                    x.extend(row);
+                }
+            }
+        }
+        x
+    }
+
+    fn check_gradients(head: Head, changes: Option<usize>) {
+        let (n_in, batch) = if changes.is_some() { (80, 6) } else { (5, 3) };
+        let spec = MlpSpec { input: n_in, hidden: vec![7, 6], output: 4, head };
         let mut rng = Rng::seed_from_u64(5);
         let m = Mlp::new(spec, &mut rng);
-        let batch = 3;
-        let x: Vec<f32> = (0..batch * 5).map(|_| (rng.uniform() * 4.0 - 2.0) as f32).collect();
+        let x = batch_rows(&mut rng, n_in, batch, changes);
         // Loss L = Σ c·Q with random coefficients c: ∂L/∂Q = c.
         let c: Vec<f32> = (0..batch * 4).map(|_| (rng.uniform() * 2.0 - 1.0) as f32).collect();
         let mut ws = Workspace::default();
         m.forward(&x, batch, &mut ws);
+        assert_eq!(ws.sparse.is_some(), changes.is_some(), "the sparse path was (not) taken");
         let mut grads = vec![0.0; m.params.len()];
         m.backward(&mut ws, &c, &mut grads);
         let p64: Vec<f64> = m.params.iter().map(|&v| v as f64).collect();
         let loss = |p: &[f64]| -> f64 {
             (0..batch)
                 .map(|b| {
-                    let xb: Vec<f64> = x[b * 5..b * 5 + 5].iter().map(|&v| v as f64).collect();
+                    let xb: Vec<f64> = x[b * n_in..(b + 1) * n_in].iter().map(|&v| v as f64).collect();
                     let q = reference_forward(&m, p, &xb);
                     q.iter().zip(&c[b * 4..b * 4 + 4]).map(|(q, &c)| q * c as f64).sum::<f64>()
                 })
@@ -406,13 +537,64 @@ mod tests {
 
     #[test]
     fn gradients_match_finite_differences_linear_head() {
-        check_gradients(Head::Linear);
+        check_gradients(Head::Linear, None);
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_on_the_sparse_path() {
+        check_gradients(Head::Linear, Some(3));
+        check_gradients(Head::Dueling { mean_subtract: true }, Some(2));
+    }
+
+    #[test]
+    fn sparse_and_dense_forward_agree_with_reference() {
+        let spec = MlpSpec { input: 385, hidden: vec![32, 16], output: 3, head: Head::Linear };
+        let mut rng = Rng::seed_from_u64(11);
+        let m = Mlp::new(spec, &mut rng);
+        let p64: Vec<f64> = m.params.iter().map(|&v| v as f64).collect();
+        let mut sc = Scratch::default();
+        for changes in [Some(20), None] {
+            let batch = 17;
+            let x = batch_rows(&mut rng, 385, batch, changes);
+            let mut ws = Workspace::default();
+            let out = m.forward(&x, batch, &mut ws).to_vec();
+            assert_eq!(ws.sparse.is_some(), changes.is_some());
+            for b in 0..batch {
+                let xb = &x[b * 385..(b + 1) * 385];
+                let r = reference_forward(&m, &p64, &xb.iter().map(|&v| v as f64).collect::<Vec<_>>());
+                let one = m.forward_one(xb, &mut sc).to_vec();
+                for j in 0..3 {
+                    assert!((out[b * 3 + j] as f64 - r[j]).abs() < 1e-4 * (1.0 + r[j].abs()), "{changes:?} row {b}");
+                    assert!((one[j] as f64 - r[j]).abs() < 1e-4 * (1.0 + r[j].abs()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn weights_round_trip_in_pytorch_layout() {
+        let n = INPUT_MAJOR_MIN_INPUTS;
+        let small = Mlp::zeros(MlpSpec { input: n - 1, hidden: vec![2], output: 2, head: Head::Linear });
+        assert!(!small.slots[0].input_major);
+        let mut m = Mlp::zeros(MlpSpec { input: n, hidden: vec![2], output: 2, head: Head::Linear });
+        assert!(m.slots[0].input_major && !m.slots[1].input_major);
+        // W = [[1, 2, 3, 0...], [4, 5, 6, 0...]] (out × in): y = W·x for x = (1, 10, 100, 0...).
+        let mut w = vec![0.0; 2 * n];
+        w[..3].copy_from_slice(&[1.0, 2.0, 3.0]);
+        w[n..n + 3].copy_from_slice(&[4.0, 5.0, 6.0]);
+        m.set_weight(0, &w);
+        m.set_weight(1, &[1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(m.weight(0), w);
+        let mut x = vec![0.0; n];
+        x[..3].copy_from_slice(&[1.0, 10.0, 100.0]);
+        let y = m.forward_one(&x, &mut Scratch::default()).to_vec();
+        assert_eq!(y, vec![321.0, 654.0]);
     }
 
     #[test]
     fn gradients_match_finite_differences_dueling_heads() {
-        check_gradients(Head::Dueling { mean_subtract: true });
-        check_gradients(Head::Dueling { mean_subtract: false });
+        check_gradients(Head::Dueling { mean_subtract: true }, None);
+        check_gradients(Head::Dueling { mean_subtract: false }, None);
     }
 
     #[test]

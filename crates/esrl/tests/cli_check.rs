@@ -119,8 +119,8 @@ fn sequential_reference(path: &Path) -> esrl_nn::Mlp {
     };
     let spec = esrl_nn::MlpSpec { input: 15, hidden: vec![8, 8], output: 9, head: esrl_nn::Head::Linear };
     let mut net = esrl_nn::Mlp::zeros(spec);
-    for (slot, idx) in net.slots().to_vec().iter().zip([0, 2, 4]) {
-        net.params[slot.w..slot.b].copy_from_slice(&f32s(&format!("{idx}.weight")));
+    for (l, (slot, idx)) in net.slots().to_vec().iter().zip([0, 2, 4]).enumerate() {
+        net.set_weight(l, &f32s(&format!("{idx}.weight")));
         net.params[slot.b..slot.b + slot.n_out].copy_from_slice(&f32s(&format!("{idx}.bias")));
     }
     net

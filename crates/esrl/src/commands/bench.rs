@@ -53,7 +53,11 @@ pub struct NnBenchArgs {
 /// Arguments of `esrl bench train`.
 #[derive(Args, Debug)]
 pub struct TrainBenchArgs {
-    /// Map.
+    /// racetrack, or minigrid (zig-zag, six obstacles, 385-128-128-3 with lr 1e-4 as in the
+    /// paper).
+    #[arg(long, default_value = "racetrack")]
+    env: String,
+    /// Map (Racetrack).
     #[arg(long, default_value = "maze")]
     map: String,
     /// Algorithm.
@@ -292,7 +296,7 @@ fn bench_nn(a: NnBenchArgs) -> Result<()> {
 }
 
 fn bench_train(a: TrainBenchArgs) -> Result<()> {
-    use esrl_learn::{Algo, TrainConfig, Trainer};
+    use esrl_learn::{Algo, TrainConfig};
     let algo = match a.algo.as_str() {
         "dqn" => Algo::Dqn,
         "dqnpr" => Algo::Dqnpr,
@@ -302,18 +306,27 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
     };
     let mut cfg = TrainConfig { map: a.map.clone(), algo, episodes: a.episodes, ..TrainConfig::default() };
     cfg.apply_algo();
-    let env = Racetrack::load(&a.map, None)?;
-    let mut t = Trainer::new(&env, &cfg);
-    let t0 = Instant::now();
-    let mut steps = 0u64;
-    while t.episode < a.episodes {
-        steps += t.run_episode().stats.steps as u64;
-    }
-    let dt = t0.elapsed().as_secs_f64();
+    let (steps, dt, on) = match a.env.as_str() {
+        "racetrack" => {
+            let env = Racetrack::load(&a.map, None)?;
+            let (steps, dt) = time_training(&env, &cfg);
+            (steps, dt, a.map.clone())
+        }
+        "minigrid" => {
+            let env = esrl_env::MiniGrid::load(None, 6)?;
+            cfg.env = "minigrid".into();
+            cfg.map = "zigzag".into();
+            cfg.hidden = vec![128, 128];
+            cfg.dqn.lr = 1e-4;
+            let (steps, dt) = time_training(&env, &cfg);
+            (steps, dt, "minigrid zig-zag".into())
+        }
+        other => anyhow::bail!("--env {other}: expected racetrack or minigrid"),
+    };
     println!(
         "training loop {} on {} ({} episodes, {} steps, one learning step per step): {:.0} steps/s",
         algo.paper_name(),
-        a.map,
+        on,
         a.episodes,
         steps,
         steps as f64 / dt
@@ -323,6 +336,17 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
         esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition()
     );
     Ok(())
+}
+
+/// Runs `cfg.episodes` training episodes; returns (environment steps, seconds).
+fn time_training<E: Environment>(env: &E, cfg: &esrl_learn::TrainConfig) -> (u64, f64) {
+    let mut t = esrl_learn::Trainer::new(env, cfg);
+    let t0 = Instant::now();
+    let mut steps = 0u64;
+    while t.episode < cfg.episodes {
+        steps += t.run_episode().stats.steps as u64;
+    }
+    (steps, t0.elapsed().as_secs_f64())
 }
 
 fn bench_check(a: CheckBenchArgs) -> Result<()> {
