@@ -262,6 +262,17 @@ impl Default for TrainConfig {
     }
 }
 
+/// The settings in which an environment's defaults differ from [`TrainConfig::default`]
+/// (Racetrack's), as dotted config keys with TOML values: for MiniGrid the paper's section 4.2
+/// (zig-zag layout, hidden layers of 128, learning rate 1e-4, N = 3 stages). A caller fills
+/// in those the user did not set.
+pub fn env_defaults(env: &str) -> &'static [(&'static str, &'static str)] {
+    match env {
+        "minigrid" => &[("map", "\"zigzag\""), ("hidden", "[128, 128]"), ("dqn.lr", "0.0001"), ("stages.count", "3")],
+        _ => &[],
+    }
+}
+
 /// A configuration value that cannot work.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}` = {value}: {fix}")]

@@ -317,7 +317,7 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
             cfg.env = "minigrid".into();
             cfg.map = "zigzag".into();
             cfg.hidden = vec![128, 128];
-            cfg.dqn.lr = 1e-4;
+            cfg.dqn.lr = 1e-4; // as esrl_learn::config::env_defaults("minigrid")
             let (steps, dt) = time_training(&env, &cfg);
             (steps, dt, "minigrid zig-zag".into())
         }
@@ -331,10 +331,11 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
         steps,
         steps as f64 / dt
     );
-    println!(
-        "replay memory: {} bytes per stored transition",
-        esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition()
-    );
+    let bytes = match a.env.as_str() {
+        "minigrid" => esrl_learn::replay::ReplayBuffer::<esrl_env::MgState>::bytes_per_transition(),
+        _ => esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition(),
+    };
+    println!("replay memory: {bytes} bytes per stored transition");
     Ok(())
 }
 

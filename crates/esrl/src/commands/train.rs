@@ -102,10 +102,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
             }
             let source = a.config.clone().unwrap_or_else(|| "command line".into());
             // MiniGrid: the paper's MiniGrid settings where the user gave none.
-            if table.get("env").and_then(|v| v.as_str()) == Some("minigrid") {
-                let defaults: [(&str, &str); 4] =
-                    [("map", "\"zigzag\""), ("hidden", "[128, 128]"), ("dqn.lr", "0.0001"), ("stages.count", "3")];
-                for (k, v) in defaults {
+            if let Some(env) = table.get("env").and_then(|v| v.as_str()).map(str::to_string) {
+                for &(k, v) in esrl_learn::config::env_defaults(&env) {
                     let (section, key) = k.split_once('.').map_or((None, k), |(s, k)| (Some(s), k));
                     let present = match section {
                         None => table.contains_key(key),
