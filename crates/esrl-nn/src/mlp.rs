@@ -547,6 +547,47 @@ mod tests {
     }
 
     #[test]
+    fn sparse_batch_gradient_is_the_sum_of_dense_row_gradients() {
+        // Grid-like rows: a mostly-constant encoding, a few cells and a counter that vary.
+        let n_in = 73;
+        let spec = MlpSpec { input: n_in, hidden: vec![32, 32], output: 3, head: Head::Linear };
+        let mut rng = Rng::seed_from_u64(21);
+        let m = Mlp::new(spec, &mut rng);
+        let batch = 64;
+        let mut x = Vec::new();
+        for _ in 0..batch {
+            let mut row: Vec<f32> = (0..n_in).map(|i| [1.0, 0.0, 0.0][i % 3]).collect();
+            let cell = rng.index(24);
+            row[cell * 3] = 10.0;
+            row[cell * 3 + 2] = rng.index(4) as f32;
+            row[n_in - 1] = rng.index(100) as f32;
+            x.extend(row);
+        }
+        let c: Vec<f32> = (0..batch * 3).map(|_| (rng.uniform() * 2.0 - 1.0) as f32).collect();
+        let mut ws = Workspace::default();
+        let out = m.forward(&x, batch, &mut ws).to_vec();
+        assert!(ws.sparse.is_some());
+        let mut grads = vec![0.0; m.params.len()];
+        m.backward(&mut ws, &c, &mut grads);
+        let mut sum = vec![0.0f64; m.params.len()];
+        let mut g1 = vec![0.0; m.params.len()];
+        for b in 0..batch {
+            let one = m.forward(&x[b * n_in..(b + 1) * n_in], 1, &mut ws).to_vec();
+            assert!(ws.sparse.is_none());
+            for j in 0..3 {
+                assert!((one[j] - out[b * 3 + j]).abs() < 1e-4 * (1.0 + one[j].abs()), "row {b}");
+            }
+            m.backward(&mut ws, &c[b * 3..(b + 1) * 3], &mut g1);
+            for (s, &g) in sum.iter_mut().zip(&g1) {
+                *s += g as f64;
+            }
+        }
+        for (i, (&g, &s)) in grads.iter().zip(&sum).enumerate() {
+            assert!((g as f64 - s).abs() < 1e-3 * (1.0 + s.abs()), "parameter {i}: {g} vs {s}");
+        }
+    }
+
+    #[test]
     fn sparse_and_dense_forward_agree_with_reference() {
         let spec = MlpSpec { input: 385, hidden: vec![32, 16], output: 3, head: Head::Linear };
         let mut rng = Rng::seed_from_u64(11);
