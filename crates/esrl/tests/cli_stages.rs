@@ -80,6 +80,45 @@ fn stages_write_their_files_and_compare_tabulates_variants() {
     for m in ["goal_mean", "goal_mean_selected", "return_mean", "return_variance", "return_mean_selected"] {
         assert!(out.join(format!("{m}.png")).exists() && out.join(format!("{m}.svg")).exists(), "{m}");
     }
+
+    // Statistical comparisons keep each run's results in RUN/compare-cache/ and reuse them
+    // for the same task and policy: a doctored cache entry shows up in the table, a new task
+    // or --no-cache checks afresh.
+    let stat = |extra: &[&str]| {
+        let mut args = vec!["compare", "--method", "clopper-pearson", "--eps", "0.1", "--eps-return", "10"];
+        args.extend_from_slice(extra);
+        args.extend(["--quiet", "--out", s(&out), s(&dirs[0])]);
+        let (ok, stdout, err) = esrl(&args);
+        assert!(ok, "{err}");
+        stdout
+    };
+    let first = stat(&[]);
+    let cache: Vec<_> = std::fs::read_dir(dirs[0].join("compare-cache")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(cache.len(), 1);
+    let mut c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cache[0]).unwrap()).unwrap();
+    for r in c["results"].as_array_mut().unwrap() {
+        r["goal"]["value"] = serde_json::json!(0.123);
+    }
+    std::fs::write(&cache[0], c.to_string()).unwrap();
+    assert!(stat(&[]).contains("| 0.1230 |"), "the cached results were not used");
+    assert_eq!(stat(&["--no-cache"]), first, "--no-cache checks afresh, with the same seed");
+    assert!(!stat(&["--kappa", "0.1"]).contains("| 0.1230 |"), "another task must not hit the cache");
+    assert_eq!(std::fs::read_dir(dirs[0].join("compare-cache")).unwrap().count(), 2);
+}
+
+#[test]
+fn default_run_directories_name_the_variant() {
+    let cwd = dir("cwd");
+    std::fs::create_dir_all(&cwd).unwrap();
+    for kind in ["none", "eid"] {
+        let mut args = vec!["train", "--map", "tiny", "--stages", kind, "--quiet", "--no-check"];
+        args.extend(SMALL);
+        let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(&args).current_dir(&cwd).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    // Variants of one seed never share (and overwrite) a directory.
+    assert!(cwd.join("runs/tiny-dqn-seed1/policy.safetensors").exists());
+    assert!(cwd.join("runs/tiny-eid-g-dqn-seed1/policy.safetensors").exists());
 }
 
 #[test]

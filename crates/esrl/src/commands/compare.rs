@@ -6,13 +6,14 @@ use crate::policyarg::load_policy;
 use crate::runconfig::to_config;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use esrl_check::{check_exact, check_statistical, summarize, CheckTask, Method, Property};
+use esrl_check::{check_exact, check_statistical, summarize, CheckTask, Method, Property, RegionResult};
 use esrl_env::Environment;
 use esrl_report::barchart::{Bar, BarChart};
 use esrl_report::write_atomic;
+use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `esrl compare`.
 #[derive(Args, Debug)]
@@ -36,6 +37,70 @@ pub struct CompareArgs {
     /// Output directory.
     #[arg(long, default_value = "compare")]
     out: PathBuf,
+    /// Check every policy afresh, ignoring (and not writing) the per-run cache
+    /// RUN/compare-cache/, which otherwise keeps each run's results for the same policy file
+    /// and check task (a comparison re-run as more seeds arrive checks only the new runs).
+    #[arg(long)]
+    no_cache: bool,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// A run's check results kept for later comparisons with the same task and policy.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct CachedCheck {
+    esrl_version: String,
+    /// FNV-1a hash of the policy file's bytes.
+    policy_hash: String,
+    task: CheckTask,
+    results: Vec<RegionResult>,
+}
+
+/// 64-bit FNV-1a (a cache key, not a security measure).
+fn fnv1a(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for part in parts {
+        for &b in *part {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// Checks one run's policy for `task`, or reads the results of an identical earlier check
+/// from RUN/compare-cache/ (same esrl version, task and policy bytes).
+fn cached_check(
+    dir: &Path,
+    policy_file: &Path,
+    task: &CheckTask,
+    use_cache: bool,
+    check: impl FnOnce() -> Result<Vec<RegionResult>>,
+) -> Result<Vec<RegionResult>> {
+    let policy = std::fs::read(policy_file).with_context(|| format!("cannot read {}", policy_file.display()))?;
+    let policy_hash = format!("{:016x}", fnv1a(&[&policy]));
+    let task_json = serde_json::to_string(task)?;
+    let version = env!("CARGO_PKG_VERSION");
+    let key = fnv1a(&[version.as_bytes(), task_json.as_bytes(), policy_hash.as_bytes()]);
+    let file = dir.join("compare-cache").join(format!("{key:016x}.json"));
+    if use_cache {
+        if let Some(c) = std::fs::read_to_string(&file).ok().and_then(|t| serde_json::from_str::<CachedCheck>(&t).ok())
+        {
+            if c.esrl_version == version && c.policy_hash == policy_hash && &c.task == task {
+                return Ok(c.results);
+            }
+        }
+    }
+    let results = check()?;
+    if use_cache {
+        let c = CachedCheck { esrl_version: version.into(), policy_hash, task: task.clone(), results };
+        std::fs::create_dir_all(file.parent().expect("a parent"))
+            .with_context(|| format!("cannot create {}", file.display()))?;
+        write_atomic(&file, serde_json::to_string(&c)?.as_bytes())?;
+        return Ok(c.results);
+    }
+    Ok(results)
 }
 
 /// The check task of a comparison for one run.
@@ -108,6 +173,19 @@ pub fn run(a: CompareArgs) -> Result<()> {
         )?;
         let lp = load_policy(&dir.display().to_string(), None, None, false)?;
         let env = load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)?;
+        let bar = |n: usize| {
+            let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(n as u64) };
+            bar.set_style(
+                ProgressStyle::with_template(&format!(
+                    "{} [{{bar:30}}] {{pos}}/{{len}} regions  eta {{eta}}",
+                    dir.display()
+                ))
+                .expect("template")
+                .progress_chars("=> "),
+            );
+            bar
+        };
+        let use_cache = !a.no_cache;
         let (results, map_name) = match &env {
             AnyEnv::Racetrack(e) => {
                 let m = if a.method == "auto" { Method::Exact } else { method()? };
@@ -115,7 +193,12 @@ pub fn run(a: CompareArgs) -> Result<()> {
                 let r = if m == Method::Exact {
                     check_exact(e, &lp.policy, &task)?.0
                 } else {
-                    check_statistical(e, &lp.policy, &task, &|| {})?
+                    cached_check(dir, &lp.path, &task, use_cache, || {
+                        let bar = bar(task.regions.len());
+                        let r = check_statistical(e, &lp.policy, &task, &|| bar.inc(1))?;
+                        bar.finish_and_clear();
+                        Ok(r)
+                    })?
                 };
                 methods_used.push(m);
                 (r, e.map_name().to_string())
@@ -129,9 +212,14 @@ pub fn run(a: CompareArgs) -> Result<()> {
                     );
                 }
                 let task = task_for(e, m, &a, &cfg);
-                let pool = rayon::ThreadPoolBuilder::new().build()?;
                 methods_used.push(m);
-                (pool.install(|| check_statistical(e, &lp.policy, &task, &|| {}))?, e.layout_name().to_string())
+                let r = cached_check(dir, &lp.path, &task, use_cache, || {
+                    let bar = bar(task.regions.len());
+                    let r = check_statistical(e, &lp.policy, &task, &|| bar.inc(1))?;
+                    bar.finish_and_clear();
+                    Ok(r)
+                })?;
+                (r, e.layout_name().to_string())
             }
         };
         let g = summarize(&results, Property::Goal).context("no goal results")?;

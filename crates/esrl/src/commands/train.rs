@@ -48,7 +48,8 @@ pub struct TrainArgs {
     /// Override any field, e.g. --set dqn.lr=0.001 --set hidden=[128,128] (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Run directory [default runs/MAP-ALGO-seedS].
+    /// Run directory [default runs/MAP-VARIANT-seedS, e.g. runs/maze-dqn-seed1 or
+    /// runs/maze-eid-g-dqn-seed1].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Continue the run in this directory from its last checkpoint.
@@ -127,7 +128,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             let dir = a
                 .out
                 .clone()
-                .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{}", map_stem, cfg.algo.as_str(), cfg.seed)));
+                .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{}", map_stem, cfg.variant_slug(), cfg.seed)));
             let text = to_toml(&cfg)?;
             (cfg, dir, text, false)
         }
