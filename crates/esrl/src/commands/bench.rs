@@ -25,7 +25,11 @@ pub enum BenchCommand {
 /// Arguments of `esrl bench check`.
 #[derive(Args, Debug)]
 pub struct CheckBenchArgs {
-    /// A trained policy (file or run directory) on the map; default: a random 15-64-64-9 network.
+    /// racetrack, or minigrid (zig-zag, six obstacles).
+    #[arg(long, default_value = "racetrack")]
+    env: String,
+    /// A trained policy (file or run directory) on the map; default: a random network
+    /// (15-64-64-9 for Racetrack, 385-128-128-3 for MiniGrid).
     #[arg(long)]
     policy: Option<String>,
     /// Map.
@@ -351,39 +355,84 @@ fn time_training<E: Environment>(env: &E, cfg: &esrl_learn::TrainConfig) -> (u64
 }
 
 fn bench_check(a: CheckBenchArgs) -> Result<()> {
-    use esrl_check::{check_exact, check_statistical, CheckTask, Method, Property};
+    use esrl_check::{check_exact, CheckTask, Method, Property};
     use esrl_nn::{ActionRule, Head, Mlp, MlpSpec, Policy};
-    let env = Racetrack::load(&a.map, None)?;
-    let policy = match &a.policy {
-        Some(p) => crate::policyarg::load_policy(p, Some(&a.map), None, false)?.policy,
-        None => Policy {
-            net: Mlp::new(
-                MlpSpec { input: 15, hidden: vec![64, 64], output: 9, head: Head::Linear },
-                &mut Rng::stream(1, Purpose::Other, 0, 0),
-            ),
-            rule: ActionRule::Greedy,
-        },
+    let random = |input: usize, hidden: usize, output: usize| Policy {
+        net: Mlp::new(
+            MlpSpec { input, hidden: vec![hidden, hidden], output, head: Head::Linear },
+            &mut Rng::stream(1, Purpose::Other, 0, 0),
+        ),
+        rule: ActionRule::Greedy,
     };
+    match a.env.as_str() {
+        "minigrid" => {
+            let env = esrl_env::MiniGrid::load(None, 6)?;
+            let policy = match &a.policy {
+                Some(p) => crate::policyarg::load_policy(p, None, None, false)?.policy,
+                None => random(env.obs_len(), 128, 3),
+            };
+            stage_and_sequential(&env, &policy, 0.05)
+        }
+        "racetrack" => {
+            let env = Racetrack::load(&a.map, None)?;
+            let policy = match &a.policy {
+                Some(p) => crate::policyarg::load_policy(p, Some(&a.map), None, false)?.policy,
+                None => random(15, 64, 9),
+            };
+            stage_and_sequential(&env, &policy, 1.0)?;
+            let t0 = Instant::now();
+            let task = CheckTask {
+                properties: vec![Property::Goal, Property::Return],
+                regions: (0..env.n_regions()).collect(),
+                method: Method::Exact,
+                eps_goal: 0.01,
+                eps_return: 1.0,
+                kappa: 0.05,
+                simultaneous: false,
+                seed: 1,
+                horizon: 100,
+                gamma: 0.99,
+            };
+            let (_, size) = check_exact(&env, &policy, &task)?;
+            println!(
+                "exact analysis, all {} start cells, both properties: {:.1} ms ({} states, {} transitions)",
+                env.n_regions(),
+                t0.elapsed().as_secs_f64() * 1e3,
+                size.states,
+                size.transitions
+            );
+            Ok(())
+        }
+        other => anyhow::bail!("--env {other}: expected racetrack or minigrid"),
+    }
+}
+
+/// One paper stage (okamoto 0.05/0.05, goal, all regions) on 1 and 2 threads, then the runs
+/// the sequential methods need against Okamoto's (returns at half-width `eps_return`, on
+/// every 10th region).
+fn stage_and_sequential<E: Environment>(env: &E, policy: &esrl_nn::Policy, eps_return: f64) -> Result<()> {
+    use esrl_check::{check_statistical, CheckTask, Method, Property};
     let all: Vec<usize> = (0..env.n_regions()).collect();
+    let (horizon, gamma) = (env.task_defaults().horizon, env.task_defaults().gamma);
     let task = |method, eps: f64, props: Vec<Property>| CheckTask {
         properties: props,
         regions: all.clone(),
         method,
         eps_goal: eps,
-        eps_return: 1.0,
+        eps_return,
         kappa: 0.05,
         simultaneous: false,
         seed: 1,
-        horizon: 100,
-        gamma: 0.99,
+        horizon,
+        gamma,
     };
     let stage = task(Method::Okamoto, 0.05, vec![Property::Goal]);
-    let steps = stage_steps(&env, &policy, &all);
+    let steps = stage_steps(env, policy, &all);
     let mut one = 0.0;
     for threads in [1usize, 2] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
         let t0 = Instant::now();
-        let res = pool.install(|| check_statistical(&env, &policy, &stage, &|| {}))?;
+        let res = pool.install(|| check_statistical(env, policy, &stage, &|| {}))?;
         let dt = t0.elapsed().as_secs_f64();
         let runs: u64 = res.iter().map(|r| r.goal.as_ref().map_or(0, |e| e.runs)).sum();
         let rate = steps as f64 / dt;
@@ -391,38 +440,32 @@ fn bench_check(a: CheckBenchArgs) -> Result<()> {
             one = rate;
         }
         println!(
-            "evaluation stage ({} regions, okamoto eps 0.05 kappa 0.05, goal; {runs} runs, {steps} steps) on {threads} thread(s): {dt:.2} s = {:.2} M steps/s{}",
+            "evaluation stage ({} regions, {}, okamoto eps 0.05 kappa 0.05, goal; {runs} runs, {steps} steps) on {threads} thread(s): {dt:.2} s = {:.2} M steps/s{}",
             all.len(),
+            policy.net.spec().describe(),
             rate / 1e6,
             if threads > 1 { format!(" ({:.2}x one thread)", rate / one) } else { String::new() }
         );
     }
-    let t0 = Instant::now();
-    let (_, size) = check_exact(&env, &policy, &task(Method::Exact, 0.01, vec![Property::Goal, Property::Return]))?;
-    println!(
-        "exact analysis, all {} start cells, both properties: {:.1} ms ({} states, {} transitions)",
-        all.len(),
-        t0.elapsed().as_secs_f64() * 1e3,
-        size.states,
-        size.transitions
-    );
     let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
-    let bounds = env.rewards().return_bounds(0.99, 100);
+    let bounds = env.rewards().return_bounds(gamma, horizon);
     let every_tenth: Vec<usize> = all.iter().copied().step_by(10).collect();
-    for (eps, prop, regions, label) in [
-        (0.05, Property::Goal, &all, "goal, eps 0.05, all regions"),
-        (0.01, Property::Goal, &all, "goal, eps 0.01, all regions"),
-        (1.0, Property::Return, &every_tenth, "return, eps 1, every 10th region"),
-    ] {
+    for (eps, prop, regions) in
+        [(0.05, Property::Goal, &all), (0.01, Property::Goal, &all), (eps_return, Property::Return, &every_tenth)]
+    {
         let mut t = task(Method::Okamoto, eps, vec![prop]);
-        t.eps_return = 1.0;
         t.regions = regions.clone();
         let range = if prop == Property::Goal { 1.0 } else { bounds.1 - bounds.0 };
         let okamoto = esrl_check::stats::okamoto_runs(eps, 0.05, range) * regions.len() as u64;
         t.method = if prop == Property::Goal { Method::ClopperPearson } else { Method::Bernstein };
         let t0 = Instant::now();
-        let r = pool.install(|| check_statistical(&env, &policy, &t, &|| {}))?;
+        let r = pool.install(|| check_statistical(env, policy, &t, &|| {}))?;
         let seq: u64 = r.iter().map(|r| r.goal.as_ref().or(r.ret.as_ref()).map_or(0, |e| e.runs)).sum();
+        let label = format!(
+            "{}, eps {eps}, {}",
+            if prop == Property::Goal { "goal" } else { "return" },
+            if regions.len() == all.len() { "all regions" } else { "every 10th region" }
+        );
         println!(
             "runs, {label}: okamoto {okamoto}, sequential {} {seq} (ratio {:.3}; {:.1} s)",
             t.method.as_str(),
@@ -434,12 +477,13 @@ fn bench_check(a: CheckBenchArgs) -> Result<()> {
 }
 
 /// Simulated steps of one Okamoto stage (738 runs per region), counted single-threaded.
-fn stage_steps(env: &Racetrack, policy: &esrl_nn::Policy, all: &[usize]) -> u64 {
+fn stage_steps<E: Environment>(env: &E, policy: &esrl_nn::Policy, all: &[usize]) -> u64 {
+    let (horizon, gamma) = (env.task_defaults().horizon, env.task_defaults().gamma);
     let mut steps = 0u64;
     let mut buf = esrl_check::sim::SimBuffers::default();
     let mut out = Vec::new();
     for &r in all {
-        esrl_check::sim::simulate(env, policy, r, 1, 100, 0.99, 0, 738, &mut buf, &mut out);
+        esrl_check::sim::simulate(env, policy, r, 1, horizon, gamma, 0, 738, &mut buf, &mut out);
         steps += out.iter().map(|o| o.steps as u64).sum::<u64>();
     }
     steps
