@@ -63,6 +63,13 @@ impl Canvas {
     /// Draws `text` with its top-left corner at `(x, y)`, each font pixel `scale` pixels wide.
     pub fn text(&mut self, x: i64, y: i64, text: &str, scale: i64, c: Rgb) {
         for (k, ch) in text.chars().enumerate() {
+            // Typographic characters the 8x8 font lacks, drawn as their ASCII relatives.
+            let ch = match ch {
+                '–' | '—' | '−' => '-',
+                '·' => '.',
+                '×' => 'x',
+                c => c,
+            };
             let glyph = font8x8::BASIC_FONTS
                 .get(ch)
                 .or_else(|| font8x8::GREEK_FONTS.get(ch))
@@ -120,5 +127,18 @@ mod tests {
         let dark =
             (0..8).flat_map(|y| (0..16).map(move |x| (x, y))).filter(|&(x, y)| c.pixel(x, y) == Rgb(0, 0, 0)).count();
         assert!(dark >= 6, "a vertical bar has at least 6 pixels, got {dark}");
+    }
+
+    #[test]
+    fn typographic_dashes_are_drawn_as_hyphens_not_question_marks() {
+        let draw = |t: &str| {
+            let mut c = Canvas::new(8, 8, Rgb(255, 255, 255));
+            c.text(0, 0, t, 1, Rgb(0, 0, 0));
+            (0..64).map(|i| c.pixel(i % 8, i / 8)).collect::<Vec<_>>()
+        };
+        assert_eq!(draw("–"), draw("-"));
+        assert_ne!(draw("-"), draw("?"));
+        assert_eq!(draw("κ"), draw("κ"));
+        assert_ne!(draw("κ"), draw("?"), "Greek letters have their own glyphs");
     }
 }

@@ -37,7 +37,7 @@ pub struct MapPicture<'a> {
 impl MapPicture<'_> {
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
         let (h, w) = (self.layout.height as f64, self.layout.width as f64);
-        let cell = (720.0 / h.max(w)).clamp(6.0, 24.0).floor();
+        let cell = (720.0 / h.max(w)).clamp(6.0, 44.0).floor();
         let margin = 12.0;
         let text = 16.0;
         let title_h = self.title.len() as f64 * (text + 6.0) + 4.0;

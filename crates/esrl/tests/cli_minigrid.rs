@@ -130,6 +130,10 @@ fn train_with_epr_stages_then_check_statistically() {
     assert_eq!(r["regions"].as_array().unwrap().len(), 71);
     assert_eq!(r["task"]["method"], "clopper-pearson");
     assert!(out.join("heatmap-goal.png").exists());
+    std::fs::remove_file(out.join("heatmap-goal.png")).unwrap();
+    let (ok, _, err) = esrl(&["plot", "heatmap", s(&out.join("results.json"))]);
+    assert!(ok, "plot heatmap on MiniGrid results: {err}");
+    assert!(out.join("heatmap-goal.png").exists());
     let (ok, _, err) = esrl(&["check", s(&d), "--method", "exact", "--quiet"]);
     assert!(!ok && err.contains("finite environment"), "{err}");
     let (ok, _, err) = esrl(&["export-chain", s(&d), "--out", s(&dir("chain"))]);

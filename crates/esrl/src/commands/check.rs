@@ -118,8 +118,8 @@ pub struct ResultsFile {
     /// Environment kind (racetrack, minigrid).
     #[serde(default = "racetrack_kind")]
     pub env_kind: String,
-    /// Racetrack noise as given (NaN: the map's default).
-    pub noise: f64,
+    /// Racetrack noise as given (none: the map's default, or not Racetrack).
+    pub noise: Option<f64>,
     /// MiniGrid obstacles.
     #[serde(default)]
     pub obstacles: usize,
@@ -274,7 +274,7 @@ fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPoli
         env: env.name(),
         env_kind: lp.env_kind.clone(),
         map: lp.map.clone().unwrap_or_default(),
-        noise: lp.noise.unwrap_or(f64::NAN),
+        noise: lp.noise,
         obstacles: lp.obstacles,
         action_rule: lp.policy.rule.as_str().into(),
         guarantees: task.guarantees(env),
@@ -293,7 +293,7 @@ fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPoli
 }
 
 fn print_summary(f: &ResultsFile, out: &Path) {
-    let noise = if f.noise.is_nan() { String::new() } else { format!(" (noise {})", f.noise) };
+    let noise = f.noise.map(|n| format!(" (noise {n})")).unwrap_or_default();
     eprintln!("{} on {}{noise}, {} regions, method {}", f.policy, f.env, f.regions.len(), f.task.method.as_str());
     if let Some(c) = &f.chain {
         eprintln!("induced chain: {} states, {} transitions", c.states, c.transitions);
@@ -370,7 +370,19 @@ fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Resul
         } else {
             format!("method: {}  eps {}  kappa {}", f.task.method.as_str(), eps, f.task.kappa)
         };
-        let short_guarantee: String = guarantee.chars().take(90).collect();
+        // The guarantee in lines of at most 64 characters, broken between words.
+        let mut guarantee_lines = vec![String::new()];
+        for word in guarantee.split_whitespace() {
+            let line = guarantee_lines.last_mut().expect("a line");
+            if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > 64 {
+                guarantee_lines.push(word.to_string());
+            } else {
+                if !line.is_empty() {
+                    line.push(' ');
+                }
+                line.push_str(word);
+            }
+        }
         let pic = MapPicture {
             layout: env.layout(),
             region_cells: env.region_cells(),
@@ -384,8 +396,10 @@ fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Resul
                     p.as_str()
                 ),
                 method_line,
-                short_guarantee,
-            ],
+            ]
+            .into_iter()
+            .chain(guarantee_lines)
+            .collect(),
         };
         let stem = format!("heatmap-{}", p.as_str());
         write_atomic(&out.join(format!("{stem}.png")), &pic.to_png())?;
@@ -402,8 +416,7 @@ pub fn plot(c: PlotCommand) -> Result<()> {
                 std::fs::read_to_string(&a.results).with_context(|| format!("cannot read {}", a.results.display()))?;
             let f: ResultsFile = serde_json::from_str(&text)
                 .with_context(|| format!("{} is not an esrl results.json", a.results.display()))?;
-            let noise = (!f.noise.is_nan()).then_some(f.noise);
-            let env = load_env(&f.env_kind, &f.map, noise, f.obstacles)?;
+            let env = load_env(&f.env_kind, &f.map, f.noise, f.obstacles)?;
             let out = a.out.clone().unwrap_or_else(|| a.results.parent().unwrap_or(Path::new(".")).to_path_buf());
             std::fs::create_dir_all(&out)?;
             crate::with_env!(&env, e => {
