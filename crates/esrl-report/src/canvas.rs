@@ -138,7 +138,6 @@ mod tests {
         };
         assert_eq!(draw("–"), draw("-"));
         assert_ne!(draw("-"), draw("?"));
-        assert_eq!(draw("κ"), draw("κ"));
         assert_ne!(draw("κ"), draw("?"), "Greek letters have their own glyphs");
     }
 }
