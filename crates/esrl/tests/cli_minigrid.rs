@@ -142,3 +142,27 @@ fn train_with_epr_stages_then_check_statistically() {
         esrl(&["train", "--env", "minigrid", "--set", "obstacles=80", "--out", s(&dir("bad")), "--quiet"]);
     assert!(!ok && err.contains("at most 12"), "{err}");
 }
+
+/// The rules against the Farama `minigrid` package itself: observations identical, successor
+/// distributions equal within 5 standard errors (`scripts/minigrid_crosscheck.py`).
+#[test]
+fn farama_minigrid_agrees_with_our_rules() {
+    let have = Command::new("python3").args(["-c", "import minigrid"]).status().is_ok_and(|s| s.success());
+    if !have {
+        assert!(
+            std::env::var_os("ESRL_PYTHON_TESTS").is_none(),
+            "ESRL_PYTHON_TESTS is set but python3 lacks the minigrid package"
+        );
+        eprintln!("skipped: python3 with the minigrid package not available (CI installs it)");
+        return;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/minigrid_crosscheck.py");
+    let out = Command::new("python3")
+        .arg(&script)
+        .args([env!("CARGO_BIN_EXE_esrl"), "--states", "12", "--samples", "1500"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("observations identical"), "{stdout}");
+}
