@@ -93,7 +93,7 @@ pub fn build_chain<E: FiniteEnvironment>(env: &E, policy: &Policy, horizon: usiz
         for (k, &id) in layer.iter().enumerate() {
             env.observe(&states[id as usize], &mut obs[k * n_in..(k + 1) * n_in]);
         }
-        let out = policy.net.forward(&obs, layer.len(), &mut ws).to_vec();
+        let out = policy.net.infer(&obs, layer.len(), &mut ws).to_vec();
         let mut next_layer = Vec::new();
         for (k, &id) in layer.iter().enumerate() {
             let row = &out[k * n_act..(k + 1) * n_act];

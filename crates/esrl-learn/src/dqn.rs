@@ -193,7 +193,7 @@ impl<S: Copy + StateCodec> Dqn<S> {
         }
         // Targets y = r + γ·max_a' Q_θ'(s', a') (eq. 6), no bootstrap at terminal states;
         // truncation is not terminal, so it bootstraps.
-        let q_next = self.target.forward(&self.obs_s2, b, &mut self.ws_target);
+        let q_next = self.target.infer(&self.obs_s2, b, &mut self.ws_target);
         self.y.clear();
         for (k, &slot) in self.slots.iter().enumerate() {
             let t = self.buffer.get(slot);

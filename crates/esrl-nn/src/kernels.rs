@@ -189,6 +189,10 @@ multiversioned! {
             // A bit mask of the entries that differ bit for bit (one vector compare per
             // chunk), then one push per set bit.
             for (c, (rc, r0)) in row.chunks(CHUNK).zip(r.chunks(CHUNK)).enumerate() {
+                // Equal chunks (most of a grid) cost one OR-reduction of XORs.
+                if rc.iter().zip(r0).fold(0u32, |acc, (a, b)| acc | (a.to_bits() ^ b.to_bits())) == 0 {
+                    continue;
+                }
                 let mut mask = 0u32;
                 for (k, (a, b)) in rc.iter().zip(r0).enumerate() {
                     mask |= ((a.to_bits() != b.to_bits()) as u32) << k;

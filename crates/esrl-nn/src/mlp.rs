@@ -126,6 +126,8 @@ pub struct Workspace {
     /// When the last forward pass took the sparse path: each row of the input as row 0 plus
     /// these (input index, difference) entries.
     sparse: Option<SparseRows>,
+    /// The last pass kept its input (`forward`, not `infer`), so `backward` may follow.
+    has_input: bool,
 }
 
 /// The rows of a batch as differences from its first row: `start[b]..start[b + 1]` index
@@ -233,19 +235,32 @@ impl Mlp {
     /// that differ: the same function, rounded differently, and several times faster on
     /// MiniGrid grids. The choice depends on the data only, so results stay reproducible.
     pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        self.run(x, batch, ws, true)
+    }
+
+    /// [`Mlp::forward`] for inference only: the input is not kept in `ws` (a copy saved), so
+    /// no [`Mlp::backward`] may follow.
+    pub fn infer<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        self.run(x, batch, ws, false)
+    }
+
+    fn run<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace, keep_input: bool) -> &'w [f32] {
         assert_eq!(x.len(), batch * self.spec.input, "forward: input has the wrong length");
         let n_layers = self.slots.len();
         ws.batch = batch;
         ws.acts.resize_with(n_layers + 1, Vec::new);
         ws.acts[0].clear();
-        ws.acts[0].extend_from_slice(x);
+        if keep_input {
+            ws.acts[0].extend_from_slice(x);
+        }
+        ws.has_input = keep_input;
         let first = self.slots[0];
         let mut sparse = ws.sparse.take().unwrap_or_default();
         let use_sparse =
             first.input_major && batch > 1 && sparse.build(x, first.n_in, batch, batch * first.n_in / SPARSE_RATIO);
         for (l, s) in self.slots.iter().enumerate() {
             let (prev, rest) = ws.acts.split_at_mut(l + 1);
-            let input = &prev[l];
+            let input: &[f32] = if l == 0 { x } else { &prev[l] };
             let y = &mut rest[0];
             y.resize(batch * s.n_out, 0.0);
             let bias = &self.params[s.b..s.b + s.n_out];
@@ -282,6 +297,7 @@ impl Mlp {
     /// `params`).
     pub fn backward(&self, ws: &mut Workspace, d_out: &[f32], grads: &mut [f32]) {
         let batch = ws.batch;
+        assert!(ws.has_input, "backward needs a forward pass (not infer) before it");
         assert_eq!(d_out.len(), batch * self.spec.output);
         assert_eq!(grads.len(), self.params.len());
         let n_layers = self.slots.len();
@@ -610,6 +626,23 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn infer_gives_the_forward_outputs_and_refuses_a_backward() {
+        let spec = MlpSpec { input: 70, hidden: vec![9], output: 2, head: Head::Linear };
+        let mut rng = Rng::seed_from_u64(4);
+        let m = Mlp::new(spec, &mut rng);
+        let x = batch_rows(&mut rng, 70, 5, Some(2));
+        let mut ws = Workspace::default();
+        let a = m.forward(&x, 5, &mut ws).to_vec();
+        let b = m.infer(&x, 5, &mut ws).to_vec();
+        assert_eq!(a, b);
+        let caught = std::panic::catch_unwind(move || {
+            let mut g = vec![0.0; m.params.len()];
+            m.backward(&mut ws, &[0.0; 10], &mut g);
+        });
+        assert!(caught.is_err(), "backward after infer must refuse");
     }
 
     #[test]

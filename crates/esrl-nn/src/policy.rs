@@ -73,7 +73,7 @@ impl Policy {
 
     /// Actions for `batch` observations (row-major); `u[i]` as in [`Policy::act_one`].
     pub fn act_batch(&self, obs: &[f32], batch: usize, ws: &mut Workspace, u: &[f64], actions: &mut Vec<usize>) {
-        let out = self.net.forward(obs, batch, ws);
+        let out = self.net.infer(obs, batch, ws);
         let n = self.net.n_out();
         actions.clear();
         // Softmax scratch on the stack for the usual action counts (no allocation per call).
