@@ -34,6 +34,25 @@ pub struct CheckTask {
     pub gamma: f64,
 }
 
+impl CheckTask {
+    /// Exact analysis of `properties` from `regions` with step limit `horizon` and discount
+    /// `gamma` (ε, κ and the seed do not apply; they get harmless valid values).
+    pub fn exact(properties: Vec<Property>, regions: Vec<usize>, horizon: usize, gamma: f64) -> Self {
+        CheckTask {
+            properties,
+            regions,
+            method: Method::Exact,
+            eps_goal: 0.01,
+            eps_return: 1.0,
+            kappa: 0.05,
+            simultaneous: false,
+            seed: 0,
+            horizon,
+            gamma,
+        }
+    }
+}
+
 /// Why a task cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TaskError {

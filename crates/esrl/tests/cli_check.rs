@@ -162,18 +162,12 @@ fn foreign_sequential_policy_is_checked_exactly() {
     let got = results(&out.join("results.json"));
     let env = esrl_env::Racetrack::load("tiny", None).unwrap();
     let policy = esrl_nn::Policy { net: sequential_reference(&seq), rule: esrl_nn::ActionRule::Greedy };
-    let task = esrl_check::CheckTask {
-        properties: vec![esrl_check::Property::Goal, esrl_check::Property::Return],
-        regions: (0..19).collect(),
-        method: esrl_check::Method::Exact,
-        eps_goal: 0.01,
-        eps_return: 1.0,
-        kappa: 0.05,
-        simultaneous: false,
-        seed: 1,
-        horizon: 100,
-        gamma: 0.99,
-    };
+    let task = esrl_check::CheckTask::exact(
+        vec![esrl_check::Property::Goal, esrl_check::Property::Return],
+        (0..19).collect(),
+        100,
+        0.99,
+    );
     let (want, _) = esrl_check::check_exact(&env, &policy, &task).unwrap();
     for (g, w) in got["regions"].as_array().unwrap().iter().zip(&want) {
         assert_eq!(g["goal"]["value"].as_f64().unwrap(), w.goal.as_ref().unwrap().value);

@@ -355,7 +355,7 @@ fn time_training<E: Environment>(env: &E, cfg: &esrl_learn::TrainConfig) -> (u64
 }
 
 fn bench_check(a: CheckBenchArgs) -> Result<()> {
-    use esrl_check::{check_exact, CheckTask, Method, Property};
+    use esrl_check::{check_exact, CheckTask, Property};
     use esrl_nn::{ActionRule, Head, Mlp, MlpSpec, Policy};
     let random = |input: usize, hidden: usize, output: usize| Policy {
         net: Mlp::new(
@@ -381,18 +381,8 @@ fn bench_check(a: CheckBenchArgs) -> Result<()> {
             };
             stage_and_sequential(&env, &policy, 1.0)?;
             let t0 = Instant::now();
-            let task = CheckTask {
-                properties: vec![Property::Goal, Property::Return],
-                regions: (0..env.n_regions()).collect(),
-                method: Method::Exact,
-                eps_goal: 0.01,
-                eps_return: 1.0,
-                kappa: 0.05,
-                simultaneous: false,
-                seed: 1,
-                horizon: 100,
-                gamma: 0.99,
-            };
+            let task =
+                CheckTask::exact(vec![Property::Goal, Property::Return], (0..env.n_regions()).collect(), 100, 0.99);
             let (_, size) = check_exact(&env, &policy, &task)?;
             println!(
                 "exact analysis, all {} start cells, both properties: {:.1} ms ({} states, {} transitions)",

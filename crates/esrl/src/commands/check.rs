@@ -437,18 +437,7 @@ pub fn export(a: ExportArgs) -> Result<()> {
     let AnyEnv::Racetrack(env) = resolve_env(&lp)? else {
         bail!("export-chain needs a finite environment (Racetrack); MiniGrid's state space is too large to enumerate");
     };
-    let task = CheckTask {
-        properties: vec![Property::Goal],
-        regions: (0..env.n_regions()).collect(),
-        method: Method::Exact,
-        eps_goal: 0.01,
-        eps_return: 1.0,
-        kappa: 0.05,
-        simultaneous: false,
-        seed: 0,
-        horizon: lp.horizon,
-        gamma: lp.gamma,
-    };
+    let task = CheckTask::exact(vec![Property::Goal], (0..env.n_regions()).collect(), lp.horizon, lp.gamma);
     task.validate(&env, &lp.policy)?;
     let chain = esrl_check::exact::build_chain(&env, &lp.policy, lp.horizon);
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
