@@ -30,29 +30,51 @@ pub struct MapPicture<'a> {
     pub selected: Option<&'a [bool]>,
     /// Per-region values; `None` draws the plain map.
     pub heat: Option<HeatValues>,
-    /// Title line(s).
+    /// Title line(s); lines longer than 64 characters are wrapped between words.
     pub title: Vec<String>,
+}
+
+/// Title lines longer than this are broken between words.
+const TITLE_CHARS: usize = 64;
+
+/// Breaks `text` into lines of at most `max` characters between words (a longer word stands
+/// alone on its line).
+fn wrap(text: &str, max: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let line = lines.last_mut().expect("a line");
+        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > max {
+            lines.push(word.to_string());
+        } else {
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+    }
+    lines
 }
 
 impl MapPicture<'_> {
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
+        let title: Vec<String> = self.title.iter().flat_map(|t| wrap(t, TITLE_CHARS)).collect();
         let (h, w) = (self.layout.height as f64, self.layout.width as f64);
         let cell = (720.0 / h.max(w)).clamp(6.0, 44.0).floor();
         let margin = 12.0;
         let text = 16.0;
-        let title_h = self.title.len() as f64 * (text + 6.0) + 4.0;
+        let title_h = title.len() as f64 * (text + 6.0) + 4.0;
         let bar_w = if self.heat.is_some() { 110.0 } else { 0.0 };
         let legend_h = if self.heat.is_none() { 30.0 } else { 0.0 };
         let grid_x = margin;
         let grid_y = margin + title_h;
         let width = (margin * 2.0 + w * cell + bar_w)
-            .max(self.title.iter().map(|t| t.chars().count() as f64 * 8.0 * 2.0).fold(0.0, f64::max) + 2.0 * margin);
+            .max(title.iter().map(|t| t.chars().count() as f64 * 8.0 * 2.0).fold(0.0, f64::max) + 2.0 * margin);
         let label_lines = self.heat.as_ref().map(|hv| hv.label.split_whitespace().count()).unwrap_or(0) as f64;
         let bar_bottom = grid_y + (h * cell).max(120.0) + 6.0 + label_lines * 10.0;
         let height =
             (grid_y + h * cell + legend_h + if self.heat.is_some() { 0.0 } else { 10.0 }).max(bar_bottom) + margin;
         let mut p = Vec::new();
-        for (i, t) in self.title.iter().enumerate() {
+        for (i, t) in title.iter().enumerate() {
             p.push(Prim::Text {
                 x: margin,
                 y: margin + i as f64 * (text + 6.0),
@@ -226,6 +248,15 @@ mod tests {
             width: 3,
             cells: vec![Cell::Wall, Cell::Free, Cell::Goal, Cell::Start, Cell::Free, Cell::Inner],
         }
+    }
+
+    #[test]
+    fn long_title_lines_wrap_between_words() {
+        assert_eq!(wrap("aa bb cc", 5), vec!["aa bb", "cc"]);
+        assert_eq!(wrap("short", 64), vec!["short"]);
+        let long = "word ".repeat(40);
+        assert!(wrap(&long, TITLE_CHARS).iter().all(|l| l.chars().count() <= TITLE_CHARS));
+        assert_eq!(wrap(&long, TITLE_CHARS).join(" "), long.trim());
     }
 
     #[test]

@@ -370,19 +370,6 @@ fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Resul
         } else {
             format!("method: {}  eps {}  kappa {}", f.task.method.as_str(), eps, f.task.kappa)
         };
-        // The guarantee in lines of at most 64 characters, broken between words.
-        let mut guarantee_lines = vec![String::new()];
-        for word in guarantee.split_whitespace() {
-            let line = guarantee_lines.last_mut().expect("a line");
-            if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > 64 {
-                guarantee_lines.push(word.to_string());
-            } else {
-                if !line.is_empty() {
-                    line.push(' ');
-                }
-                line.push_str(word);
-            }
-        }
         let pic = MapPicture {
             layout: env.layout(),
             region_cells: env.region_cells(),
@@ -396,10 +383,8 @@ fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Resul
                     p.as_str()
                 ),
                 method_line,
-            ]
-            .into_iter()
-            .chain(guarantee_lines)
-            .collect(),
+                guarantee,
+            ],
         };
         let stem = format!("heatmap-{}", p.as_str());
         write_atomic(&out.join(format!("{stem}.png")), &pic.to_png())?;
