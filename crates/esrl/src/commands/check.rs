@@ -208,6 +208,48 @@ pub fn check_finished_run(dir: &Path, finite: bool) -> Result<()> {
     })
 }
 
+/// The method a `--method` name stands for: `auto` is exact where the environment is finite
+/// and sequential Clopper–Pearson (Bernstein for returns) elsewhere.
+pub fn resolve_method(name: &str, finite: bool) -> Result<Method> {
+    match name {
+        "auto" if finite => Ok(Method::Exact),
+        "auto" => Ok(Method::ClopperPearson),
+        m => Method::parse(m).with_context(|| {
+            format!("--method {m}: use auto, okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact")
+        }),
+    }
+}
+
+/// The default half-width for returns: 1 on Racetrack (the paper's), 0.01 on MiniGrid, whose
+/// returns lie in [−1, 1].
+pub fn default_eps_return(env_kind: &str) -> f64 {
+    if env_kind == "minigrid" {
+        0.01
+    } else {
+        1.0
+    }
+}
+
+/// A statistical check with a progress bar over the regions (hidden when `quiet`), labelled
+/// `what`, on the current thread pool.
+pub fn check_with_bar<E: Environment>(
+    env: &E,
+    policy: &esrl_nn::Policy,
+    task: &CheckTask,
+    what: &str,
+    quiet: bool,
+) -> Result<Vec<RegionResult>> {
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(task.regions.len() as u64) };
+    bar.set_style(
+        ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} regions  eta {{eta}}"))
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let r = check_statistical(env, policy, task, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    Ok(r)
+}
+
 /// Exact analysis, where the environment is finite.
 type ExactFn<E> = fn(&E, &esrl_nn::Policy, &CheckTask) -> Result<(Vec<RegionResult>, ChainSize), esrl_check::TaskError>;
 
@@ -225,19 +267,13 @@ pub fn run(a: CheckArgs) -> Result<()> {
 }
 
 fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPolicy, a: &CheckArgs) -> Result<()> {
-    let method = match a.method.as_str() {
-        "auto" if exact.is_some() => Method::Exact,
-        "auto" => Method::ClopperPearson,
-        m => Method::parse(m).with_context(|| {
-            format!("--method {m}: use auto, okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact")
-        })?,
-    };
+    let method = resolve_method(&a.method, exact.is_some())?;
     let task = CheckTask {
         properties: parse_properties(&a.property)?,
         regions: parse_regions(&a.regions, env)?,
         method,
         eps_goal: a.eps,
-        eps_return: a.eps_return.unwrap_or(if lp.env_kind == "minigrid" { 0.01 } else { 1.0 }),
+        eps_return: a.eps_return.unwrap_or_else(|| default_eps_return(&lp.env_kind)),
         kappa: a.kappa,
         simultaneous: a.simultaneous,
         seed: a.seed,
@@ -256,16 +292,8 @@ fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPoli
         let (r, c) = exact(env, &lp.policy, &task)?;
         (r, Some(c))
     } else {
-        let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(task.regions.len() as u64) };
-        bar.set_style(
-            ProgressStyle::with_template("checking [{bar:30}] {pos}/{len} regions  eta {eta}")
-                .expect("template")
-                .progress_chars("=> "),
-        );
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("thread pool")?;
-        let r = pool.install(|| check_statistical(env, &lp.policy, &task, &|| bar.inc(1)))?;
-        bar.finish_and_clear();
-        (r, None)
+        (pool.install(|| check_with_bar(env, &lp.policy, &task, "checking", a.quiet))?, None)
     };
     let seconds = started.elapsed().as_secs_f64();
     let file = ResultsFile {

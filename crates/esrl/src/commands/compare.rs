@@ -1,16 +1,16 @@
 //! `esrl compare`: check the final policies of several runs with one method and tabulate
 //! the paper's measures per variant (mean ± 95% interval over seeds, and the best seed).
 
+use crate::commands::check::{check_with_bar, default_eps_return, resolve_method};
 use crate::maparg::{load_env, AnyEnv};
 use crate::policyarg::load_policy;
 use crate::runconfig::to_config;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use esrl_check::{check_exact, check_statistical, summarize, CheckTask, Method, Property, RegionResult};
+use esrl_check::{check_exact, summarize, CheckTask, Method, Property, RegionResult};
 use esrl_env::Environment;
 use esrl_report::barchart::{Bar, BarChart};
 use esrl_report::write_atomic;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -21,8 +21,8 @@ pub struct CompareArgs {
     /// Run directories (several variants, several seeds each).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
-    /// Checking method: auto (exact where the state space is finite, else okamoto with
-    /// --eps), or any method of `esrl check`.
+    /// Checking method: auto (as in `esrl check`: exact where the state space is finite, else
+    /// sequential Clopper–Pearson, Bernstein for returns), or any method of `esrl check`.
     #[arg(long, default_value = "auto")]
     method: String,
     /// Half-width for goal probabilities (statistical methods; the paper's final: 0.01).
@@ -110,7 +110,7 @@ fn task_for<E: Environment>(env: &E, method: Method, a: &CompareArgs, cfg: &esrl
         regions: (0..env.n_regions()).collect(),
         method,
         eps_goal: a.eps,
-        eps_return: a.eps_return.unwrap_or(if cfg.env == "minigrid" { 0.01 } else { 1.0 }),
+        eps_return: a.eps_return.unwrap_or_else(|| default_eps_return(&cfg.env)),
         kappa: a.kappa,
         simultaneous: false,
         seed: 1,
@@ -155,13 +155,8 @@ fn t975(df: usize) -> f64 {
 
 /// `esrl compare`.
 pub fn run(a: CompareArgs) -> Result<()> {
-    let method = Method::parse(&a.method).with_context(|| {
-        format!("--method {}: use auto, exact, okamoto, clopper-pearson, bernstein, wilson or chow-robbins", a.method)
-    });
-    if a.method != "auto" {
-        method.as_ref().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-    }
-    let method = || -> Result<Method> { Method::parse(&a.method).context("method") };
+    // An unknown method fails here, before any run is read.
+    resolve_method(&a.method, false)?;
     let mut methods_used = Vec::new();
     let mut runs = Vec::new();
     for dir in &a.runs {
@@ -173,38 +168,23 @@ pub fn run(a: CompareArgs) -> Result<()> {
         )?;
         let lp = load_policy(&dir.display().to_string(), None, None, false)?;
         let env = load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)?;
-        let bar = |n: usize| {
-            let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(n as u64) };
-            bar.set_style(
-                ProgressStyle::with_template(&format!(
-                    "{} [{{bar:30}}] {{pos}}/{{len}} regions  eta {{eta}}",
-                    dir.display()
-                ))
-                .expect("template")
-                .progress_chars("=> "),
-            );
-            bar
-        };
         let use_cache = !a.no_cache;
         let (results, map_name) = match &env {
             AnyEnv::Racetrack(e) => {
-                let m = if a.method == "auto" { Method::Exact } else { method()? };
+                let m = resolve_method(&a.method, true)?;
                 let task = task_for(e, m, &a, &cfg);
                 let r = if m == Method::Exact {
                     check_exact(e, &lp.policy, &task)?.0
                 } else {
                     cached_check(dir, &lp.path, &task, use_cache, || {
-                        let bar = bar(task.regions.len());
-                        let r = check_statistical(e, &lp.policy, &task, &|| bar.inc(1))?;
-                        bar.finish_and_clear();
-                        Ok(r)
+                        check_with_bar(e, &lp.policy, &task, &dir.display().to_string(), a.quiet)
                     })?
                 };
                 methods_used.push(m);
                 (r, e.map_name().to_string())
             }
             AnyEnv::MiniGrid(e) => {
-                let m = if a.method == "auto" { Method::Okamoto } else { method()? };
+                let m = resolve_method(&a.method, false)?;
                 if m == Method::Exact {
                     bail!(
                         "{}: exact analysis needs a finite environment; MiniGrid needs a statistical method",
@@ -214,10 +194,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
                 let task = task_for(e, m, &a, &cfg);
                 methods_used.push(m);
                 let r = cached_check(dir, &lp.path, &task, use_cache, || {
-                    let bar = bar(task.regions.len());
-                    let r = check_statistical(e, &lp.policy, &task, &|| bar.inc(1))?;
-                    bar.finish_and_clear();
-                    Ok(r)
+                    check_with_bar(e, &lp.policy, &task, &dir.display().to_string(), a.quiet)
                 })?;
                 (r, e.layout_name().to_string())
             }
