@@ -8,11 +8,9 @@ use esrl_nn::Scratch;
 /// A corridor of five free cells with the goal at its east end, no obstacles: the agent has
 /// to turn east and walk. 8 × 3 cells give 73 inputs, wide enough for the sparse path.
 fn corridor() -> MiniGrid {
-    let dir = std::env::temp_dir().join(format!("esrl-mg-corridor-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("corridor.track");
-    std::fs::write(&path, "dim: 3 8\nxxxxxxxx\nx.....gx\nxxxxxxxx\n").unwrap();
-    MiniGrid::load(Some(path.to_str().unwrap()), 0).unwrap()
+    let text = "dim: 3 8\nxxxxxxxx\nx.....gx\nxxxxxxxx\n";
+    let layout = esrl_env::racetrack::parse_track("corridor.track", text).unwrap();
+    MiniGrid::new("corridor", layout, 0).unwrap()
 }
 
 fn config(algo: Algo, episodes: u64, seed: u64) -> TrainConfig {
