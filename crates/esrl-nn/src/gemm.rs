@@ -20,16 +20,23 @@ fn last_index(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
     }
 }
 
-/// `C[m×n] = A[m×k]·B[k×n] + beta·C`, `C` row-major with row stride `ldc`.
-/// Panics if a slice is too short for its shape and strides.
+impl<'a> Mat<'a> {
+    /// The same elements seen transposed (strides swapped).
+    pub fn t(self) -> Mat<'a> {
+        Mat { data: self.data, rs: self.cs, cs: self.rs }
+    }
+}
+
+/// `C[m×n] = A[m×k]·B[k×n] + beta·C`, `C` with row stride `rsc` and column stride `csc`
+/// (`csc = 1`: row-major). Panics if a slice is too short for its shape and strides.
 #[allow(clippy::too_many_arguments)] // the BLAS signature: shape, operands, output
-pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], ldc: usize) {
+pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], rsc: usize, csc: usize) {
     if m == 0 || n == 0 {
         return;
     }
     assert!(k == 0 || last_index(m, k, a.rs, a.cs) < a.data.len(), "gemm: A too short");
     assert!(k == 0 || last_index(k, n, b.rs, b.cs) < b.data.len(), "gemm: B too short");
-    assert!(last_index(m, n, ldc, 1) < c.len(), "gemm: C too short");
+    assert!(last_index(m, n, rsc, csc) < c.len(), "gemm: C too short");
     // SAFETY: the asserts above guarantee that every element the kernel reads or writes,
     // (i·rs + j·cs) for i < rows, j < cols, lies inside the corresponding slice; `c` is an
     // exclusive borrow, so it does not alias `a` or `b`.
@@ -48,8 +55,8 @@ pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f3
             b.cs as isize,
             beta,
             c.as_mut_ptr(),
-            ldc as isize,
-            1,
+            rsc as isize,
+            csc as isize,
         );
     }
 }
@@ -84,11 +91,19 @@ mod tests {
         let a = [1., 2., 3., 4., 5., 6.];
         let bt: Vec<f32> = (0..12).map(|v| v as f32 * 0.5).collect();
         let mut c = vec![1.0f32; 8];
-        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, 1.0, &mut c, 4);
+        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, 1.0, &mut c, 4, 1);
         for i in 0..2 {
             for j in 0..4 {
                 let want: f32 = 1.0 + (0..3).map(|k| a[i * 3 + k] * bt[j * 3 + k]).sum::<f32>();
                 assert_eq!(c[i * 4 + j], want);
+            }
+        }
+        // The same product written column-major (row stride 1, column stride 2).
+        let mut ct = vec![1.0f32; 8];
+        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, 1.0, &mut ct, 1, 2);
+        for i in 0..2 {
+            for j in 0..4 {
+                assert_eq!(ct[j * 2 + i], c[i * 4 + j]);
             }
         }
     }

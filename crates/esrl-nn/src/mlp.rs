@@ -91,14 +91,27 @@ pub struct LayerSlot {
 }
 
 impl LayerSlot {
+    /// (row, column) strides of the weight seen as `[out × in]`, whatever its storage.
+    #[inline]
+    pub fn weight_strides(&self) -> (usize, usize) {
+        if self.input_major {
+            (1, self.n_out)
+        } else {
+            (self.n_in, 1)
+        }
+    }
+
     /// Position in the flat vector of the weight from input `i` to output `o`.
     #[inline]
     pub fn weight_index(&self, o: usize, i: usize) -> usize {
-        if self.input_major {
-            self.w + i * self.n_out + o
-        } else {
-            self.w + o * self.n_in + i
-        }
+        let (rs, cs) = self.weight_strides();
+        self.w + o * rs + i * cs
+    }
+
+    /// The weight in `params` as an `[out × in]` matrix operand.
+    fn weight_mat<'p>(&self, params: &'p [f32]) -> Mat<'p> {
+        let (rs, cs) = self.weight_strides();
+        Mat { data: &params[self.w..self.w + self.n_in * self.n_out], rs, cs }
     }
 }
 
@@ -272,12 +285,9 @@ impl Mlp {
                 // Row 0 densely (skipping zero inputs), then each row from row 0.
                 kernels::sparse_forward(y, w, &input[..s.n_in], &sparse.start, &sparse.idx, &sparse.val);
             } else {
-                let wm = if s.input_major {
-                    Mat { data: w, rs: s.n_out, cs: 1 }
-                } else {
-                    Mat { data: w, rs: 1, cs: s.n_in }
-                };
-                gemm(batch, s.n_in, s.n_out, Mat { data: input, rs: s.n_in, cs: 1 }, wm, 1.0, y, s.n_out);
+                // Y = X · Wᵀ
+                let x = Mat { data: input, rs: s.n_in, cs: 1 };
+                gemm(batch, s.n_in, s.n_out, x, s.weight_mat(&self.params).t(), 1.0, y, s.n_out, 1);
             }
             if l + 1 < n_layers {
                 for v in y.iter_mut() {
@@ -316,49 +326,25 @@ impl Mlp {
                     *g += v;
                 }
             }
-            match (&ws.sparse, s.input_major) {
+            match &ws.sparse {
                 // dWᵀ = x₀ ⊗ Σ_b dY_b + Σ_b Σ_j Δ_bj ⊗ dY_b (input-major rows).
-                (Some(sp), true) if l == 0 => {
+                Some(sp) if l == 0 && s.input_major => {
                     kernels::sparse_weight_grad(gw, gb, dy, &input[..s.n_in], &sp.start, &sp.idx, &sp.val)
                 }
-                // dWᵀ = Xᵀ · dY
-                (_, true) => gemm(
-                    s.n_in,
-                    batch,
-                    s.n_out,
-                    Mat { data: input, rs: 1, cs: s.n_in },
-                    Mat { data: dy, rs: s.n_out, cs: 1 },
-                    0.0,
-                    gw,
-                    s.n_out,
-                ),
-                // dW = dYᵀ · X
-                (_, false) => gemm(
-                    s.n_out,
-                    batch,
-                    s.n_in,
-                    Mat { data: dy, rs: 1, cs: s.n_out },
-                    Mat { data: input, rs: s.n_in, cs: 1 },
-                    0.0,
-                    gw,
-                    s.n_in,
-                ),
+                // dW = dYᵀ · X, written in the weight's own layout.
+                _ => {
+                    let (rs, cs) = s.weight_strides();
+                    let (dyt, x) = (Mat { data: dy, rs: 1, cs: s.n_out }, Mat { data: input, rs: s.n_in, cs: 1 });
+                    gemm(s.n_out, batch, s.n_in, dyt, x, 0.0, gw, rs, cs)
+                }
             }
             if l == 0 {
                 break;
             }
             // dX = dY · W, then through the ReLU of the previous layer.
             ws.d_next.resize(batch * s.n_in, 0.0);
-            gemm(
-                batch,
-                s.n_out,
-                s.n_in,
-                Mat { data: dy, rs: s.n_out, cs: 1 },
-                Mat { data: &self.params[s.w..s.w + s.n_in * s.n_out], rs: s.n_in, cs: 1 },
-                0.0,
-                &mut ws.d_next,
-                s.n_in,
-            );
+            let dym = Mat { data: dy, rs: s.n_out, cs: 1 };
+            gemm(batch, s.n_out, s.n_in, dym, s.weight_mat(&self.params), 0.0, &mut ws.d_next, s.n_in, 1);
             kernels::relu_backward(&mut ws.d_next, input);
             std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
         }
