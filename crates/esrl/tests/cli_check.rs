@@ -1,6 +1,8 @@
 //! `esrl check`, `esrl plot heatmap` and `esrl export-chain` end to end, and checking a
 //! policy written the way PyTorch writes an `nn.Sequential`.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -128,14 +130,7 @@ fn sequential_reference(path: &Path) -> esrl_nn::Mlp {
 
 #[test]
 fn foreign_sequential_policy_is_checked_exactly() {
-    let have_python =
-        Command::new("python3").args(["-c", "import numpy, safetensors"]).status().is_ok_and(|s| s.success());
-    if !have_python {
-        assert!(
-            std::env::var_os("ESRL_PYTHON_TESTS").is_none(),
-            "ESRL_PYTHON_TESTS is set but python3 lacks numpy/safetensors"
-        );
-        eprintln!("skipped: python3 with numpy and safetensors not available (CI installs them)");
+    if !common::python_has("numpy, safetensors") {
         return;
     }
     let d = dir("torch");
@@ -177,10 +172,7 @@ fn foreign_sequential_policy_is_checked_exactly() {
 
 #[test]
 fn storm_confirms_the_exact_goal_probabilities() {
-    let have_storm = Command::new("python3").args(["-c", "import stormpy"]).status().is_ok_and(|s| s.success());
-    if !have_storm {
-        assert!(std::env::var_os("ESRL_PYTHON_TESTS").is_none(), "ESRL_PYTHON_TESTS is set but python3 lacks stormpy");
-        eprintln!("skipped: stormpy not available (CI installs it)");
+    if !common::python_has("stormpy") {
         return;
     }
     let run = dir("storm");

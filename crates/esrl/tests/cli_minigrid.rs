@@ -1,6 +1,8 @@
 //! MiniGrid through the whole pipeline: the JSON-lines commands, training with stages,
 //! statistical checking, heat maps, and the refusal of exact analysis.
 
+mod common;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -147,13 +149,7 @@ fn train_with_epr_stages_then_check_statistically() {
 /// distributions equal within 5 standard errors (`scripts/minigrid_crosscheck.py`).
 #[test]
 fn farama_minigrid_agrees_with_our_rules() {
-    let have = Command::new("python3").args(["-c", "import minigrid"]).status().is_ok_and(|s| s.success());
-    if !have {
-        assert!(
-            std::env::var_os("ESRL_PYTHON_TESTS").is_none(),
-            "ESRL_PYTHON_TESTS is set but python3 lacks the minigrid package"
-        );
-        eprintln!("skipped: python3 with the minigrid package not available (CI installs it)");
+    if !common::python_has("minigrid") {
         return;
     }
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/minigrid_crosscheck.py");
