@@ -35,6 +35,26 @@ pub fn set_dotted(table: &mut toml::Table, key: &str, value: &str) -> Result<()>
     Ok(())
 }
 
+/// Fills in the settings in which the table's environment differs from the Racetrack
+/// defaults (`esrl_learn::config::env_defaults`, e.g. MiniGrid's hidden layers and learning
+/// rate), wherever the table does not set them.
+pub fn apply_env_defaults(table: &mut toml::Table) -> Result<()> {
+    let Some(env) = table.get("env").and_then(|v| v.as_str()).map(str::to_string) else {
+        return Ok(());
+    };
+    for &(k, v) in esrl_learn::config::env_defaults(&env) {
+        let (section, key) = k.split_once('.').map_or((None, k), |(s, k)| (Some(s), k));
+        let present = match section {
+            None => table.contains_key(key),
+            Some(sec) => table.get(sec).and_then(|t| t.as_table()).is_some_and(|t| t.contains_key(key)),
+        };
+        if !present {
+            set_dotted(table, k, v)?;
+        }
+    }
+    Ok(())
+}
+
 /// Deserialises a table without validating it.
 pub fn to_config_unchecked(table: toml::Table, source: &str) -> Result<TrainConfig> {
     toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| anyhow!("{source}: {}", e.message().trim()))

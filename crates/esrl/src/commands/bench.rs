@@ -318,10 +318,16 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
         }
         "minigrid" => {
             let env = esrl_env::MiniGrid::load(None, 6)?;
-            cfg.env = "minigrid".into();
-            cfg.map = "zigzag".into();
-            cfg.hidden = vec![128, 128];
-            cfg.dqn.lr = 1e-4; // as esrl_learn::config::env_defaults("minigrid")
+            let mut table = toml::Table::new();
+            for (k, v) in [
+                ("env", "\"minigrid\""),
+                ("algo", &format!("{:?}", algo.as_str())),
+                ("episodes", &a.episodes.to_string()),
+            ] {
+                crate::runconfig::set_dotted(&mut table, k, v)?;
+            }
+            crate::runconfig::apply_env_defaults(&mut table)?;
+            cfg = crate::runconfig::to_config(table, "bench train --env minigrid")?;
             let (steps, dt) = time_training(&env, &cfg);
             (steps, dt, "minigrid zig-zag".into())
         }

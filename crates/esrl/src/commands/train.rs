@@ -1,7 +1,7 @@
 //! `esrl train`: train a policy into a run directory, resumable and bit-reproducible.
 
 use crate::maparg::{load_env, AnyEnv};
-use crate::runconfig::{read_table, set_dotted, to_config, to_config_unchecked, to_toml};
+use crate::runconfig::{apply_env_defaults, read_table, set_dotted, to_config, to_config_unchecked, to_toml};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use esrl_env::Environment;
@@ -103,18 +103,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             }
             let source = a.config.clone().unwrap_or_else(|| "command line".into());
             // MiniGrid: the paper's MiniGrid settings where the user gave none.
-            if let Some(env) = table.get("env").and_then(|v| v.as_str()).map(str::to_string) {
-                for &(k, v) in esrl_learn::config::env_defaults(&env) {
-                    let (section, key) = k.split_once('.').map_or((None, k), |(s, k)| (Some(s), k));
-                    let present = match section {
-                        None => table.contains_key(key),
-                        Some(sec) => table.get(sec).and_then(|t| t.as_table()).is_some_and(|t| t.contains_key(key)),
-                    };
-                    if !present {
-                        set_dotted(&mut table, k, v)?;
-                    }
-                }
-            }
+            apply_env_defaults(&mut table)?;
             // Without an explicit episode count, every variant, baselines included, trains for
             // M = P + N·L of the stage schedule (the paper's 110,000 for Racetrack, 40,000 for
             // MiniGrid with the default schedules), so variants stay comparable.
