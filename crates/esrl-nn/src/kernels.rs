@@ -87,7 +87,7 @@ multiversioned! {
 }
 
 multiversioned! {
-    /// The first layer of a sparse batch: `y` (`batch × n`, prefilled with the bias) gets
+    /// The first layer of a sparse batch: `y` (`batch × n`, its row 0 prefilled with the bias) gets
     /// row 0 = bias + Σ_j x0_j w[j] and row b = row 0 + Σ_k val_k w[idx_k] over the entries
     /// `start[b]..start[b + 1]`.
     pub fn sparse_forward(y: &mut [f32], w: &[f32], x0: &[f32], start: &[usize], idx: &[u32], val: &[f32]) {

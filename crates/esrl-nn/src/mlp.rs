@@ -277,11 +277,14 @@ impl Mlp {
             let y = &mut rest[0];
             y.resize(batch * s.n_out, 0.0);
             let bias = &self.params[s.b..s.b + s.n_out];
-            for row in y.chunks_exact_mut(s.n_out) {
+            let sparse_layer = l == 0 && use_sparse;
+            // The sparse path derives rows 1.. from row 0, so only row 0 needs the bias.
+            let biased = if sparse_layer { 1 } else { batch };
+            for row in y.chunks_exact_mut(s.n_out).take(biased) {
                 row.copy_from_slice(bias);
             }
             let w = &self.params[s.w..s.w + s.n_in * s.n_out];
-            if l == 0 && use_sparse {
+            if sparse_layer {
                 // Row 0 densely (skipping zero inputs), then each row from row 0.
                 kernels::sparse_forward(y, w, &input[..s.n_in], &sparse.start, &sparse.idx, &sparse.val);
             } else {
