@@ -61,8 +61,27 @@ impl<S> Chain<S> {
     }
 }
 
-/// Builds the chain of `policy` on `env` from every region's initial states.
+/// Builds the chain of `policy` on `env` from every region's initial states, with no limit on
+/// its size (see [`build_chain_within`]).
 pub fn build_chain<E: FiniteEnvironment>(env: &E, policy: &Policy, horizon: usize) -> Chain<E::State> {
+    build_chain_within(env, policy, horizon, usize::MAX).expect("no state limit")
+}
+
+/// The chain was about to hold more than the allowed number of states.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TooManyStates {
+    /// The limit that was reached.
+    pub limit: usize,
+}
+
+/// Builds the chain of `policy` on `env` from every region's initial states, giving up (with
+/// memory still bounded) as soon as it would hold more than `max_states` states.
+pub fn build_chain_within<E: FiniteEnvironment>(
+    env: &E,
+    policy: &Policy,
+    horizon: usize,
+    max_states: usize,
+) -> Result<Chain<E::State>, TooManyStates> {
     let mut index: HashMap<E::State, u32> = HashMap::new();
     let mut states: Vec<E::State> = Vec::new();
     let mut starts = Vec::with_capacity(env.n_regions());
@@ -133,6 +152,9 @@ pub fn build_chain<E: FiniteEnvironment>(env: &E, policy: &Policy, horizon: usiz
             }
             edges_of[id as usize] = merged;
         }
+        if states.len() > max_states {
+            return Err(TooManyStates { limit: max_states });
+        }
         layer = next_layer;
     }
     let expanded = edges_of.len();
@@ -145,7 +167,7 @@ pub fn build_chain<E: FiniteEnvironment>(env: &E, policy: &Policy, horizon: usiz
         }
     }
     row.push(edges.len());
-    Chain { states, row, edges, starts, expanded }
+    Ok(Chain { states, row, edges, starts, expanded })
 }
 
 /// Exact values of one region.

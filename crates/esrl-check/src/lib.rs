@@ -16,4 +16,14 @@ pub mod stats;
 pub mod task;
 
 pub use method::{Estimate, Method, Property};
-pub use task::{check_exact, check_statistical, summarize, ChainSize, CheckTask, RegionResult, Summary, TaskError};
+pub use task::{
+    check_exact, check_exact_within, check_statistical, summarize, ChainSize, CheckTask, RegionResult, Summary, TaskError,
+    DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS,
+};
+
+/// Reads a number that JSON may hold as `null`: serde_json writes NaN (e.g. the mean over
+/// no selected regions) as `null`, so every file esrl writes reads back.
+pub fn f64_or_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    use serde::Deserialize;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}

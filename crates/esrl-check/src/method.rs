@@ -121,10 +121,13 @@ impl Acc {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Estimate {
     /// Point estimate.
+    #[serde(deserialize_with = "crate::f64_or_null")]
     pub value: f64,
     /// Lower end of the interval.
+    #[serde(deserialize_with = "crate::f64_or_null")]
     pub lo: f64,
     /// Upper end of the interval.
+    #[serde(deserialize_with = "crate::f64_or_null")]
     pub hi: f64,
     /// Runs used (0 for exact).
     pub runs: u64,

@@ -1,7 +1,7 @@
 //! A check as a task (properties, regions, method, ε, κ, seed) handed to a checker that
 //! returns one typed result per region.
 
-use crate::exact::{build_chain, solve_regions};
+use crate::exact::{build_chain_within, solve_regions};
 use crate::method::{Acc, Estimate, Method, Property, Rule};
 use crate::sim::{simulate, RunOutcome, SimBuffers};
 use esrl_env::{Environment, FiniteEnvironment};
@@ -53,6 +53,18 @@ impl CheckTask {
     }
 }
 
+/// Most states an exact analysis explores unless told otherwise (a few GB of memory; Maze's
+/// induced chains have tens of thousands).
+pub const DEFAULT_MAX_STATES: usize = 5_000_000;
+
+/// Most simulated steps a statistical check may need in the worst case unless told otherwise
+/// (about 3.5 hours on two cores at 4 M steps/s each).
+pub const DEFAULT_MAX_STEPS: f64 = 1e11;
+
+/// Runs simulated per call of the sampler: bounds the memory of one look however many runs
+/// a rule asks for (every realistic look is smaller, so results do not depend on it).
+const RUNS_PER_CHUNK: u64 = 1 << 20;
+
 /// Why a task cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TaskError {
@@ -70,6 +82,23 @@ pub enum TaskError {
         "exact analysis needs a finite environment; use a statistical method (okamoto, clopper-pearson, bernstein)"
     )]
     NotFinite,
+    /// The induced chain is too large to enumerate.
+    #[error("the induced Markov chain has more than {0} reachable states: exact analysis would need too much memory and time; use a statistical method (e.g. --method clopper-pearson) or raise the limit (--max-states)")]
+    ChainTooLarge(usize),
+    /// The statistical check could need more simulation than allowed.
+    #[error("this check may need up to {steps:.2e} simulated steps ({regions} regions × up to {runs} runs × T = {horizon} steps), more than the limit of {limit:.1e} (hours of work): loosen --eps / --eps-return or --kappa, check fewer regions, or raise the limit (--max-steps)")]
+    TooMuchWork {
+        /// Worst-case steps.
+        steps: f64,
+        /// Regions to check.
+        regions: usize,
+        /// Most runs per region (over all properties).
+        runs: u64,
+        /// Step limit.
+        horizon: usize,
+        /// The limit.
+        limit: f64,
+    },
     /// Policy and environment do not fit.
     #[error("the policy expects {got_in} inputs and {got_out} actions, the environment has {want_in} and {want_out}; was it trained for another environment?")]
     Shape {
@@ -119,6 +148,27 @@ impl CheckTask {
                 got_out: policy.net.n_out(),
                 want_in: env.obs_len(),
                 want_out: env.n_actions(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Refuses a statistical task whose worst case (every region needs the most runs its
+    /// rules allow, every run lasts T steps) exceeds `max_steps` simulated steps.
+    pub fn check_work<E: Environment>(&self, env: &E, max_steps: f64) -> Result<(), TaskError> {
+        if self.method == Method::Exact {
+            return Ok(());
+        }
+        let bounds = env.rewards().return_bounds(self.gamma, self.horizon);
+        let runs = self.properties.iter().map(|&p| self.rule(p, bounds).max_runs()).max().unwrap_or(0);
+        let steps = self.regions.len() as f64 * runs as f64 * self.horizon as f64;
+        if steps > max_steps {
+            return Err(TaskError::TooMuchWork {
+                steps,
+                regions: self.regions.len(),
+                runs,
+                horizon: self.horizon,
+                limit: max_steps,
             });
         }
         Ok(())
@@ -207,16 +257,26 @@ fn check_region<E: Environment>(
             .map(|((_, r), _)| r.next_look(n))
             .min()
             .expect("an open rule");
-        simulate(env, policy, region, task.seed, task.horizon, task.gamma, n, target, buf, &mut outcomes);
-        for (k, (p, rule)) in rules.iter().enumerate() {
+        let mut from = n;
+        while from < target {
+            let to = target.min(from + RUNS_PER_CHUNK);
+            simulate(env, policy, region, task.seed, task.horizon, task.gamma, from, to, buf, &mut outcomes);
+            for (k, (p, _)) in rules.iter().enumerate() {
+                if done[k].is_some() {
+                    continue;
+                }
+                for o in &outcomes {
+                    accs[k].push(match p {
+                        Property::Goal => o.goal as u8 as f64,
+                        Property::Return => o.ret,
+                    });
+                }
+            }
+            from = to;
+        }
+        for (k, (_, rule)) in rules.iter().enumerate() {
             if done[k].is_some() {
                 continue;
-            }
-            for o in &outcomes {
-                accs[k].push(match p {
-                    Property::Goal => o.goal as u8 as f64,
-                    Property::Return => o.ret,
-                });
             }
             if rule.next_look(n) == target {
                 done[k] = rule.check(&accs[k]);
@@ -245,14 +305,27 @@ pub struct ChainSize {
     pub transitions: usize,
 }
 
-/// Exact check: builds the induced chain once and solves it.
+/// Exact check: builds the induced chain once and solves it (at most
+/// [`DEFAULT_MAX_STATES`] states; see [`check_exact_within`]).
 pub fn check_exact<E: FiniteEnvironment>(
     env: &E,
     policy: &Policy,
     task: &CheckTask,
 ) -> Result<(Vec<RegionResult>, ChainSize), TaskError> {
+    check_exact_within(env, policy, task, DEFAULT_MAX_STATES)
+}
+
+/// Exact check over a chain of at most `max_states` states (else [`TaskError::ChainTooLarge`],
+/// found while exploring, so memory stays bounded).
+pub fn check_exact_within<E: FiniteEnvironment>(
+    env: &E,
+    policy: &Policy,
+    task: &CheckTask,
+    max_states: usize,
+) -> Result<(Vec<RegionResult>, ChainSize), TaskError> {
     task.validate(env, policy)?;
-    let chain = build_chain(env, policy, task.horizon);
+    let chain =
+        build_chain_within(env, policy, task.horizon, max_states).map_err(|e| TaskError::ChainTooLarge(e.limit))?;
     let values = solve_regions(&chain, task.horizon, task.gamma);
     let est = |v: f64| Estimate { value: v, lo: v, hi: v, runs: 0 };
     let results = task
@@ -274,10 +347,13 @@ pub fn check_exact<E: FiniteEnvironment>(
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// Mean over all checked regions.
+    #[serde(deserialize_with = "crate::f64_or_null")]
     pub mean: f64,
     /// Variance over all checked regions.
+    #[serde(deserialize_with = "crate::f64_or_null")]
     pub variance: f64,
-    /// Mean over the selected regions (NaN if none).
+    /// Mean over the selected regions (NaN if none; `null` in JSON).
+    #[serde(deserialize_with = "crate::f64_or_null")]
     pub mean_selected: f64,
     /// Number of regions.
     pub regions: usize,

@@ -166,9 +166,64 @@ pub trait Environment: Send + Sync {
     /// Row-major index of the grid cell a state occupies (training-intensity maps).
     fn cell_index(&self, state: &Self::State) -> usize;
 
+    /// Whether `state` is a non-terminal state of this environment (on the grid, on a cell
+    /// where an episode can be, with values the dynamics can produce). Used to refuse
+    /// states read from files (checkpoints) before they index anything.
+    fn is_state(&self, state: &Self::State) -> bool;
     /// Number of regions.
     fn n_regions(&self) -> usize {
         self.region_cells().len()
+    }
+}
+
+/// A 64-bit fingerprint of what an environment is: its name, grid, regions, selection,
+/// observation and action sizes, and reward structure. A run records it, so a map file edited
+/// between `--stop-after` and `--resume` is noticed instead of indexing a changed grid.
+pub fn fingerprint<E: Environment>(env: &E) -> u64 {
+    let mut h = Fnv::default();
+    h.write(env.name().as_bytes());
+    let layout = env.layout();
+    h.write(&(layout.height as u64).to_le_bytes());
+    h.write(&(layout.width as u64).to_le_bytes());
+    h.write(&layout.cells.iter().map(|c| *c as u8).collect::<Vec<u8>>());
+    for (&(r, c), &s) in env.region_cells().iter().zip(env.selected()) {
+        h.write(&r.to_le_bytes());
+        h.write(&c.to_le_bytes());
+        h.write(&[s as u8]);
+    }
+    h.write(&(env.obs_len() as u64).to_le_bytes());
+    h.write(&(env.n_actions() as u64).to_le_bytes());
+    let r = env.rewards();
+    for v in [r.step_min, r.step_max, r.terminal_min, r.terminal_max] {
+        h.write(&v.to_le_bytes());
+    }
+    h.0
+}
+
+/// 64-bit FNV-1a: a content fingerprint (not a security measure).
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv(pub u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv {
+    /// Mixes `bytes` in.
+    pub fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+
+    /// The hash of one byte string.
+    pub fn hash(bytes: &[u8]) -> u64 {
+        let mut h = Fnv::default();
+        h.write(bytes);
+        h.0
     }
 }
 

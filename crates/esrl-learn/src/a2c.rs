@@ -220,4 +220,18 @@ impl A2c {
         self.used_per_cell = r.u64s("cell use counts")?;
         Ok(())
     }
+
+    /// Checks the state restored by [`A2c::read`] against a grid of `cells` cells.
+    pub fn validate(&self, cells: usize) -> Result<(), CheckpointError> {
+        if self.used_per_cell.len() != cells {
+            return Err(CheckpointError::Corrupt("cell use counts do not match the grid".into()));
+        }
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        for (net, adam) in [(&self.actor, &self.adam_actor), (&self.critic, &self.adam_critic)] {
+            if !finite(&net.params) || !finite(&adam.m) || !finite(&adam.v) {
+                return Err(CheckpointError::Corrupt("a network or optimiser value is not finite".into()));
+            }
+        }
+        Ok(())
+    }
 }

@@ -12,6 +12,9 @@ pub enum CheckpointError {
     /// The checkpoint belongs to another configuration.
     #[error("checkpoint does not match the run: {0}")]
     Mismatch(String),
+    /// The bytes were changed after writing (checksum) or hold values no run can produce.
+    #[error("checkpoint is damaged: {0}")]
+    Corrupt(String),
 }
 
 /// Appends values to a byte vector.
@@ -145,6 +148,10 @@ impl<'a> Reader<'a> {
     pub fn str(&mut self, what: &'static str) -> Result<String, CheckpointError> {
         String::from_utf8(self.bytes(what)?.to_vec())
             .map_err(|_| CheckpointError::Format(format!("{what} is not UTF-8")))
+    }
+    /// Bytes not read yet.
+    pub fn remaining(&self) -> usize {
+        self.buf.len()
     }
     /// Whether everything was read.
     pub fn is_empty(&self) -> bool {

@@ -207,6 +207,9 @@ impl StagesConfig {
     }
 }
 
+/// The largest step limit T accepted (an episode of more steps is a mistake, not a task).
+pub const MAX_HORIZON: usize = 100_000;
+
 /// Everything a training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -233,6 +236,9 @@ pub struct TrainConfig {
     pub hidden: Vec<usize>,
     /// Checkpoint every this many episodes (10,000; 0 = only at the end).
     pub checkpoint_every: u64,
+    /// Also checkpoint (checkpoint.bin and metrics.csv only) when this many minutes of wall
+    /// time have passed since the last checkpoint (5; 0 = off), so a killed run loses little.
+    pub checkpoint_minutes: f64,
     /// DQN-family hyperparameters.
     pub dqn: DqnConfig,
     /// A2C hyperparameters.
@@ -255,6 +261,7 @@ impl Default for TrainConfig {
             gamma: 0.99,
             hidden: vec![64, 64],
             checkpoint_every: 10_000,
+            checkpoint_minutes: 5.0,
             dqn: DqnConfig::default(),
             a2c: A2cConfig::default(),
             stages: StagesConfig::default(),
@@ -326,8 +333,22 @@ impl TrainConfig {
         if self.episodes == 0 {
             return err("episodes", "0".into(), "train for at least 1 episode");
         }
-        if self.horizon == 0 {
-            return err("horizon", "0".into(), "the step limit T must be at least 1");
+        if self.horizon == 0 || self.horizon > MAX_HORIZON {
+            return err("horizon", self.horizon.to_string(), &format!("the step limit T must lie in 1..={MAX_HORIZON}"));
+        }
+        if self.seed > i64::MAX as u64 {
+            return err(
+                "seed",
+                self.seed.to_string(),
+                "seeds are written to config.toml, whose integers are signed 64-bit: use at most 9223372036854775807",
+            );
+        }
+        if !(self.checkpoint_minutes.is_finite() && self.checkpoint_minutes >= 0.0) {
+            return err(
+                "checkpoint_minutes",
+                self.checkpoint_minutes.to_string(),
+                "give minutes >= 0 between time-based checkpoints (0 = off)",
+            );
         }
         if !prob(self.gamma) {
             return err("gamma", self.gamma.to_string(), "the discount must lie in [0, 1]");

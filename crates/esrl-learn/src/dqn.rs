@@ -280,4 +280,26 @@ impl<S: Copy + StateCodec> Dqn<S> {
         self.used_per_cell = r.u64s("cell use counts")?;
         Ok(())
     }
+
+    /// Checks the state restored by [`Dqn::read`] against the environment: every index and
+    /// state in range, so a damaged checkpoint is refused instead of panicking later.
+    pub fn validate<E: Environment<State = S>>(&self, env: &E) -> Result<(), CheckpointError> {
+        self.buffer.validate(self.cfg.buffer_capacity, env.n_regions(), env.n_actions(), |s| env.is_state(s))?;
+        if let Some(p) = &self.per {
+            p.validate(self.buffer.len())?;
+        }
+        self.regions.validate(&self.buffer, env.n_regions())?;
+        if self.used_per_cell.len() != env.layout().cells.len() {
+            return Err(CheckpointError::Corrupt("cell use counts do not match the grid".into()));
+        }
+        if !(0.0..=1.0).contains(&self.epsilon) || !self.beta.is_finite() {
+            return Err(CheckpointError::Corrupt(format!("ε = {} or β = {} out of range", self.epsilon, self.beta)));
+        }
+        let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+        if !finite(&self.online.params) || !finite(&self.target.params) || !finite(&self.adam.m) || !finite(&self.adam.v)
+        {
+            return Err(CheckpointError::Corrupt("a network or optimiser value is not finite".into()));
+        }
+        Ok(())
+    }
 }

@@ -105,6 +105,52 @@ impl<S: Copy + StateCodec> ReplayBuffer<S> {
         }
     }
 
+    /// Checks a buffer read from a checkpoint: its capacity is the run's, every index in it
+    /// (position, region, action, status) is in range, and every state is one `is_state`
+    /// accepts (successors of terminal transitions are never observed, so they may be
+    /// anything).
+    pub fn validate(
+        &self,
+        capacity: usize,
+        n_regions: usize,
+        n_actions: usize,
+        is_state: impl Fn(&S) -> bool,
+    ) -> Result<(), CheckpointError> {
+        let bad = |m: String| Err(CheckpointError::Corrupt(m));
+        if self.capacity != capacity.max(1) {
+            return bad(format!("replay capacity {} but the run's dqn.buffer_capacity is {capacity}", self.capacity));
+        }
+        if self.data.len() > self.capacity
+            || self.next >= self.capacity
+            || (self.data.len() < self.capacity && self.next != 0)
+        {
+            return bad(format!(
+                "replay buffer holds {} transitions at position {} with capacity {}",
+                self.data.len(),
+                self.next,
+                self.capacity
+            ));
+        }
+        let mut counts = vec![0u64; n_regions];
+        for (i, t) in self.data.iter().enumerate() {
+            let region_ok = (t.region as usize) < n_regions;
+            if !region_ok
+                || t.action as usize >= n_actions
+                || Status::from_code(t.status).is_none()
+                || !t.reward.is_finite()
+                || !is_state(&t.s)
+                || (!t.terminal() && !is_state(&t.s2))
+            {
+                return bad(format!("replay transition {i} is not a transition of this environment"));
+            }
+            counts[t.region as usize] += 1;
+        }
+        if self.region_counts != counts {
+            return bad("replay region counts disagree with the stored transitions".into());
+        }
+        Ok(())
+    }
+
     /// Reads a buffer written by [`ReplayBuffer::write`].
     pub fn read(r: &mut Reader) -> Result<Self, CheckpointError> {
         let capacity = r.u64("replay capacity")? as usize;
@@ -189,6 +235,21 @@ impl Prioritized {
         w.f64(self.max_priority);
         let leaves: Vec<f64> = (0..self.tree.len()).map(|i| self.tree.get(i)).collect();
         w.f64s(&leaves);
+    }
+
+    /// Checks priorities read from a checkpoint against a buffer of `len` transitions.
+    pub fn validate(&self, len: usize) -> Result<(), CheckpointError> {
+        let leaves_ok = (0..self.tree.len()).all(|i| {
+            let p = self.tree.get(i);
+            p.is_finite() && p >= 0.0
+        });
+        if self.tree.len() != len || !leaves_ok || !(self.max_priority.is_finite() && self.max_priority > 0.0) {
+            return Err(CheckpointError::Corrupt(format!(
+                "{} replay priorities for {len} transitions, or a priority that is negative or not finite",
+                self.tree.len()
+            )));
+        }
+        Ok(())
     }
 
     /// Reads from a checkpoint.
@@ -288,6 +349,34 @@ impl RegionPriorities {
                 }
             }
         }
+    }
+
+    /// Checks region priorities read from a checkpoint: one positive, finite weight per
+    /// region, and membership lists that name every stored transition once, under its region.
+    pub fn validate<S: Copy + StateCodec>(
+        &self,
+        buffer: &ReplayBuffer<S>,
+        n_regions: usize,
+    ) -> Result<(), CheckpointError> {
+        let Some(w) = &self.weights else { return Ok(()) };
+        let bad = |m: &str| Err(CheckpointError::Corrupt(m.into()));
+        if w.len() != n_regions || w.iter().any(|&v| !(v.is_finite() && v > 0.0)) || self.members.len() != n_regions {
+            return bad("region priorities: not one positive, finite priority per region");
+        }
+        let mut seen = vec![false; buffer.len()];
+        for (region, m) in self.members.iter().enumerate() {
+            for &slot in m {
+                let slot = slot as usize;
+                if slot >= buffer.len() || seen[slot] || buffer.get(slot).region as usize != region {
+                    return bad("region priorities: a membership list names a wrong or repeated transition");
+                }
+                seen[slot] = true;
+            }
+        }
+        if seen.iter().any(|&s| !s) {
+            return bad("region priorities: a stored transition is in no membership list");
+        }
+        Ok(())
     }
 
     /// Reads from a checkpoint.

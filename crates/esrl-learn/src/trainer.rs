@@ -61,8 +61,12 @@ pub struct Trainer<'e, E: Environment> {
     clock: std::time::Instant,
 }
 
+/// Checkpoint file layout (version 2): `ESRLCKPT`, version (u32), payload length (u64),
+/// CRC-32 of the payload (u32), payload. The payload starts with the resolved configuration
+/// and the environment's [`esrl_env::fingerprint`]. Version 1 files (no length, checksum or
+/// environment fingerprint) are still read.
 const MAGIC: &[u8; 8] = b"ESRLCKPT";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 impl<'e, E: Environment> Trainer<'e, E> {
     /// A fresh run of `cfg` (which must be validated, with [`TrainConfig::apply_algo`] applied).
@@ -217,13 +221,12 @@ impl<'e, E: Environment> Trainer<'e, E> {
         s
     }
 
-    /// The complete state as checkpoint bytes; `fingerprint` (the resolved config) is stored
-    /// and checked on resume.
-    pub fn checkpoint(&self, fingerprint: &str) -> Vec<u8> {
+    /// The complete state as checkpoint bytes; `config` (the resolved configuration) is
+    /// stored and handed back to the matcher on resume, with the environment's fingerprint.
+    pub fn checkpoint(&self, config: &str) -> Vec<u8> {
         let mut w = Writer::default();
-        w.buf.extend_from_slice(MAGIC);
-        w.u32(VERSION);
-        w.str(fingerprint);
+        w.str(config);
+        w.u64(esrl_env::fingerprint(self.env));
         w.u64(self.episode);
         for r in [&self.starts, &self.env_rng, &self.explore, &self.replay] {
             write_rng(&mut w, r);
@@ -259,24 +262,57 @@ impl<'e, E: Environment> Trainer<'e, E> {
                 a.write(&mut w);
             }
         }
-        w.buf
+        let mut out = Vec::with_capacity(w.buf.len() + 24);
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(w.buf.len() as u64).to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(&w.buf).to_le_bytes());
+        out.extend_from_slice(&w.buf);
+        out
     }
 
-    /// Restores a run from checkpoint bytes; `fingerprint` must equal the stored one.
-    pub fn resume(env: &'e E, cfg: &TrainConfig, fingerprint: &str, bytes: &[u8]) -> Result<Self, CheckpointError> {
+    /// Restores a run from checkpoint bytes. `same_config` is given the configuration stored
+    /// in the checkpoint and says whether it is the run's (compare values, not text); the
+    /// environment must be the one the checkpoint was written with. Every value read is
+    /// checked, so damaged bytes give an error, never a panic or a silently different run.
+    pub fn resume(
+        env: &'e E,
+        cfg: &TrainConfig,
+        same_config: &dyn Fn(&str) -> bool,
+        bytes: &[u8],
+    ) -> Result<Self, CheckpointError> {
         let mut t = Trainer::new(env, cfg);
         let mut r = Reader::new(bytes);
         if r.take(8, "magic")? != MAGIC {
             return Err(CheckpointError::Format("the file does not start with ESRLCKPT".into()));
         }
         let v = r.u32("version")?;
-        if v != VERSION {
-            return Err(CheckpointError::Format(format!("checkpoint version {v}, this esrl reads {VERSION}")));
+        if v == 2 {
+            let len = r.u64("payload length")?;
+            let crc = r.u32("checksum")?;
+            let payload = r.take(r.remaining(), "payload")?;
+            if payload.len() as u64 != len {
+                return Err(CheckpointError::Truncated("payload"));
+            }
+            if crc32fast::hash(payload) != crc {
+                return Err(CheckpointError::Corrupt(
+                    "its checksum does not match (the file was changed or damaged after writing)".into(),
+                ));
+            }
+            r = Reader::new(payload);
+        } else if v != 1 {
+            return Err(CheckpointError::Format(format!("checkpoint version {v}, this esrl reads 1 and {VERSION}")));
         }
-        if r.str("config")? != fingerprint {
+        if !same_config(&r.str("config")?) {
             return Err(CheckpointError::Mismatch(
                 "the run's config.toml differs from the one the checkpoint was written with".into(),
             ));
+        }
+        if v >= 2 && r.u64("environment fingerprint")? != esrl_env::fingerprint(env) {
+            return Err(CheckpointError::Mismatch(format!(
+                "the environment {} is not the one the run was trained on (was the map or layout file edited?)",
+                env.name()
+            )));
         }
         t.episode = r.u64("episode")?;
         t.starts = read_rng(&mut r)?;
@@ -318,7 +354,42 @@ impl<'e, E: Environment> Trainer<'e, E> {
         if !r.is_empty() {
             return Err(CheckpointError::Format("trailing bytes after the checkpoint".into()));
         }
+        t.validate_loaded()?;
         t.clock = std::time::Instant::now();
         Ok(t)
+    }
+
+    /// Checks every count and index restored from a checkpoint against the environment.
+    fn validate_loaded(&self) -> Result<(), CheckpointError> {
+        let bad = |m: String| Err(CheckpointError::Corrupt(m));
+        let n_regions = self.env.n_regions();
+        if self.records.len() as u64 != self.episode || self.episode > self.cfg.episodes {
+            return bad(format!(
+                "{} episode records for episode {} of {}",
+                self.records.len(),
+                self.episode,
+                self.cfg.episodes
+            ));
+        }
+        if let Some(i) =
+            self.records.iter().enumerate().position(|(i, r)| r.episode != i as u64 || r.region as usize >= n_regions)
+        {
+            return bad(format!("episode record {i} is out of order or names a region that does not exist"));
+        }
+        if self.start_counts.len() != n_regions {
+            return bad(format!("{} start counts for {n_regions} regions", self.start_counts.len()));
+        }
+        if let Some(w) = &self.start_weights {
+            if w.len() != n_regions || w.iter().any(|&v| !(v.is_finite() && v >= 0.0)) || w.iter().sum::<f64>() <= 0.0 {
+                return bad("EID start weights are not one non-negative weight per region".into());
+            }
+        }
+        if !(self.elapsed_before.is_finite() && self.elapsed_before >= 0.0) {
+            return bad("elapsed time is not a non-negative number".into());
+        }
+        match &self.learner {
+            Learner::Dqn(d) => d.validate(self.env),
+            Learner::A2c(a) => a.validate(self.env.layout().cells.len()),
+        }
     }
 }

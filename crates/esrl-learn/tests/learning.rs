@@ -131,12 +131,14 @@ fn resume_from_checkpoint_is_bit_identical_to_an_uninterrupted_run() {
         }
         let bytes = part.checkpoint("cfg");
         drop(part);
-        let mut resumed = Trainer::resume(&env, &cfg, "cfg", &bytes).unwrap();
+        let mut resumed = Trainer::resume(&env, &cfg, &|s| s == "cfg", &bytes).unwrap();
         while resumed.episode < cfg.episodes {
             resumed.run_episode();
         }
         assert_eq!(resumed.policy().net.params, full.policy().net.params, "{algo:?}");
-        assert_eq!(resumed.checkpoint("cfg")[..200], full.checkpoint("cfg")[..200]);
+        // After the 24-byte header (magic, version, length, checksum: the checksum covers the
+        // wall-clock time, which differs), the payload starts identically.
+        assert_eq!(resumed.checkpoint("cfg")[24..224], full.checkpoint("cfg")[24..224]);
         let strip = |t: &Trainer<Racetrack>| {
             t.records
                 .iter()
@@ -144,8 +146,8 @@ fn resume_from_checkpoint_is_bit_identical_to_an_uninterrupted_run() {
                 .collect::<Vec<_>>()
         };
         assert_eq!(strip(&resumed), strip(&full));
-        assert!(Trainer::resume(&env, &cfg, "other", &bytes).is_err());
-        assert!(Trainer::resume(&env, &cfg, "cfg", &bytes[..bytes.len() / 2]).is_err());
+        assert!(Trainer::resume(&env, &cfg, &|s| s == "other", &bytes).is_err());
+        assert!(Trainer::resume(&env, &cfg, &|s| s == "cfg", &bytes[..bytes.len() / 2]).is_err());
     }
 }
 

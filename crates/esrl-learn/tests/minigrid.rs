@@ -54,7 +54,7 @@ fn every_algorithm_is_deterministic_and_resumes_bit_identically() {
         }
         let bytes = part.checkpoint("cfg");
         drop(part);
-        let mut resumed = Trainer::resume(&env, &cfg, "cfg", &bytes).unwrap();
+        let mut resumed = Trainer::resume(&env, &cfg, &|s| s == "cfg", &bytes).unwrap();
         while resumed.episode < cfg.episodes {
             resumed.run_episode();
         }

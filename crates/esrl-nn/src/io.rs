@@ -128,19 +128,60 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
     let meta: BTreeMap<String, String> =
         header.metadata().as_ref().map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect()).unwrap_or_default();
     let st = SafeTensors::deserialize(bytes).map_err(|e| NnFileError::Format(e.to_string()))?;
-    let get = |name: &str| -> Result<Tensor, NnFileError> {
-        let t = st.tensor(name).map_err(|_| NnFileError::Missing(name.to_string()))?;
-        if t.dtype() != Dtype::F32 {
-            return Err(NnFileError::Tensor {
-                name: name.into(),
-                problem: format!("dtype {:?}, expected F32 (convert with tensor.float())", t.dtype()),
+    for (field, want) in [("format", "esrl-mlp/1"), ("activation", "relu")] {
+        if let Some(v) = meta.get(field).filter(|v| v.as_str() != want) {
+            return Err(NnFileError::Metadata {
+                field: field.into(),
+                problem: format!("`{v}` is not supported; esrl networks are `{want}`"),
             });
         }
-        let data = t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-        Ok((t.shape().to_vec(), data))
+    }
+    let get = |name: &str| -> Result<Tensor, NnFileError> {
+        let t = st.tensor(name).map_err(|_| NnFileError::Missing(name.to_string()))?;
+        let bad = |problem: String| NnFileError::Tensor { name: name.into(), problem };
+        if t.dtype() != Dtype::F32 {
+            return Err(bad(format!("dtype {:?}, expected F32 (convert with tensor.float())", t.dtype())));
+        }
+        let rank = if name.ends_with(".weight") { 2 } else { 1 };
+        let shape = t.shape().to_vec();
+        if shape.len() != rank || shape.contains(&0) {
+            let kind = if rank == 2 { "a weight is [out, in]" } else { "a bias is [out]" };
+            return Err(bad(format!("shape {shape:?}: {kind}, with every size at least 1")));
+        }
+        let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+        if n.and_then(|n| n.checked_mul(4)) != Some(t.data().len()) {
+            return Err(bad(format!("shape {shape:?} does not match its {} data bytes", t.data().len())));
+        }
+        let data: Vec<f32> = t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("value {i} is {} (every weight must be a finite number)", data[i])));
+        }
+        Ok((shape, data))
     };
     let names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
-    let n_hidden = (0..).take_while(|i| names.iter().any(|n| n == &format!("hidden.{i}.weight"))).count();
+    let mut layer_ids = Vec::new();
+    for name in &names {
+        let (stem, part) = name.rsplit_once('.').unwrap_or((name.as_str(), ""));
+        let known_part = part == "weight" || part == "bias";
+        let id = stem.strip_prefix("hidden.").map(|i| i.parse::<usize>().ok());
+        match (stem, id, known_part) {
+            (_, Some(Some(i)), true) => layer_ids.push(i),
+            ("out" | "advantage" | "value", None, true) => {}
+            _ => {
+                return Err(NnFileError::Tensor {
+                    name: name.clone(),
+                    problem: "is not a tensor of an esrl network (hidden.N.weight/bias, out.*, advantage.*, value.*)"
+                        .into(),
+                })
+            }
+        }
+    }
+    layer_ids.sort_unstable();
+    layer_ids.dedup();
+    let n_hidden = layer_ids.len();
+    if let Some((k, &i)) = layer_ids.iter().enumerate().find(|(k, &i)| i != *k) {
+        return Err(NnFileError::Missing(format!("hidden.{k}.weight (the file has hidden.{i} but layers must be numbered 0, 1, 2, ... without gaps)")));
+    }
     let dueling = names.iter().any(|n| n == "advantage.weight");
     let head = match meta.get("head").map(String::as_str) {
         None if dueling => Head::Dueling { mean_subtract: true },
@@ -165,14 +206,11 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
             ("value".into(), get("value.weight")?, get("value.bias")?),
         ],
     };
-    let input = weights.first().or(head_parts.first()).map(|w| w.1 .0.get(1).copied().unwrap_or(0)).unwrap_or(0);
+    // Every shape is now 2-D (weights) or 1-D (biases), non-empty and backed by its bytes.
+    let input = weights.first().unwrap_or(&head_parts[0]).1 .0[1];
     let hidden: Vec<usize> = weights.iter().map(|w| w.1 .0[0]).collect();
     let output = head_parts[0].1 .0[0];
     let spec = MlpSpec { input, hidden, output, head };
-    let mut net = Mlp::zeros(spec.clone());
-    // Check shapes layer by layer and copy.
-    let dims = spec.layer_dims();
-    let slots = net.slots().to_vec();
     let check = |name: &str, shape: &[usize], want: &[usize]| -> Result<(), NnFileError> {
         if shape != want {
             return Err(NnFileError::Tensor {
@@ -182,20 +220,31 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
         }
         Ok(())
     };
-    for (l, (name, (ws, wd), (bs, bd))) in weights.iter().enumerate() {
+    // Check shapes layer by layer before allocating anything of the network's size.
+    let dims = spec.layer_dims();
+    for (l, (name, (ws, _), (bs, _))) in weights.iter().enumerate() {
         let (n_in, n_out) = dims[l];
         check(&format!("{name}.weight"), ws, &[n_out, n_in])?;
         check(&format!("{name}.bias"), bs, &[n_out])?;
+    }
+    let last_in = spec.hidden.last().copied().unwrap_or(spec.input);
+    for (name, (ws, _), (bs, _)) in &head_parts {
+        let rows = if name == "value" { 1 } else { spec.output };
+        check(&format!("{name}.weight"), ws, &[rows, last_in])?;
+        check(&format!("{name}.bias"), bs, &[rows])?;
+    }
+    let mut net = Mlp::zeros(spec.clone());
+    let slots = net.slots().to_vec();
+    for (l, (_, (_, wd), (_, bd))) in weights.iter().enumerate() {
+        let n_out = dims[l].1;
         net.set_weight(l, wd);
         net.params[slots[l].b..slots[l].b + n_out].copy_from_slice(bd);
     }
     let h = slots[slots.len() - 1];
     let n = spec.output;
     let mut row = 0;
-    for (name, (ws, wd), (bs, bd)) in &head_parts {
+    for (name, (_, wd), (_, bd)) in &head_parts {
         let rows = if name == "value" { 1 } else { n };
-        check(&format!("{name}.weight"), ws, &[rows, h.n_in])?;
-        check(&format!("{name}.bias"), bs, &[rows])?;
         net.params[h.w + row * h.n_in..h.w + (row + rows) * h.n_in].copy_from_slice(wd);
         net.params[h.b + row..h.b + row + rows].copy_from_slice(bd);
         row += rows;
@@ -278,5 +327,99 @@ mod tests {
         let bytes = safetensors::tensor::serialize(views, None).unwrap();
         let e = from_safetensors(&bytes).unwrap_err();
         assert!(e.to_string().contains("shape [2, 2], expected [2, 3]"), "{e}");
+    }
+
+    fn f32_bytes(v: &[f32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// A 2-3-1 file (hidden.0, out) with one tensor replaced or added, and metadata.
+    fn file_with(
+        replace: Option<(&str, Vec<usize>, Vec<u8>)>,
+        extra: Option<(&str, Vec<usize>, Vec<u8>)>,
+        meta: Option<HashMap<String, String>>,
+    ) -> Vec<u8> {
+        let mut t: Vec<(String, Vec<usize>, Vec<u8>)> = vec![
+            ("hidden.0.weight".into(), vec![3, 2], f32_bytes(&[1., 2., 3., 4., 5., 6.])),
+            ("hidden.0.bias".into(), vec![3], f32_bytes(&[0.; 3])),
+            ("out.weight".into(), vec![1, 3], f32_bytes(&[1.; 3])),
+            ("out.bias".into(), vec![1], f32_bytes(&[0.5])),
+        ];
+        if let Some((name, shape, data)) = replace {
+            let slot = t.iter_mut().find(|x| x.0 == name).expect("a tensor of the file");
+            slot.1 = shape;
+            slot.2 = data;
+        }
+        if let Some((name, shape, data)) = extra {
+            t.push((name.into(), shape, data));
+        }
+        let views: Vec<(String, TensorView)> =
+            t.iter().map(|(n, s, d)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), d).unwrap())).collect();
+        safetensors::tensor::serialize(views, meta).unwrap()
+    }
+
+    fn error_of(bytes: &[u8]) -> String {
+        from_safetensors(bytes).expect_err("the file must be refused").to_string()
+    }
+
+    #[test]
+    fn crafted_shapes_are_refused_before_allocating() {
+        assert!(from_safetensors(&file_with(None, None, None)).is_ok());
+        // A scalar where a weight matrix belongs (panicked with an index out of bounds).
+        let e = error_of(&file_with(Some(("hidden.0.weight", vec![], f32_bytes(&[1.]))), None, None));
+        assert!(e.contains("`hidden.0.weight`") && e.contains("[out, in]"), "{e}");
+        // A zero-sized dimension (panicked: chunk size must be non-zero).
+        let e = error_of(&file_with(Some(("hidden.0.weight", vec![0, 2], vec![])), None, None));
+        assert!(e.contains("every size at least 1"), "{e}");
+        let e = error_of(&file_with(Some(("out.bias", vec![0], vec![])), None, None));
+        assert!(e.contains("`out.bias`"), "{e}");
+        // A bias with two dimensions.
+        let e = error_of(&file_with(Some(("hidden.0.bias", vec![3, 1], f32_bytes(&[0.; 3]))), None, None));
+        assert!(e.contains("a bias is [out]"), "{e}");
+    }
+
+    #[test]
+    fn a_huge_declared_shape_is_refused_without_allocating_it() {
+        // Header edited by hand: a [4e9, 4e9] weight over 24 bytes of data.
+        let bytes = file_with(None, None, None);
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header = std::str::from_utf8(&bytes[8..8 + n]).unwrap();
+        let edited = header.replacen("[3,2]", "[4000000000,4000000000]", 1);
+        assert_ne!(edited, header);
+        let mut text = edited.trim_end().to_string();
+        while (text.len() % 8) != 0 {
+            text.push(' ');
+        }
+        let mut crafted = (text.len() as u64).to_le_bytes().to_vec();
+        crafted.extend_from_slice(text.as_bytes());
+        crafted.extend_from_slice(&bytes[8 + n..]);
+        assert!(from_safetensors(&crafted).is_err());
+    }
+
+    #[test]
+    fn gaps_unknown_tensors_and_non_finite_weights_are_errors() {
+        let e = error_of(&file_with(
+            None,
+            Some(("hidden.5.weight", vec![3, 3], f32_bytes(&[0.; 9]))),
+            None,
+        ));
+        assert!(e.contains("hidden.1.weight") && e.contains("without gaps"), "{e}");
+        let e = error_of(&file_with(None, Some(("hiden.1.weight", vec![1], f32_bytes(&[0.]))), None));
+        assert!(e.contains("`hiden.1.weight`") && e.contains("is not a tensor of an esrl network"), "{e}");
+        for bad in [f32::INFINITY, f32::NAN, f32::NEG_INFINITY] {
+            let e = error_of(&file_with(Some(("out.weight", vec![1, 3], f32_bytes(&[1., bad, 1.]))), None, None));
+            assert!(e.contains("`out.weight`") && e.contains("value 1 is") && e.contains("finite"), "{e}");
+        }
+    }
+
+    #[test]
+    fn unsupported_activation_or_format_is_an_error_not_relu() {
+        for (k, v) in [("activation", "tanh"), ("format", "esrl-mlp/9")] {
+            let meta = HashMap::from([(k.to_string(), v.to_string())]);
+            let e = error_of(&file_with(None, None, Some(meta)));
+            assert!(e.contains(&format!("metadata field `{k}`")) && e.contains(v), "{e}");
+        }
+        let meta = HashMap::from([("activation".to_string(), "relu".to_string())]);
+        assert!(from_safetensors(&file_with(None, None, Some(meta))).is_ok());
     }
 }

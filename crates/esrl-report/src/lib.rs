@@ -10,12 +10,15 @@ pub mod canvas;
 pub mod color;
 mod draw;
 pub mod mapview;
+pub mod rundir;
 pub mod svg;
 
 use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename).
+/// Writes `bytes` to `path` atomically (temporary file in the same folder, then rename). An
+/// error names the file (`cannot write PATH: No space left on device`), and the temporary
+/// file is removed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
@@ -26,10 +29,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
-    if result.is_err() {
+    result.map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-    }
-    result
+        std::io::Error::new(e.kind(), format!("cannot write {}: {e}", path.display()))
+    })
 }
 
 #[cfg(test)]
@@ -47,5 +50,12 @@ mod tests {
         let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_failed_write_names_the_file() {
+        let p = Path::new("/nonexistent-esrl-dir/results.json");
+        let e = write_atomic(p, b"x").unwrap_err().to_string();
+        assert!(e.starts_with("cannot write /nonexistent-esrl-dir/results.json: "), "{e}");
     }
 }

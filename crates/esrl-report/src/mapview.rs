@@ -59,7 +59,8 @@ impl MapPicture<'_> {
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
         let title: Vec<String> = self.title.iter().flat_map(|t| wrap(t, TITLE_CHARS)).collect();
         let (h, w) = (self.layout.height as f64, self.layout.width as f64);
-        let cell = (720.0 / h.max(w)).clamp(6.0, 44.0).floor();
+        // 6 to 44 px per cell up to 120 cells across; larger grids shrink to 1 px per cell.
+        let cell = (720.0 / h.max(w)).clamp(1.0, 44.0).floor();
         let margin = 12.0;
         let text = 16.0;
         let title_h = title.len() as f64 * (text + 6.0) + 4.0;

@@ -20,7 +20,7 @@ use esrl_nn::Policy;
 pub enum StageError {
     /// The stage's check failed.
     #[error("evaluation stage: {0}")]
-    Check(#[from] TaskError),
+    Check(TaskError),
     /// The method name is unknown.
     #[error("stages.method = {0}: use okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact")]
     Method(String),
@@ -30,6 +30,14 @@ pub enum StageError {
     /// A callback failed.
     #[error("{0}")]
     Callback(String),
+}
+
+// By hand rather than `#[from]`, which would make the task error the source too and print
+// its message twice in a cause chain.
+impl From<TaskError> for StageError {
+    fn from(e: TaskError) -> Self {
+        StageError::Check(e)
+    }
 }
 
 /// How a stage checks the policy.

@@ -124,7 +124,7 @@ fn statistical_and_exact_stages_both_run_and_resume_is_bit_identical_across_a_st
     let mut part = Trainer::new(&env, &cfg);
     train(&mut part, &Statistical { threads: 1 }, 60, |_, _| Ok(()), |_, _| Ok(())).unwrap();
     let bytes = part.checkpoint("c");
-    let mut resumed = Trainer::resume(&env, &cfg, "c", &bytes).unwrap();
+    let mut resumed = Trainer::resume(&env, &cfg, &|s| s == "c", &bytes).unwrap();
     let mut stages_seen = 0;
     train(
         &mut resumed,

@@ -1,6 +1,9 @@
 //! Resolving `<policy.safetensors | run dir>` into a policy and the environment it runs on.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
+use esrl_learn::config::MAX_HORIZON;
+use std::collections::BTreeMap;
+use std::str::FromStr;
 use esrl_nn::{ActionRule, Policy};
 use std::path::{Path, PathBuf};
 
@@ -33,6 +36,9 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
     let (path, run_dir) = if p.is_dir() {
         let f = p.join("policy.safetensors");
         if !f.exists() {
+            if let Some(pid) = esrl_report::rundir::writer(p) {
+                bail!("{} is being trained by esrl process {pid} and has no final policy yet; wait for it to finish", p.display());
+            }
             bail!(
                 "{} has no policy.safetensors (is the run finished? continue it with `esrl train --resume {}`)",
                 p.display(),
@@ -54,23 +60,28 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
     let parsed = meta.get("env").and_then(|e| crate::maparg::parse_env_name(e));
     let mut env_kind = parsed.as_ref().map(|p| p.0.clone()).unwrap_or_else(|| "racetrack".into());
     let mut obstacles = parsed.as_ref().map(|p| p.2).unwrap_or(6);
-    let (mut horizon, mut gamma) = (100usize, 0.99f64);
+    let (horizon, gamma);
     if let Some(d) = &run_dir {
-        let text = std::fs::read_to_string(d.join("config.toml")).context("run directory without config.toml")?;
-        let t: toml::Table = text.parse().context("config.toml")?;
-        cfg_map = t.get("map").and_then(|v| v.as_str()).map(str::to_string);
-        cfg_noise = t.get("noise").and_then(|v| v.as_float());
-        horizon = t.get("horizon").and_then(|v| v.as_integer()).unwrap_or(100) as usize;
-        gamma = t.get("gamma").and_then(|v| v.as_float()).unwrap_or(0.99);
-        if let Some(k) = t.get("env").and_then(|v| v.as_str()) {
-            env_kind = k.to_string();
-        }
-        if let Some(o) = t.get("obstacles").and_then(|v| v.as_integer()) {
-            obstacles = o as usize;
-        }
+        // The run's own configuration, validated with the same rules as `esrl train`.
+        let cfg_path = d.join("config.toml");
+        let text = std::fs::read_to_string(&cfg_path)
+            .with_context(|| format!("{} is not a run directory (no readable config.toml)", d.display()))?;
+        let table = text.parse::<toml::Table>().map_err(|e| anyhow!("{}: {e}", cfg_path.display()))?;
+        let cfg = crate::runconfig::to_config(table, &cfg_path.display().to_string())?;
+        cfg_map = Some(cfg.map);
+        cfg_noise = cfg.noise;
+        horizon = cfg.horizon;
+        gamma = cfg.gamma;
+        env_kind = cfg.env;
+        obstacles = cfg.obstacles;
     } else {
-        horizon = meta.get("horizon").and_then(|v| v.parse().ok()).unwrap_or(horizon);
-        gamma = meta.get("gamma").and_then(|v| v.parse().ok()).unwrap_or(gamma);
+        let file = path.display().to_string();
+        horizon = meta_value(&meta, &file, "horizon", 100usize, |&h| (1..=MAX_HORIZON).contains(&h), &format!("a step limit in 1..={MAX_HORIZON}"))?;
+        gamma = meta_value(&meta, &file, "gamma", 0.99f64, |g| (0.0..=1.0).contains(g), "a discount in [0, 1]")?;
+        obstacles = meta_value(&meta, &file, "obstacles", obstacles, |_| true, "a whole number of obstacles")?;
+    }
+    if meta.contains_key("noise") {
+        meta_value(&meta, &path.display().to_string(), "noise", 0.0f64, |n| (0.0..=1.0).contains(n), "a probability in [0, 1]")?;
     }
     let meta_map = meta.get("map").cloned().or_else(|| parsed.as_ref().map(|p| p.1.clone()));
     let meta_noise = meta.get("noise").and_then(|v| v.parse().ok());
@@ -85,4 +96,21 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
         horizon,
         gamma,
     })
+}
+
+/// A metadata field of a policy file parsed and checked (`default` when absent): a value that
+/// does not parse or fails `ok` is an error naming the file, the field and what it must be.
+fn meta_value<T: FromStr>(
+    meta: &BTreeMap<String, String>,
+    file: &str,
+    key: &str,
+    default: T,
+    ok: impl Fn(&T) -> bool,
+    want: &str,
+) -> Result<T> {
+    let Some(text) = meta.get(key) else { return Ok(default) };
+    match text.trim().parse::<T>() {
+        Ok(v) if ok(&v) => Ok(v),
+        _ => bail!("policy file {file}: metadata field `{key}` = `{text}` is not {want}; fix or remove it"),
+    }
 }

@@ -90,18 +90,18 @@ impl StateCodec for MgState {
 #[derive(Debug, thiserror::Error)]
 pub enum MiniGridError {
     /// Malformed layout text.
-    #[error("{0}")]
+    #[error(transparent)]
     Parse(#[from] ParseError),
     /// Malformed overlay.
-    #[error("{0}")]
+    #[error(transparent)]
     Overlay(#[from] OverlayError),
     /// Layout file unreadable.
-    #[error("cannot read layout file {path}: {source}")]
+    #[error("cannot read layout file {path}: {cause}")]
     Io {
         /// Path.
         path: String,
         /// Cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Something about the layout or the parameters cannot work.
     #[error("{0}")]
@@ -228,7 +228,7 @@ impl MiniGrid {
             }
             Some(path) => {
                 let text = std::fs::read_to_string(path)
-                    .map_err(|source| MiniGridError::Io { path: path.to_string(), source })?;
+                    .map_err(|cause| MiniGridError::Io { path: path.to_string(), cause })?;
                 let l = parse_track(path, &text)?;
                 let stem = Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
                 MiniGrid::new(&stem, l, n_obstacles)
@@ -456,6 +456,15 @@ impl Environment for MiniGrid {
 
     fn cell_index(&self, s: &MgState) -> usize {
         s.y as usize * self.layout.width + s.x as usize
+    }
+
+    fn is_state(&self, s: &MgState) -> bool {
+        let on_grid = |x: u8, y: u8| self.layout.get(y as i64, x as i64).is_some_and(|c| c != Cell::Wall);
+        on_grid(s.x, s.y)
+            && self.layout.get(s.y as i64, s.x as i64) != Some(Cell::Goal)
+            && s.dir < 4
+            && s.n_obstacles as usize == self.n_obstacles
+            && s.obstacles[..self.n_obstacles].iter().all(|&(x, y)| on_grid(x, y))
     }
 }
 

@@ -117,18 +117,18 @@ pub enum StateError {
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
     /// Malformed `.track` text.
-    #[error("{0}")]
+    #[error(transparent)]
     Parse(#[from] ParseError),
     /// Malformed selected-region overlay.
-    #[error("{0}")]
+    #[error(transparent)]
     Overlay(#[from] OverlayError),
     /// File could not be read.
-    #[error("cannot read map file {path}: {source}")]
+    #[error("cannot read map file {path}: {cause}")]
     Io {
         /// The path.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Neither a shipped map nor a file.
     #[error("no shipped map named `{0}` and no such file; `esrl maps` lists the shipped maps, or give a path to a .track file")]
@@ -196,7 +196,7 @@ impl Racetrack {
             return Err(MapError::Unknown(name_or_path.to_string()));
         }
         let text =
-            std::fs::read_to_string(path).map_err(|source| MapError::Io { path: name_or_path.to_string(), source })?;
+            std::fs::read_to_string(path).map_err(|cause| MapError::Io { path: name_or_path.to_string(), cause })?;
         let layout = parse_track(name_or_path, &text)?;
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         Racetrack::new(&stem, layout, noise.unwrap_or(0.1))
@@ -388,6 +388,10 @@ impl Environment for Racetrack {
 
     fn cell_index(&self, s: &RtState) -> usize {
         s.x as usize * self.layout.width + s.y as usize
+    }
+
+    fn is_state(&self, s: &RtState) -> bool {
+        self.validate(s.x as i64, s.y as i64, s.vx as i64, s.vy as i64).is_ok()
     }
 }
 

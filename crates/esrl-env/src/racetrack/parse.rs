@@ -40,8 +40,12 @@ pub fn parse_track(file: &str, text: &str) -> Result<GridLayout, ParseError> {
     let first = lines.next().unwrap_or("");
     let mut words = first.split_whitespace();
     let head = words.next();
-    if head.is_none() {
-        return Err(err(1, 0, "empty first line; expected `dim: HEIGHT WIDTH`".into()));
+    match head {
+        None => return Err(err(1, 0, "empty first line; expected `dim: HEIGHT WIDTH`".into())),
+        Some("dim:") => {}
+        Some(other) => {
+            return Err(err(1, 1, format!("the first line starts with `{other}`; it must be `dim: HEIGHT WIDTH`")))
+        }
     }
     let mut dims = [0usize; 2];
     for (k, what) in ["HEIGHT", "WIDTH"].iter().enumerate() {

@@ -5,7 +5,8 @@ use crate::policyarg::{load_policy, LoadedPolicy};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use esrl_check::{
-    check_exact, check_statistical, summarize, ChainSize, CheckTask, Method, Property, RegionResult, Summary,
+    check_exact_within, check_statistical, summarize, ChainSize, CheckTask, Method, Property, RegionResult, Summary,
+    TaskError, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS,
 };
 use esrl_env::{Environment, Racetrack};
 use esrl_report::mapview::{HeatValues, MapPicture};
@@ -60,7 +61,15 @@ pub struct CheckArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
-    /// Output directory [default: RUN/check, or POLICY.check].
+    /// Refuse, before starting, a statistical check that could need more simulated steps than
+    /// this in the worst case (regions × most runs × T).
+    #[arg(long, default_value_t = DEFAULT_MAX_STEPS, value_name = "STEPS")]
+    max_steps: f64,
+    /// Give up an exact analysis whose induced chain reaches more states than this (memory
+    /// stays bounded; a few GB at the default).
+    #[arg(long, default_value_t = DEFAULT_MAX_STATES, value_name = "STATES")]
+    max_states: usize,
+    /// Output directory [default: RUN/check (RUN/check-MAP with --map or --noise), or POLICY.check].
     #[arg(long)]
     out: Option<PathBuf>,
     /// No progress bar.
@@ -189,7 +198,7 @@ fn resolve_env(lp: &LoadedPolicy) -> Result<AnyEnv> {
 /// The check of a finished run directory, into RUN/check (used after training): exact for
 /// finite environments; else the goal probability by sequential Clopper–Pearson, ε = 0.05.
 pub fn check_finished_run(dir: &Path, finite: bool) -> Result<()> {
-    run(CheckArgs {
+    let result = run(CheckArgs {
         policy: dir.display().to_string(),
         map: None,
         noise: None,
@@ -203,9 +212,33 @@ pub fn check_finished_run(dir: &Path, finite: bool) -> Result<()> {
         seed: 1,
         greedy: false,
         threads: None,
+        max_steps: DEFAULT_MAX_STEPS,
+        max_states: DEFAULT_MAX_STATES,
         out: None,
         quiet: true,
-    })
+    });
+    match result {
+        Err(e) if matches!(e.downcast_ref::<TaskError>(), Some(TaskError::ChainTooLarge(_))) => {
+            eprintln!(
+                "skipped the check after training: {e:#}\n  check the run statistically with: esrl check {} --method clopper-pearson",
+                dir.display()
+            );
+            Ok(())
+        }
+        other => other,
+    }
+}
+
+/// Worker threads: all cores by default; at least 1, at most 8 per core (64 at least).
+pub fn resolve_threads(threads: Option<usize>) -> Result<usize> {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let max = (8 * cores).max(64);
+    match threads {
+        None => Ok(cores),
+        Some(0) => bail!("--threads 0: give at least 1 worker thread (default: all {cores} cores)"),
+        Some(n) if n > max => bail!("--threads {n}: at most {max} on this machine ({cores} cores)"),
+        Some(n) => Ok(n),
+    }
 }
 
 /// The method a `--method` name stands for: `auto` is exact where the environment is finite
@@ -251,7 +284,8 @@ pub fn check_with_bar<E: Environment>(
 }
 
 /// Exact analysis, where the environment is finite.
-type ExactFn<E> = fn(&E, &esrl_nn::Policy, &CheckTask) -> Result<(Vec<RegionResult>, ChainSize), esrl_check::TaskError>;
+type ExactFn<E> =
+    fn(&E, &esrl_nn::Policy, &CheckTask, usize) -> Result<(Vec<RegionResult>, ChainSize), esrl_check::TaskError>;
 
 /// `esrl check`.
 pub fn run(a: CheckArgs) -> Result<()> {
@@ -261,7 +295,7 @@ pub fn run(a: CheckArgs) -> Result<()> {
         lp.noise = Some(e.noise());
     }
     match &env {
-        AnyEnv::Racetrack(e) => check_env(e, Some(check_exact::<Racetrack> as ExactFn<Racetrack>), &lp, &a),
+        AnyEnv::Racetrack(e) => check_env(e, Some(check_exact_within::<Racetrack> as ExactFn<Racetrack>), &lp, &a),
         AnyEnv::MiniGrid(e) => check_env(e, None, &lp, &a),
     }
 }
@@ -281,18 +315,34 @@ fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPoli
         gamma: lp.gamma,
     };
     task.validate(env, &lp.policy)?;
-    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    if !(a.max_steps > 0.0) || a.max_states == 0 {
+        bail!("--max-steps and --max-states must be positive");
+    }
+    task.check_work(env, a.max_steps)?;
+    let threads = resolve_threads(a.threads)?;
     let out = a.out.clone().unwrap_or_else(|| match &lp.run_dir {
+        // Another map or noise than the run's: beside the run's own check, not over it.
+        Some(d) if a.map.is_some() || a.noise.is_some() => {
+            let stem = Path::new(lp.map.as_deref().unwrap_or("map"))
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let noise = a.noise.map(|n| format!("-noise{n}")).unwrap_or_default();
+            d.join(format!("check-{stem}{noise}"))
+        }
         Some(d) => d.join("check"),
         None => lp.path.with_extension("check"),
     });
     let started = std::time::Instant::now();
     let (results, chain) = if method == Method::Exact {
         let exact = exact.ok_or(esrl_check::TaskError::NotFinite)?;
-        let (r, c) = exact(env, &lp.policy, &task)?;
+        let (r, c) = exact(env, &lp.policy, &task, a.max_states)?;
         (r, Some(c))
     } else {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("thread pool")?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| anyhow::anyhow!("cannot start {threads} worker threads: {e}"))?;
         (pool.install(|| check_with_bar(env, &lp.policy, &task, "checking", a.quiet))?, None)
     };
     let seconds = started.elapsed().as_secs_f64();
@@ -431,7 +481,7 @@ pub fn plot(c: PlotCommand) -> Result<()> {
                 .with_context(|| format!("{} is not an esrl results.json", a.results.display()))?;
             let env = load_env(&f.env_kind, &f.map, f.noise, f.obstacles)?;
             let out = a.out.clone().unwrap_or_else(|| a.results.parent().unwrap_or(Path::new(".")).to_path_buf());
-            std::fs::create_dir_all(&out)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
             crate::with_env!(&env, e => {
                 if let Some(r) = f.regions.iter().find(|r| r.region >= e.n_regions() || e.region_cells()[r.region] != r.cell) {
                     bail!("{}: region {} does not match map {} (was the map file changed?)", a.results.display(), r.region, f.map);

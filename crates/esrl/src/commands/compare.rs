@@ -7,7 +7,7 @@ use crate::policyarg::load_policy;
 use crate::runconfig::to_config;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use esrl_check::{check_exact, summarize, CheckTask, Method, Property, RegionResult};
+use esrl_check::{check_exact, summarize, CheckTask, Method, Property, RegionResult, DEFAULT_MAX_STEPS};
 use esrl_env::Environment;
 use esrl_report::barchart::{Bar, BarChart};
 use esrl_report::write_atomic;
@@ -95,9 +95,12 @@ fn cached_check(
     let results = check()?;
     if use_cache {
         let c = CachedCheck { esrl_version: version.into(), policy_hash, task: task.clone(), results };
-        std::fs::create_dir_all(file.parent().expect("a parent"))
-            .with_context(|| format!("cannot create {}", file.display()))?;
-        write_atomic(&file, serde_json::to_string(&c)?.as_bytes())?;
+        // A run directory we may not write (read-only, full) still compares, uncached.
+        let stored = std::fs::create_dir_all(file.parent().expect("a parent"))
+            .and_then(|()| write_atomic(&file, serde_json::to_string(&c)?.as_bytes()));
+        if let Err(e) = stored {
+            eprintln!("note: results of {} not cached ({e}); the comparison goes on", dir.display());
+        }
         return Ok(c.results);
     }
     Ok(results)
@@ -157,21 +160,45 @@ fn t975(df: usize) -> f64 {
 pub fn run(a: CompareArgs) -> Result<()> {
     // An unknown method fails here, before any run is read.
     resolve_method(&a.method, false)?;
-    let mut methods_used = Vec::new();
-    let mut runs = Vec::new();
+    // Every run is read and its check task validated (work bound included) before any run is
+    // checked, so a bad run directory fails in the first second, not after hours.
+    let mut seen: BTreeMap<PathBuf, &PathBuf> = BTreeMap::new();
+    let mut prepared = Vec::new();
     for dir in &a.runs {
-        let text = std::fs::read_to_string(dir.join("config.toml"))
+        let canonical = std::fs::canonicalize(dir)
+            .with_context(|| format!("{} is not a run directory (cannot be opened)", dir.display()))?;
+        if let Some(first) = seen.insert(canonical, dir) {
+            bail!(
+                "run {} is given twice (also as {}); each run directory counts as one seed, give it once",
+                dir.display(),
+                first.display()
+            );
+        }
+        let cfg_path = dir.join("config.toml");
+        let text = std::fs::read_to_string(&cfg_path)
             .with_context(|| format!("{} is not a run directory (no config.toml)", dir.display()))?;
-        let cfg = to_config(
-            text.parse().with_context(|| format!("{}/config.toml", dir.display()))?,
-            &dir.display().to_string(),
-        )?;
+        let table = text.parse().map_err(|e| anyhow::anyhow!("{}: {e}", cfg_path.display()))?;
+        let cfg = to_config(table, &cfg_path.display().to_string())?;
         let lp = load_policy(&dir.display().to_string(), None, None, false)?;
         let env = load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)?;
+        let m = resolve_method(&a.method, matches!(env, AnyEnv::Racetrack(_)))?;
+        if m == Method::Exact && matches!(env, AnyEnv::MiniGrid(_)) {
+            bail!("{}: exact analysis needs a finite environment; MiniGrid needs a statistical method", dir.display());
+        }
+        crate::with_env!(&env, e => {
+            let task = task_for(e, m, &a, &cfg);
+            task.validate(e, &lp.policy).with_context(|| dir.display().to_string())?;
+            task.check_work(e, DEFAULT_MAX_STEPS).with_context(|| dir.display().to_string())?;
+        });
+        prepared.push((dir, cfg, lp, env, m));
+    }
+    let mut methods_used = Vec::new();
+    let mut runs = Vec::new();
+    for (dir, cfg, lp, env, m) in prepared {
         let use_cache = !a.no_cache;
+        methods_used.push(m);
         let (results, map_name) = match &env {
             AnyEnv::Racetrack(e) => {
-                let m = resolve_method(&a.method, true)?;
                 let task = task_for(e, m, &a, &cfg);
                 let r = if m == Method::Exact {
                     check_exact(e, &lp.policy, &task)?.0
@@ -180,19 +207,10 @@ pub fn run(a: CompareArgs) -> Result<()> {
                         check_with_bar(e, &lp.policy, &task, &dir.display().to_string(), a.quiet)
                     })?
                 };
-                methods_used.push(m);
                 (r, e.map_name().to_string())
             }
             AnyEnv::MiniGrid(e) => {
-                let m = resolve_method(&a.method, false)?;
-                if m == Method::Exact {
-                    bail!(
-                        "{}: exact analysis needs a finite environment; MiniGrid needs a statistical method",
-                        dir.display()
-                    );
-                }
                 let task = task_for(e, m, &a, &cfg);
-                methods_used.push(m);
                 let r = cached_check(dir, &lp.path, &task, use_cache, || {
                     check_with_bar(e, &lp.policy, &task, &dir.display().to_string(), a.quiet)
                 })?;

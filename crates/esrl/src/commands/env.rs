@@ -2,7 +2,9 @@
 //!
 //! Both read one JSON object per line on stdin and write one JSON line per query to stdout,
 //! in order. A malformed or invalid query yields `{"error": "..."}` on its line; blank
-//! lines are skipped. Input and output are buffered for throughput (millions of lines).
+//! lines are skipped, a line that is not UTF-8 gets an error line too. Output is flushed
+//! whenever no further input is already waiting, so an interactive client gets every reply at
+//! once while a piped batch of millions of lines is still written in large blocks.
 
 use crate::maparg::load_racetrack;
 use anyhow::Result;
@@ -196,34 +198,50 @@ fn write_obs(obs: &[f32], out: &mut String) {
 /// Reads queries line by line, answers each with `answer`, writes errors as error lines.
 fn serve<Q: serde::de::DeserializeOwned>(mut answer: impl FnMut(Q, &mut String) -> Result<(), String>) -> Result<()> {
     let stdin = std::io::stdin();
-    let mut input = stdin.lock();
+    let mut input = std::io::BufReader::with_capacity(1 << 16, stdin.lock());
     let stdout = std::io::stdout();
     let mut output = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
-    let mut line = String::new();
+    let mut line = Vec::new();
     let mut reply = String::with_capacity(256);
     let mut line_no = 0usize;
+    let broken = |e: std::io::Error| -> Result<bool> {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            Ok(true)
+        } else {
+            Err(e.into())
+        }
+    };
     loop {
+        // Nothing more is buffered: the client may be waiting for what we have written.
+        if input.buffer().is_empty() {
+            if let Err(e) = output.flush() {
+                if broken(e)? {
+                    return Ok(());
+                }
+            }
+        }
         line.clear();
-        if input.read_line(&mut line)? == 0 {
+        if input.read_until(b'\n', &mut line)? == 0 {
             break;
         }
         line_no += 1;
-        let text = line.trim();
-        if text.is_empty() {
-            continue;
-        }
         reply.clear();
-        let result = serde_json::from_str::<Q>(text).map_err(|e| e.to_string()).and_then(|q| answer(q, &mut reply));
+        let result = match std::str::from_utf8(&line) {
+            Ok(text) if text.trim().is_empty() => continue,
+            Ok(text) => {
+                serde_json::from_str::<Q>(text.trim()).map_err(|e| e.to_string()).and_then(|q| answer(q, &mut reply))
+            }
+            Err(e) => Err(format!("not UTF-8 text ({e}); send one JSON object per line")),
+        };
         if let Err(msg) = result {
             reply.clear();
             let _ = write!(reply, "{{\"error\":{}}}", serde_json::to_string(&format!("line {line_no}: {msg}"))?);
         }
         reply.push('\n');
         if let Err(e) = output.write_all(reply.as_bytes()) {
-            if e.kind() == std::io::ErrorKind::BrokenPipe {
+            if broken(e)? {
                 return Ok(());
             }
-            return Err(e.into());
         }
     }
     match output.flush() {

@@ -1,7 +1,7 @@
 //! `esrl maps` and `esrl map show`.
 
 use crate::maparg::load_racetrack;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::BUILTIN_MAPS;
 use esrl_env::{Environment, Racetrack};
@@ -77,8 +77,18 @@ pub fn run(c: MapCommand) -> Result<()> {
     }
 }
 
+/// Grids with more cells than this are not written as SVG (one element per cell).
+const MAX_SVG_CELLS: usize = 1 << 20;
+
 fn show(a: ShowArgs) -> Result<()> {
     let t = load_racetrack(&a.map, None, a.overlay.as_deref())?;
+    let cells = t.layout().cells.len();
+    if a.svg.is_some() && cells > MAX_SVG_CELLS {
+        anyhow::bail!(
+            "--svg: {} has {cells} cells, too many for an SVG (at most {MAX_SVG_CELLS}, one element each); use --png",
+            a.map
+        );
+    }
     let mark = a.selected || a.overlay.is_some();
     let selected = mark.then(|| t.selected());
     let l = t.layout();
@@ -101,12 +111,11 @@ fn show(a: ShowArgs) -> Result<()> {
         title: vec![format!("Racetrack {} ({}x{})", t.map_name(), l.height, l.width)],
     };
     if let Some(p) = &a.png {
-        esrl_report::write_atomic(p, &pic.to_png()).with_context(|| format!("cannot write {}", p.display()))?;
+        esrl_report::write_atomic(p, &pic.to_png())?;
         eprintln!("wrote {}", p.display());
     }
     if let Some(p) = &a.svg {
-        esrl_report::write_atomic(p, pic.to_svg().as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        esrl_report::write_atomic(p, pic.to_svg().as_bytes())?;
         eprintln!("wrote {}", p.display());
     }
     Ok(())

@@ -32,8 +32,8 @@ pub struct TrainArgs {
     /// 110,000 for Racetrack, 40,000 for MiniGrid, as in the paper; baselines included].
     #[arg(long)]
     episodes: Option<u64>,
-    /// Master seed [config: seed; default 1].
-    #[arg(long)]
+    /// Master seed [config: seed; default 1; at most 2^63 − 1, TOML's largest integer].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
     seed: Option<u64>,
     /// Racetrack noise [config: noise; default the map's].
     #[arg(long)]
@@ -52,7 +52,8 @@ pub struct TrainArgs {
     /// runs/maze-eid-g-dqn-seed1].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Continue the run in this directory from its last checkpoint.
+    /// Continue the run in this directory from its last checkpoint (from the start if it was
+    /// stopped before its first one; a finished run gets its final files and check completed).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "map", "algo", "episodes", "seed", "noise", "set", "out", "stages", "objective"])]
     resume: Option<PathBuf>,
     /// Replace an existing run directory.
@@ -122,22 +123,56 @@ pub fn run(a: TrainArgs) -> Result<()> {
             (cfg, dir, text, false)
         }
     };
+    if !resuming && dir.join("config.toml").exists() && !a.force {
+        bail!(
+            "run directory {} already exists; continue it with --resume {}, replace it with --force, or choose --out",
+            dir.display(),
+            dir.display()
+        );
+    }
+    let env = load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)?;
+    let exact_stages = cfg.stages.method == "exact";
+    if exact_stages && cfg.stages.kind != esrl_learn::StageKind::None && matches!(env, AnyEnv::MiniGrid(_)) {
+        bail!("stages.method = exact needs a finite environment; MiniGrid stages need a statistical method (okamoto, clopper-pearson, ...)");
+    }
+    // The stage task is built now, so an unknown stages.method or a stage that could need hours
+    // of simulation fails before the first episode, not at the first stage.
+    crate::with_env!(&env, e => {
+        let task = esrl_stages::stage_task(e, &cfg.stages, cfg.seed, cfg.horizon, cfg.gamma, 1)?;
+        if !cfg.stages.stage_points().is_empty() {
+            task.check_work(e, esrl_check::DEFAULT_MAX_STEPS)
+                .context("stages: every evaluation stage would take hours; loosen stages.eps or stages.kappa")?;
+        }
+    });
+    // One writer per run directory, from here until the process ends.
+    let _lock = esrl_report::rundir::RunLock::acquire(&dir)?;
     let opts = RunOptions { resuming, force: a.force, quiet: a.quiet, stop_after: a.stop_after };
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let statistical = esrl_stages::Statistical { threads };
-    let exact_stages = cfg.stages.method == "exact";
-    let complete = match load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)? {
-        AnyEnv::Racetrack(env) if exact_stages => train(&env, &cfg, &esrl_stages::Exact, &dir, &toml_text, opts)?,
-        AnyEnv::Racetrack(env) => train(&env, &cfg, &statistical, &dir, &toml_text, opts)?,
-        AnyEnv::MiniGrid(_) if exact_stages && cfg.stages.kind != esrl_learn::StageKind::None => {
-            bail!("stages.method = exact needs a finite environment; MiniGrid stages need a statistical method (okamoto, clopper-pearson, ...)")
-        }
-        AnyEnv::MiniGrid(env) => train(&env, &cfg, &statistical, &dir, &toml_text, opts)?,
+    let complete = match &env {
+        AnyEnv::Racetrack(env) if exact_stages => train(env, &cfg, &esrl_stages::Exact, &dir, &toml_text, opts)?,
+        AnyEnv::Racetrack(env) => train(env, &cfg, &statistical, &dir, &toml_text, opts)?,
+        AnyEnv::MiniGrid(env) => train(env, &cfg, &statistical, &dir, &toml_text, opts)?,
     };
-    if complete && !a.no_check {
+    // The final check is part of finishing a run: a resumed finished run without it gets it.
+    if complete && !a.no_check && !dir.join("check").join("results.json").exists() {
         crate::commands::check::check_finished_run(&dir, cfg.env == "racetrack")?;
     }
     Ok(())
+}
+
+/// Whether the configuration stored in a checkpoint is `cfg`: compared by value, so edits
+/// to comments or layout of config.toml, or to the checkpoint frequency, do not matter.
+fn same_config(cfg: &TrainConfig, stored: &str) -> bool {
+    let Ok(table) = stored.parse::<toml::Table>() else { return false };
+    let Ok(mut old) = to_config_unchecked(table, "checkpoint") else { return false };
+    old.apply_algo();
+    let mut new = cfg.clone();
+    for c in [&mut old, &mut new] {
+        c.checkpoint_every = 0;
+        c.checkpoint_minutes = 0.0;
+    }
+    old == new
 }
 
 /// How `train` treats the run directory and the terminal.
@@ -159,20 +194,24 @@ fn train<E: Environment, V: Evaluator<E>>(
 ) -> Result<bool> {
     let RunOptions { resuming, force, quiet, stop_after } = o;
     let ckpt_path = dir.join("checkpoint.bin");
-    let mut trainer = if resuming {
-        let bytes = std::fs::read(&ckpt_path)
-            .with_context(|| format!("no checkpoint to resume from in {} (checkpoint.bin)", dir.display()))?;
-        Trainer::resume(env, cfg, toml_text, &bytes).with_context(|| format!("{}", ckpt_path.display()))?
-    } else {
-        if dir.join("config.toml").exists() && !force {
-            bail!(
-                "run directory {} already exists; continue it with --resume {}, replace it with --force, or choose --out",
-                dir.display(),
+    let mut trainer = if resuming && ckpt_path.exists() {
+        esrl_report::rundir::remove_stale_temporaries(dir).with_context(|| format!("cleaning {}", dir.display()))?;
+        let bytes = std::fs::read(&ckpt_path).with_context(|| format!("cannot read {}", ckpt_path.display()))?;
+        Trainer::resume(env, cfg, &|stored| same_config(cfg, stored), &bytes).with_context(|| {
+            format!(
+                "{} (replace the run with: esrl train --force --out {} [same settings])",
+                ckpt_path.display(),
                 dir.display()
-            );
+            )
+        })?
+    } else {
+        if resuming {
+            // Stopped before its first checkpoint: the run starts again from episode 0, which
+            // gives the same run as if it had never stopped.
+            eprintln!("{}: no checkpoint yet, starting the run from its first episode", dir.display());
         }
-        if force && dir.exists() {
-            std::fs::remove_dir_all(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+        if force || resuming {
+            esrl_report::rundir::clear_except_lock(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
         }
         std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
         write_atomic(&dir.join("config.toml"), toml_text.as_bytes())?;
@@ -188,12 +227,16 @@ fn train<E: Environment, V: Evaluator<E>>(
     bar.set_position(trainer.episode);
     let mut recent = std::collections::VecDeque::with_capacity(100);
     let every = if cfg.checkpoint_every == 0 { u64::MAX } else { cfg.checkpoint_every };
+    let every_time = (cfg.checkpoint_minutes > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0));
+    let mut last_checkpoint = std::time::Instant::now();
     let started = std::time::Instant::now();
     let first = trainer.episode;
     let mut steps = 0u64;
     let stop = stop_after.unwrap_or(u64::MAX).min(cfg.episodes);
     if trainer.episode >= cfg.episodes {
-        eprintln!("run {} is already complete ({} episodes)", dir.display(), trainer.episode);
+        // Finishing is idempotent: a run killed while writing its final files gets them now.
+        finish(&trainer, dir, toml_text)?;
+        eprintln!("run {} is complete ({} episodes); its final files are in place", dir.display(), trainer.episode);
         return Ok(true);
     }
     let mut stage_seconds = 0.0;
@@ -215,6 +258,12 @@ fn train<E: Environment, V: Evaluator<E>>(
             }
             if t.episode % every == 0 && t.episode < cfg.episodes {
                 save(t, dir, toml_text, false).map_err(|e| format!("{e:#}"))?;
+                last_checkpoint = std::time::Instant::now();
+            } else if every_time.is_some_and(|d| last_checkpoint.elapsed() >= d) && t.episode < cfg.episodes {
+                // Time-based: the trainer state only; the policy snapshots in checkpoints/
+                // stay at fixed episode counts, so the run's files do not depend on timing.
+                save_state(t, dir, toml_text).map_err(|e| format!("{e:#}"))?;
+                last_checkpoint = std::time::Instant::now();
             }
             Ok(())
         },
@@ -234,10 +283,11 @@ fn train<E: Environment, V: Evaluator<E>>(
     );
     result?;
     let complete = trainer.episode >= cfg.episodes;
-    save(&trainer, dir, toml_text, complete)?;
-    crate::commands::stagefiles::write_intensity(&trainer, dir)?;
-    if !cfg.stages.stage_points().is_empty() {
-        crate::commands::stagefiles::write_stage_summary(dir)?;
+    if complete {
+        finish(&trainer, dir, toml_text)?;
+    } else {
+        save(&trainer, dir, toml_text, false)?;
+        crate::commands::stagefiles::write_intensity(&trainer, dir)?;
     }
     bar.finish_and_clear();
     if !complete {
@@ -293,15 +343,35 @@ pub fn policy_metadata<E: Environment>(
     m
 }
 
+/// A checkpoint at a fixed episode count: the policy snapshot, then the trainer state; with
+/// `last`, the final policy.safetensors before the state that marks the run complete.
 fn save<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str, last: bool) -> Result<()> {
     let policy = t.policy();
     let meta = policy_metadata(t.env(), t.config(), policy.rule.as_str(), t.episode);
     let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
     write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
-    write_atomic(&dir.join("metrics.csv"), t.metrics_csv().as_bytes())?;
-    write_atomic(&dir.join("checkpoint.bin"), &t.checkpoint(toml_text))?;
     if last {
         write_atomic(&dir.join("policy.safetensors"), &bytes)?;
+    }
+    save_state(t, dir, toml_text)
+}
+
+/// The trainer state and the metrics so far.
+fn save_state<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str) -> Result<()> {
+    write_atomic(&dir.join("metrics.csv"), t.metrics_csv().as_bytes())?;
+    write_atomic(&dir.join("checkpoint.bin"), &t.checkpoint(toml_text))?;
+    Ok(())
+}
+
+/// Writes every final file of a complete run (policy, metrics, checkpoint, intensity, stage
+/// summary). Idempotent: the bytes depend on the trainer state only, so `--resume` of a run
+/// killed half-way through finishing writes the same files again.
+fn finish<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str) -> Result<()> {
+    std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
+    save(t, dir, toml_text, true)?;
+    crate::commands::stagefiles::write_intensity(t, dir)?;
+    if !t.config().stages.stage_points().is_empty() {
+        crate::commands::stagefiles::write_stage_summary(dir)?;
     }
     Ok(())
 }

@@ -1,0 +1,166 @@
+//! Run directories: one writer at a time, and no stale temporary files.
+//!
+//! A process that writes a run directory (training, resuming, replacing) holds an exclusive
+//! lock on `RUN/.lock` (an advisory `flock`, released by the operating system when the
+//! process ends, also on `kill -9`); the file holds the holder's process id for the error
+//! a second writer gets. Readers (`check`, `compare`) only ask whether a writer is there.
+
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// The lock file's name inside a run directory.
+pub const LOCK_FILE: &str = ".lock";
+
+/// Why a run directory cannot be locked.
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    /// Another process holds the lock.
+    #[error("run directory {dir} is in use by esrl process {pid}; wait for it to finish (or stop it) before writing to it")]
+    Held {
+        /// The directory.
+        dir: String,
+        /// The holder's process id, as it wrote it (`unknown` if unreadable).
+        pid: String,
+    },
+    /// The lock file cannot be created or locked.
+    #[error("cannot lock run directory {dir}: {cause}")]
+    Io {
+        /// The directory.
+        dir: String,
+        /// The cause.
+        cause: std::io::Error,
+    },
+}
+
+/// An exclusive lock on a run directory, held until dropped.
+#[derive(Debug)]
+pub struct RunLock {
+    _file: File,
+    path: PathBuf,
+}
+
+impl RunLock {
+    /// Creates `dir` if needed and takes its lock, or says which process holds it.
+    pub fn acquire(dir: &Path) -> Result<RunLock, LockError> {
+        let io = |cause| LockError::Io { dir: dir.display().to_string(), cause };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let path = dir.join(LOCK_FILE);
+        let mut file = OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(TryLockError::WouldBlock) => {
+                return Err(LockError::Held { dir: dir.display().to_string(), pid: read_pid(&mut file) })
+            }
+            Err(TryLockError::Error(e)) => return Err(io(e)),
+        }
+        file.set_len(0).map_err(io)?;
+        file.seek(SeekFrom::Start(0)).map_err(io)?;
+        writeln!(file, "{}", std::process::id()).map_err(io)?;
+        file.flush().map_err(io)?;
+        Ok(RunLock { _file: file, path })
+    }
+
+    /// The lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// The process id of the writer holding `dir`'s lock, if one does (never blocks; a
+/// directory without a lock file, or one that cannot be opened, has no writer).
+pub fn writer(dir: &Path) -> Option<String> {
+    let mut file = File::open(dir.join(LOCK_FILE)).ok()?;
+    match file.try_lock_shared() {
+        Ok(()) => None,
+        Err(TryLockError::WouldBlock) => Some(read_pid(&mut file)),
+        Err(TryLockError::Error(_)) => None,
+    }
+}
+
+fn read_pid(file: &mut File) -> String {
+    let mut s = String::new();
+    let _ = file.seek(SeekFrom::Start(0));
+    let _ = file.read_to_string(&mut s);
+    let pid = s.trim();
+    if pid.is_empty() {
+        "unknown".into()
+    } else {
+        pid.to_string()
+    }
+}
+
+/// Removes temporary files left by writes that were killed (`.NAME.PID.tmp`, see
+/// [`crate::write_atomic`]) in `dir` and its subdirectories, two levels deep. Call it only
+/// while holding the directory's lock. Returns how many were removed.
+pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
+    fn walk(dir: &Path, depth: usize, removed: &mut usize) -> std::io::Result<()> {
+        let Ok(entries) = std::fs::read_dir(dir) else { return Ok(()) };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let ty = e.file_type()?;
+            if ty.is_dir() && depth > 0 {
+                walk(&e.path(), depth - 1, removed)?;
+            } else if ty.is_file() && name.starts_with('.') && name.ends_with(".tmp") {
+                std::fs::remove_file(e.path())?;
+                *removed += 1;
+            }
+        }
+        Ok(())
+    }
+    let mut removed = 0;
+    walk(dir, 2, &mut removed)?;
+    Ok(removed)
+}
+
+/// Empties `dir` except its lock file (for `--force` while holding the lock).
+pub fn clear_except_lock(dir: &Path) -> std::io::Result<()> {
+    for e in std::fs::read_dir(dir)?.flatten() {
+        if e.file_name() == LOCK_FILE {
+            continue;
+        }
+        if e.file_type()?.is_dir() {
+            std::fs::remove_dir_all(e.path())?;
+        } else {
+            std::fs::remove_file(e.path())?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_second_writer_is_refused_with_the_holders_pid_and_the_lock_dies_with_its_holder() {
+        let dir = std::env::temp_dir().join(format!("esrl-lock-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let first = RunLock::acquire(&dir).unwrap();
+        assert_eq!(writer(&dir), Some(std::process::id().to_string()));
+        let e = RunLock::acquire(&dir).unwrap_err().to_string();
+        assert!(e.contains(&format!("in use by esrl process {}", std::process::id())), "{e}");
+        drop(first);
+        assert_eq!(writer(&dir), None);
+        let again = RunLock::acquire(&dir).unwrap();
+        assert!(again.path().ends_with(LOCK_FILE));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn stale_temporaries_are_removed_and_nothing_else() {
+        let dir = std::env::temp_dir().join(format!("esrl-tmp-test-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("stages/stage-01")).unwrap();
+        for f in [".metrics.csv.123.tmp", "stages/stage-01/.stage.json.9.tmp", "keep.tmp", ".lock", "policy.safetensors"] {
+            std::fs::write(dir.join(f), b"x").unwrap();
+        }
+        assert_eq!(remove_stale_temporaries(&dir).unwrap(), 2);
+        assert!(dir.join("keep.tmp").exists() && dir.join(".lock").exists() && dir.join("policy.safetensors").exists());
+        assert!(!dir.join(".metrics.csv.123.tmp").exists());
+        clear_except_lock(&dir).unwrap();
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left, vec![std::ffi::OsString::from(LOCK_FILE)]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
