@@ -13,7 +13,10 @@ pub mod minigrid;
 pub mod racetrack;
 pub mod rng;
 
-pub use env::{fingerprint, Environment, Fnv, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults, Transition};
+pub use env::{
+    fingerprint, Environment, FiniteEnvironment, Fnv, Outcome, RewardStructure, StateCodec, Status, TaskDefaults,
+    Transition,
+};
 pub use grid::{Cell, GridLayout};
 pub use minigrid::{MgState, MiniGrid};
 pub use racetrack::{Racetrack, RtState};

@@ -334,7 +334,11 @@ impl TrainConfig {
             return err("episodes", "0".into(), "train for at least 1 episode");
         }
         if self.horizon == 0 || self.horizon > MAX_HORIZON {
-            return err("horizon", self.horizon.to_string(), &format!("the step limit T must lie in 1..={MAX_HORIZON}"));
+            return err(
+                "horizon",
+                self.horizon.to_string(),
+                &format!("the step limit T must lie in 1..={MAX_HORIZON}"),
+            );
         }
         if self.seed > i64::MAX as u64 {
             return err(

@@ -296,7 +296,10 @@ impl<S: Copy + StateCodec> Dqn<S> {
             return Err(CheckpointError::Corrupt(format!("ε = {} or β = {} out of range", self.epsilon, self.beta)));
         }
         let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
-        if !finite(&self.online.params) || !finite(&self.target.params) || !finite(&self.adam.m) || !finite(&self.adam.v)
+        if !finite(&self.online.params)
+            || !finite(&self.target.params)
+            || !finite(&self.adam.m)
+            || !finite(&self.adam.v)
         {
             return Err(CheckpointError::Corrupt("a network or optimiser value is not finite".into()));
         }

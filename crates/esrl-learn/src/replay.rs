@@ -201,9 +201,15 @@ impl Prioritized {
         self.tree.set(slot, self.max_priority);
     }
 
-    /// Sets the priority of `slot` from its TD error.
+    /// Sets the priority of `slot` from its TD error. A non-finite error (a diverged network)
+    /// gets the largest priority seen so far instead of corrupting the tree; the trainer's
+    /// caller notices the divergence at the next checkpoint.
     pub fn update(&mut self, slot: usize, td_error: f64) {
         let p = (td_error.abs() + self.eps).powf(self.alpha);
+        if !p.is_finite() {
+            self.tree.set(slot, self.max_priority);
+            return;
+        }
         self.max_priority = self.max_priority.max(p);
         self.tree.set(slot, p);
     }
@@ -256,6 +262,9 @@ impl Prioritized {
     pub fn read(r: &mut Reader, alpha: f64, eps: f64) -> Result<Self, CheckpointError> {
         let max_priority = r.f64("replay max priority")?;
         let leaves = r.f64s("replay priorities")?;
+        if leaves.iter().any(|p| !(p.is_finite() && *p >= 0.0)) {
+            return Err(CheckpointError::Corrupt("a replay priority is negative or not finite".into()));
+        }
         let mut tree = SumTree::new();
         for (i, p) in leaves.into_iter().enumerate() {
             tree.set(i, p);
@@ -385,6 +394,9 @@ impl RegionPriorities {
             return Ok(RegionPriorities::default());
         }
         let weights = r.f64s("region priorities")?;
+        if weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+            return Err(CheckpointError::Corrupt("a region priority is not a positive number".into()));
+        }
         let mut members = Vec::with_capacity(weights.len());
         for _ in 0..weights.len() {
             let n = r.u64("region members")? as usize;

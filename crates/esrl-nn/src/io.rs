@@ -180,7 +180,9 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
     layer_ids.dedup();
     let n_hidden = layer_ids.len();
     if let Some((k, &i)) = layer_ids.iter().enumerate().find(|(k, &i)| i != *k) {
-        return Err(NnFileError::Missing(format!("hidden.{k}.weight (the file has hidden.{i} but layers must be numbered 0, 1, 2, ... without gaps)")));
+        return Err(NnFileError::Missing(format!(
+            "hidden.{k}.weight (the file has hidden.{i} but layers must be numbered 0, 1, 2, ... without gaps)"
+        )));
     }
     let dueling = names.iter().any(|n| n == "advantage.weight");
     let head = match meta.get("head").map(String::as_str) {
@@ -387,7 +389,7 @@ mod tests {
         let edited = header.replacen("[3,2]", "[4000000000,4000000000]", 1);
         assert_ne!(edited, header);
         let mut text = edited.trim_end().to_string();
-        while (text.len() % 8) != 0 {
+        while !text.len().is_multiple_of(8) {
             text.push(' ');
         }
         let mut crafted = (text.len() as u64).to_le_bytes().to_vec();
@@ -398,11 +400,7 @@ mod tests {
 
     #[test]
     fn gaps_unknown_tensors_and_non_finite_weights_are_errors() {
-        let e = error_of(&file_with(
-            None,
-            Some(("hidden.5.weight", vec![3, 3], f32_bytes(&[0.; 9]))),
-            None,
-        ));
+        let e = error_of(&file_with(None, Some(("hidden.5.weight", vec![3, 3], f32_bytes(&[0.; 9]))), None));
         assert!(e.contains("hidden.1.weight") && e.contains("without gaps"), "{e}");
         let e = error_of(&file_with(None, Some(("hiden.1.weight", vec![1], f32_bytes(&[0.]))), None));
         assert!(e.contains("`hiden.1.weight`") && e.contains("is not a tensor of an esrl network"), "{e}");

@@ -16,7 +16,9 @@ pub const LOCK_FILE: &str = ".lock";
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
     /// Another process holds the lock.
-    #[error("run directory {dir} is in use by esrl process {pid}; wait for it to finish (or stop it) before writing to it")]
+    #[error(
+        "run directory {dir} is in use by esrl process {pid}; wait for it to finish (or stop it) before writing to it"
+    )]
     Held {
         /// The directory.
         dir: String,
@@ -46,7 +48,8 @@ impl RunLock {
         let io = |cause| LockError::Io { dir: dir.display().to_string(), cause };
         std::fs::create_dir_all(dir).map_err(io)?;
         let path = dir.join(LOCK_FILE);
-        let mut file = OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+        let mut file =
+            OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
         match file.try_lock() {
             Ok(()) => {}
             Err(TryLockError::WouldBlock) => {
@@ -152,7 +155,9 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("esrl-tmp-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(dir.join("stages/stage-01")).unwrap();
-        for f in [".metrics.csv.123.tmp", "stages/stage-01/.stage.json.9.tmp", "keep.tmp", ".lock", "policy.safetensors"] {
+        for f in
+            [".metrics.csv.123.tmp", "stages/stage-01/.stage.json.9.tmp", "keep.tmp", ".lock", "policy.safetensors"]
+        {
             std::fs::write(dir.join(f), b"x").unwrap();
         }
         assert_eq!(remove_stale_temporaries(&dir).unwrap(), 2);

@@ -2,10 +2,10 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use esrl_learn::config::MAX_HORIZON;
-use std::collections::BTreeMap;
-use std::str::FromStr;
 use esrl_nn::{ActionRule, Policy};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
 /// A policy with where it came from and what it is for.
 pub struct LoadedPolicy {
@@ -37,7 +37,10 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
         let f = p.join("policy.safetensors");
         if !f.exists() {
             if let Some(pid) = esrl_report::rundir::writer(p) {
-                bail!("{} is being trained by esrl process {pid} and has no final policy yet; wait for it to finish", p.display());
+                bail!(
+                    "{} is being trained by esrl process {pid} and has no final policy yet; wait for it to finish",
+                    p.display()
+                );
             }
             bail!(
                 "{} has no policy.safetensors (is the run finished? continue it with `esrl train --resume {}`)",
@@ -76,12 +79,26 @@ pub fn load_policy(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: boo
         obstacles = cfg.obstacles;
     } else {
         let file = path.display().to_string();
-        horizon = meta_value(&meta, &file, "horizon", 100usize, |&h| (1..=MAX_HORIZON).contains(&h), &format!("a step limit in 1..={MAX_HORIZON}"))?;
+        horizon = meta_value(
+            &meta,
+            &file,
+            "horizon",
+            100usize,
+            |&h| (1..=MAX_HORIZON).contains(&h),
+            &format!("a step limit in 1..={MAX_HORIZON}"),
+        )?;
         gamma = meta_value(&meta, &file, "gamma", 0.99f64, |g| (0.0..=1.0).contains(g), "a discount in [0, 1]")?;
         obstacles = meta_value(&meta, &file, "obstacles", obstacles, |_| true, "a whole number of obstacles")?;
     }
     if meta.contains_key("noise") {
-        meta_value(&meta, &path.display().to_string(), "noise", 0.0f64, |n| (0.0..=1.0).contains(n), "a probability in [0, 1]")?;
+        meta_value(
+            &meta,
+            &path.display().to_string(),
+            "noise",
+            0.0f64,
+            |n| (0.0..=1.0).contains(n),
+            "a probability in [0, 1]",
+        )?;
     }
     let meta_map = meta.get("map").cloned().or_else(|| parsed.as_ref().map(|p| p.1.clone()));
     let meta_noise = meta.get("noise").and_then(|v| v.parse().ok());

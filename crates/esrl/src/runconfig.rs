@@ -55,16 +55,23 @@ pub fn apply_env_defaults(table: &mut toml::Table) -> Result<()> {
     Ok(())
 }
 
-/// Deserialises a table without validating it.
+/// Deserialises a table without validating it; a value of the wrong type is reported with
+/// its dotted field name (`horizon`, `dqn.lr`).
 pub fn to_config_unchecked(table: toml::Table, source: &str) -> Result<TrainConfig> {
-    toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| anyhow!("{source}: {}", e.message().trim()))
+    serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+        let path = e.path().to_string();
+        let message = e.into_inner().message().trim().to_string();
+        if path == "." || message.contains("unknown field") {
+            anyhow!("{source}: {message}")
+        } else {
+            anyhow!("{source}: field `{path}`: {message}")
+        }
+    })
 }
 
 /// Deserialises and validates a table into a configuration; `source` names it in errors.
 pub fn to_config(table: toml::Table, source: &str) -> Result<TrainConfig> {
-    let mut cfg: TrainConfig = toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| anyhow!("{source}: {}", e.message().trim()))?;
+    let mut cfg = to_config_unchecked(table, source)?;
     cfg.apply_algo();
     cfg.validate().map_err(|e| anyhow!("{source}: {e}"))?;
     Ok(cfg)

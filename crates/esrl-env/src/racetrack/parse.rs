@@ -42,7 +42,8 @@ pub fn parse_track(file: &str, text: &str) -> Result<GridLayout, ParseError> {
     let head = words.next();
     match head {
         None => return Err(err(1, 0, "empty first line; expected `dim: HEIGHT WIDTH`".into())),
-        Some("dim:") => {}
+        // racetrackgym 0.2.3 ships maze with `d.m:`; its files read as they are.
+        Some("dim:" | "d.m:") => {}
         Some(other) => {
             return Err(err(1, 1, format!("the first line starts with `{other}`; it must be `dim: HEIGHT WIDTH`")))
         }
@@ -145,9 +146,15 @@ mod tests {
     }
 
     #[test]
-    fn the_word_before_the_dimensions_is_ignored() {
-        // racetrackgym 0.2.3 ships maze with "d.m:"; both parsers ignore the word.
+    fn the_dimension_line_starts_with_dim_or_racetrackgyms_dm() {
+        // racetrackgym 0.2.3 ships maze with "d.m:"; that spelling is accepted too.
         assert!(parse_track("t", "d.m: 1 2\n.g\n").is_ok());
+        assert!(parse_track("t", "dim: 1 2\n.g\n").is_ok());
+        for bad in ["dimension: 1 2\n.g\n", "dim 1 2\n.g\n", "size: 1 2\n.g\n"] {
+            let (line, col, msg) = e(bad);
+            assert_eq!((line, col), (1, 1), "{bad}");
+            assert!(msg.contains("must be `dim: HEIGHT WIDTH`"), "{msg}");
+        }
     }
 
     #[test]

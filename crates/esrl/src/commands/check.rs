@@ -315,7 +315,7 @@ fn check_env<E: Environment>(env: &E, exact: Option<ExactFn<E>>, lp: &LoadedPoli
         gamma: lp.gamma,
     };
     task.validate(env, &lp.policy)?;
-    if !(a.max_steps > 0.0) || a.max_states == 0 {
+    if a.max_steps.is_nan() || a.max_steps <= 0.0 || a.max_states == 0 {
         bail!("--max-steps and --max-states must be positive");
     }
     task.check_work(env, a.max_steps)?;
@@ -415,10 +415,13 @@ fn csv(f: &ResultsFile) -> String {
     s
 }
 
+/// Writes the CSV, the heat maps and, last, results.json: where results.json exists, the
+/// check's other files do too (a run's final check is redone until it does).
 fn write_outputs<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Result<()> {
-    write_atomic(&out.join("results.json"), serde_json::to_string_pretty(f)?.as_bytes())?;
     write_atomic(&out.join("results.csv"), csv(f).as_bytes())?;
-    write_heatmaps(env, f, out)
+    write_heatmaps(env, f, out)?;
+    write_atomic(&out.join("results.json"), serde_json::to_string_pretty(f)?.as_bytes())?;
+    Ok(())
 }
 
 fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> Result<()> {

@@ -194,8 +194,9 @@ fn train<E: Environment, V: Evaluator<E>>(
 ) -> Result<bool> {
     let RunOptions { resuming, force, quiet, stop_after } = o;
     let ckpt_path = dir.join("checkpoint.bin");
+    // Temporary files of writes that a kill interrupted (this process holds the lock).
+    esrl_report::rundir::remove_stale_temporaries(dir).with_context(|| format!("cleaning {}", dir.display()))?;
     let mut trainer = if resuming && ckpt_path.exists() {
-        esrl_report::rundir::remove_stale_temporaries(dir).with_context(|| format!("cleaning {}", dir.display()))?;
         let bytes = std::fs::read(&ckpt_path).with_context(|| format!("cannot read {}", ckpt_path.display()))?;
         Trainer::resume(env, cfg, &|stored| same_config(cfg, stored), &bytes).with_context(|| {
             format!(
@@ -227,7 +228,8 @@ fn train<E: Environment, V: Evaluator<E>>(
     bar.set_position(trainer.episode);
     let mut recent = std::collections::VecDeque::with_capacity(100);
     let every = if cfg.checkpoint_every == 0 { u64::MAX } else { cfg.checkpoint_every };
-    let every_time = (cfg.checkpoint_minutes > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0));
+    let every_time =
+        (cfg.checkpoint_minutes > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0));
     let mut last_checkpoint = std::time::Instant::now();
     let started = std::time::Instant::now();
     let first = trainer.episode;
@@ -347,6 +349,12 @@ pub fn policy_metadata<E: Environment>(
 /// `last`, the final policy.safetensors before the state that marks the run complete.
 fn save<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str, last: bool) -> Result<()> {
     let policy = t.policy();
+    if policy.net.params.iter().any(|v| !v.is_finite()) {
+        bail!(
+            "training diverged: the network has non-finite weights after {} episodes; lower the learning rate (dqn.lr, or a2c.actor_lr and a2c.critic_lr) and train again with --force",
+            t.episode
+        );
+    }
     let meta = policy_metadata(t.env(), t.config(), policy.rule.as_str(), t.episode);
     let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
     write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;

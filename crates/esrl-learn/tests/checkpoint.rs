@@ -1,0 +1,198 @@
+//! Damaged and crafted checkpoints. Every bit flip is caught by the checksum; bytes changed
+//! behind a recomputed checksum (a crafted file) give an error or a run that goes on, never a
+//! panic; a checkpoint of another map is refused. The mutation fuzzer runs for
+//! `ESRL_FUZZ_SECONDS` (default 3; CI sets 30).
+
+use esrl_env::{Racetrack, Rng};
+use esrl_learn::{Algo, TrainConfig, Trainer};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+/// Header: magic (8), version (4), payload length (8), CRC-32 (4).
+const HEADER: usize = 24;
+
+fn config(algo: Algo) -> TrainConfig {
+    let mut c = TrainConfig { map: "tiny".into(), algo, episodes: 60, seed: 5, ..TrainConfig::default() };
+    c.dqn.buffer_capacity = 400;
+    c.apply_algo();
+    c.validate().unwrap();
+    c
+}
+
+/// A checkpoint after 30 episodes; DQN-family runs also carry EPR region priorities (as after
+/// a stage) so every part of the format is present.
+fn checkpoint(env: &Racetrack, cfg: &TrainConfig) -> Vec<u8> {
+    let mut t = Trainer::new(env, cfg);
+    while t.episode < 20 {
+        t.run_episode();
+    }
+    if cfg.algo != Algo::A2c {
+        let n = esrl_env::Environment::n_regions(env);
+        t.set_region_priorities((0..n).map(|i| 1.0 + i as f64).collect()).unwrap();
+        t.set_start_weights(Some(vec![1.0; n]));
+    }
+    while t.episode < 30 {
+        t.run_episode();
+    }
+    t.checkpoint("cfg")
+}
+
+fn same(s: &str) -> bool {
+    s == "cfg"
+}
+
+/// Recomputes the checksum after the payload was edited.
+fn reframe(bytes: &mut [u8]) {
+    let crc = crc32(&bytes[HEADER..]);
+    bytes[20..24].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// Bitwise CRC-32 (IEEE), independent of the crate the checkpoint writer uses.
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+#[test]
+fn the_checksum_is_crc32_of_the_payload() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let bytes = checkpoint(&env, &config(Algo::Dqn));
+    assert_eq!(&bytes[..8], b"ESRLCKPT");
+    assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 2);
+    assert_eq!(u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize, bytes.len() - HEADER);
+    assert_eq!(u32::from_le_bytes(bytes[20..24].try_into().unwrap()), crc32(&bytes[HEADER..]));
+}
+
+#[test]
+fn every_bit_flip_is_refused() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    for algo in [Algo::Dqnpr, Algo::A2c] {
+        let cfg = config(algo);
+        let bytes = checkpoint(&env, &cfg);
+        assert!(Trainer::resume(&env, &cfg, &same, &bytes).is_ok());
+        // Every byte of the header, then about 1,500 positions spread over the payload.
+        let stride = (bytes.len() / 1500).max(1);
+        for pos in (0..HEADER).chain((HEADER..bytes.len()).step_by(stride)) {
+            let mut b = bytes.clone();
+            b[pos] ^= 1 << (pos % 8);
+            let r = catch_unwind(AssertUnwindSafe(|| Trainer::resume(&env, &cfg, &same, &b).map(|_| ())));
+            assert!(matches!(r, Ok(Err(_))), "{algo:?}: a flip at byte {pos} was not refused");
+        }
+    }
+}
+
+#[test]
+fn a_checkpoint_of_an_edited_map_is_refused() {
+    let dir = std::env::temp_dir().join(format!("esrl-ckpt-map-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("m.track");
+    let text = "dim: 5 5\n.....\n..xx.\ns.xg.\n..xx.\n.....\n";
+    std::fs::write(&path, text).unwrap();
+    let env = Racetrack::load(path.to_str().unwrap(), None).unwrap();
+    let mut cfg = config(Algo::Dqn);
+    cfg.map = path.to_str().unwrap().into();
+    let bytes = checkpoint(&env, &cfg);
+    // One free cell turned into a wall: same size, same start and goal, another map.
+    std::fs::write(&path, text.replacen(".....\n", "....x\n", 1)).unwrap();
+    let edited = Racetrack::load(path.to_str().unwrap(), None).unwrap();
+    let e = Trainer::resume(&edited, &cfg, &same, &bytes).map(|_| ()).unwrap_err().to_string();
+    assert!(e.contains("was the map or layout file edited"), "{e}");
+    assert!(Trainer::resume(&env, &cfg, &same, &bytes).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn crafted_values_behind_a_valid_checksum_are_refused() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let cfg = config(Algo::Dqn);
+    let bytes = checkpoint(&env, &cfg);
+    // The episode counter (after the config string "cfg": 8 + 3 bytes, and the fingerprint).
+    let at = HEADER + 8 + 3 + 8;
+    assert_eq!(u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap()), 30);
+    for episode in [29u64, 31, u64::MAX] {
+        let mut b = bytes.clone();
+        b[at..at + 8].copy_from_slice(&episode.to_le_bytes());
+        reframe(&mut b);
+        let e = Trainer::resume(&env, &cfg, &same, &b).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("damaged"), "episode {episode}: {e}");
+    }
+}
+
+/// One random mutation: a few bytes overwritten, a length field set huge, or the file cut.
+fn mutate(bytes: &[u8], rng: &mut Rng) -> Vec<u8> {
+    let mut b = bytes.to_vec();
+    let payload = b.len() - HEADER;
+    match rng.index(4) {
+        0 => {
+            for _ in 0..1 + rng.index(4) {
+                let pos = HEADER + rng.index(payload);
+                b[pos] = rng.next_u64() as u8;
+            }
+        }
+        1 => {
+            // Near the front, where the counts and lengths live.
+            let pos = HEADER + rng.index(payload.min(4096).saturating_sub(8));
+            let v = [u64::MAX, 1 << 40, 1 << 31, 0, 1][rng.index(5)];
+            b[pos..pos + 8].copy_from_slice(&v.to_le_bytes());
+        }
+        2 => {
+            let pos = HEADER + rng.index(payload);
+            b[pos] = b[pos].wrapping_add(1 + rng.index(3) as u8);
+        }
+        _ => {
+            let keep = HEADER + rng.index(payload);
+            b.truncate(keep);
+            let len = (keep - HEADER) as u64;
+            b[12..20].copy_from_slice(&len.to_le_bytes());
+        }
+    }
+    reframe(&mut b);
+    b
+}
+
+#[test]
+fn fuzzed_checkpoints_never_panic() {
+    let seconds: f64 = std::env::var("ESRL_FUZZ_SECONDS").ok().and_then(|v| v.parse().ok()).unwrap_or(3.0);
+    let env = Racetrack::load("tiny", None).unwrap();
+    let cases: Vec<(TrainConfig, Vec<u8>)> = [Algo::Dqn, Algo::Dqnpr, Algo::A2c]
+        .into_iter()
+        .map(|a| {
+            let cfg = config(a);
+            let b = checkpoint(&env, &cfg);
+            (cfg, b)
+        })
+        .collect();
+    let started = std::time::Instant::now();
+    let mut rng = Rng::seed_from_u64(2026);
+    let (mut tried, mut accepted) = (0u64, 0u64);
+    while started.elapsed().as_secs_f64() < seconds {
+        let (cfg, bytes) = &cases[tried as usize % cases.len()];
+        let b = mutate(bytes, &mut rng);
+        let outcome = catch_unwind(AssertUnwindSafe(|| match Trainer::resume(&env, cfg, &same, &b) {
+            Ok(mut t) => {
+                // Whatever was accepted must also train and write a checkpoint.
+                for _ in 0..3 {
+                    if t.episode < cfg.episodes {
+                        t.run_episode();
+                    }
+                }
+                let _ = t.metrics_csv();
+                let _ = t.checkpoint("cfg");
+                true
+            }
+            Err(_) => false,
+        }));
+        match outcome {
+            Ok(ok) => accepted += ok as u64,
+            Err(_) => panic!("case {tried} ({:?}) panicked; replay with the same seed", cfg.algo),
+        }
+        tried += 1;
+    }
+    eprintln!("fuzzed {tried} checkpoints in {seconds} s, {accepted} accepted (changes to values no check can see)");
+    assert!(tried > 0);
+}

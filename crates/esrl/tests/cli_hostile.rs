@@ -1,0 +1,439 @@
+//! The binary against a careful and hostile user: killed runs, two writers, edited files,
+//! crafted policies, absurd parameters. Each test reproduces a defect that once existed.
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn esrl(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("esrl-hostile-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// `esrl train` on tiny for `episodes` episodes into `out`, plus `extra`.
+fn train_args(out: &Path, episodes: u64, extra: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> =
+        ["train", "--map", "tiny", "--episodes", &episodes.to_string(), "--out", s(out), "--quiet"]
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+    v.extend(extra.iter().map(|x| x.to_string()));
+    v
+}
+
+fn run(args: &[String]) -> (bool, String) {
+    esrl(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// metrics.csv without the wall-clock column.
+fn metrics(d: &Path) -> Vec<String> {
+    std::fs::read_to_string(d.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+/// The files of a finished run that must be bit-identical however it was interrupted.
+fn assert_same_run(a: &Path, b: &Path, what: &str) {
+    for f in [
+        "policy.safetensors",
+        "intensity.csv",
+        "config.toml",
+        "check/results.csv",
+        "checkpoints/policy-0000150.safetensors",
+    ] {
+        let (x, y) = (std::fs::read(a.join(f)), std::fs::read(b.join(f)));
+        assert!(x.is_ok() && y.is_ok(), "{what}: {f} missing");
+        assert!(x.unwrap() == y.unwrap(), "{what}: {f} differs");
+    }
+    assert_eq!(metrics(a), metrics(b), "{what}: metrics differ");
+    let tmp = walk(b).into_iter().filter(|p| p.file_name().unwrap().to_string_lossy().ends_with(".tmp")).count();
+    assert_eq!(tmp, 0, "{what}: temporary files left");
+}
+
+fn walk(d: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(d).unwrap().flatten() {
+        if e.file_type().unwrap().is_dir() {
+            out.extend(walk(&e.path()));
+        } else {
+            out.push(e.path());
+        }
+    }
+    out
+}
+
+#[test]
+fn a_run_stopped_before_its_first_checkpoint_resumes_from_the_start() {
+    let (full, part) = (dir("first-full"), dir("first-part"));
+    let (ok, err) = run(&train_args(&full, 150, &[]));
+    assert!(ok, "{err}");
+    // A run directory as a kill before the first checkpoint leaves it: the config only
+    // (plus whatever a killed write left).
+    std::fs::create_dir_all(part.join("checkpoints")).unwrap();
+    std::fs::copy(full.join("config.toml"), part.join("config.toml")).unwrap();
+    std::fs::write(part.join(".metrics.csv.4242.tmp"), b"half").unwrap();
+    let (ok, err) = run(&train_args(&part, 150, &[]));
+    assert!(!ok && err.contains("--resume"), "{err}");
+    let (ok, err) = esrl(&["train", "--resume", s(&part), "--quiet"]);
+    assert!(ok && err.contains("no checkpoint yet"), "{err}");
+    assert_same_run(&full, &part, "resumed from the start");
+}
+
+#[test]
+fn a_finished_run_missing_its_final_files_is_completed_by_resume() {
+    let (full, part) = (dir("final-full"), dir("final-part"));
+    let (ok, err) = run(&train_args(&full, 150, &[]));
+    assert!(ok, "{err}");
+    let (ok, err) = run(&train_args(&part, 150, &[]));
+    assert!(ok, "{err}");
+    // As a kill right after the final checkpoint leaves it.
+    for f in ["policy.safetensors", "intensity.csv", "intensity-starts.png"] {
+        std::fs::remove_file(part.join(f)).unwrap();
+    }
+    std::fs::remove_dir_all(part.join("check")).unwrap();
+    std::fs::write(part.join(".intensity.csv.77.tmp"), b"x").unwrap();
+    let (ok, err) = esrl(&["train", "--resume", s(&part), "--quiet"]);
+    assert!(ok && err.contains("complete"), "{err}");
+    assert!(part.join("intensity-starts.png").exists());
+    assert_same_run(&full, &part, "finished by resume");
+    // And again: finishing is idempotent.
+    let (ok, err) = esrl(&["train", "--resume", s(&part), "--quiet"]);
+    assert!(ok, "{err}");
+    assert_same_run(&full, &part, "finished twice");
+}
+
+/// Kills a training process at many moments (before the first checkpoint, between
+/// checkpoints, while finishing) and resumes it until it completes: every run ends
+/// bit-identical to an uninterrupted one.
+#[test]
+fn kill_at_any_moment_then_resume_gives_the_same_run() {
+    let reference = dir("kill-ref");
+    let extra = ["--set", "checkpoint_every=50", "--algo", "dqnpr"];
+    let (ok, err) = run(&train_args(&reference, 150, &extra));
+    assert!(ok, "{err}");
+    // How long an uninterrupted run takes here, to spread the kill moments over it.
+    let t0 = Instant::now();
+    let probe = dir("kill-probe");
+    assert!(run(&train_args(&probe, 150, &extra)).0);
+    let total = t0.elapsed().as_secs_f64();
+    let moments: Vec<f64> = if std::env::var_os("ESRL_SLOW_TESTS").is_some() {
+        (0..16).map(|k| k as f64 / 15.0).collect()
+    } else {
+        vec![0.0, 0.2, 0.5, 0.8, 0.95]
+    };
+    for (k, frac) in moments.iter().enumerate() {
+        let d = dir(&format!("kill-{k}"));
+        let args = train_args(&d, 150, &extra);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_esrl"))
+            .args(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_secs_f64(total * frac));
+        let _ = child.kill();
+        let _ = child.wait();
+        // Resume (killing once more, half-way, on odd moments) until complete.
+        for attempt in 0..6 {
+            if !d.join("config.toml").exists() {
+                // Killed before it wrote anything: the same command starts it.
+                let (ok, err) = run(&args);
+                assert!(ok, "moment {frac}: {err}");
+                break;
+            }
+            if attempt == 0 && k % 2 == 1 {
+                let mut c = Command::new(env!("CARGO_BIN_EXE_esrl"))
+                    .args(["train", "--resume", s(&d), "--quiet"])
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap();
+                std::thread::sleep(Duration::from_secs_f64(total * 0.3));
+                let _ = c.kill();
+                let _ = c.wait();
+                continue;
+            }
+            let (ok, err) = esrl(&["train", "--resume", s(&d), "--quiet"]);
+            assert!(ok, "moment {frac}: {err}");
+            break;
+        }
+        assert_same_run(&reference, &d, &format!("killed at {frac:.2} of the run"));
+    }
+}
+
+#[test]
+fn a_second_writer_is_refused_with_the_holders_pid() {
+    let d = dir("lock");
+    let args = train_args(&d, 200_000, &["--no-check"]);
+    let mut first = Command::new(env!("CARGO_BIN_EXE_esrl")).args(&args).stderr(Stdio::null()).spawn().unwrap();
+    let waited = Instant::now();
+    while !(d.join(".lock").exists() && d.join("config.toml").exists()) {
+        assert!(waited.elapsed() < Duration::from_secs(20), "the first run never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pid = first.id().to_string();
+    for second in [
+        train_args(&d, 200_000, &["--force"]),
+        vec!["train".into(), "--resume".into(), s(&d).into(), "--quiet".into()],
+        train_args(&d, 100, &["--seed", "2", "--force"]),
+    ] {
+        let (ok, err) = run(&second);
+        assert!(!ok && err.contains(&format!("in use by esrl process {pid}")), "{second:?}: {err}");
+    }
+    let (ok, err) = esrl(&["check", s(&d), "--quiet"]);
+    assert!(!ok && err.contains(&format!("being trained by esrl process {pid}")) && !err.contains("--resume"), "{err}");
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // The lock dies with its holder: the run can be continued.
+    let (ok, err) = esrl(&["train", "--resume", s(&d), "--stop-after", "5", "--quiet"]);
+    assert!(ok, "{err}");
+}
+
+/// A finished 150-episode tiny run, shared by the checks below (each test its own copy).
+fn finished_run(name: &str) -> PathBuf {
+    let d = dir(name);
+    let (ok, err) = run(&train_args(&d, 150, &["--no-check"]));
+    assert!(ok, "{err}");
+    d
+}
+
+#[test]
+fn check_validates_the_runs_config_like_train_does() {
+    let d = finished_run("cfg");
+    let text = std::fs::read_to_string(d.join("config.toml")).unwrap();
+    for (from, to, field) in [
+        ("gamma = 0.99", "gamma = 2.0", "gamma"),
+        ("horizon = 100", "horizon = -1", "horizon"),
+        ("horizon = 100", "horizon = 3000000000", "horizon"),
+        ("gamma = 0.99", "gamma = 0.99\nbogus = 1", "bogus"),
+    ] {
+        assert!(text.contains(from));
+        std::fs::write(d.join("config.toml"), text.replacen(from, to, 1)).unwrap();
+        let (ok, err) = esrl(&["check", s(&d), "--quiet"]);
+        assert!(!ok && err.contains("config.toml") && err.contains(field), "{to}: {err}");
+    }
+}
+
+/// Rewrites a policy file's metadata (the JSON header) with `edit`.
+fn edit_metadata(src: &Path, dst: &Path, edit: impl Fn(&mut serde_json::Map<String, serde_json::Value>)) {
+    let bytes = std::fs::read(src).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    edit(header["__metadata__"].as_object_mut().unwrap());
+    let mut text = serde_json::to_string(&header).unwrap();
+    while !text.len().is_multiple_of(8) {
+        text.push(' ');
+    }
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(text.as_bytes());
+    out.extend_from_slice(&bytes[8 + n..]);
+    std::fs::write(dst, out).unwrap();
+}
+
+#[test]
+fn policy_metadata_is_validated_and_non_finite_weights_refused() {
+    let d = finished_run("meta");
+    let src = d.join("policy.safetensors");
+    let f = d.join("edited.safetensors");
+    for (key, value) in [
+        ("horizon", "0"),
+        ("horizon", "-1"),
+        ("horizon", "abc"),
+        ("gamma", "nan"),
+        ("gamma", "inf"),
+        ("gamma", "2.0"),
+        ("activation", "tanh"),
+        ("noise", "1.5"),
+    ] {
+        edit_metadata(&src, &f, |m| {
+            m.insert(key.into(), value.into());
+        });
+        let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
+        assert!(!ok && err.contains(s(&f)) && err.contains(&format!("`{key}`")), "{key} = {value}: {err}");
+    }
+    // One weight set to infinity: refused, naming the tensor (was "mean NaN, exact").
+    let bytes = std::fs::read(&src).unwrap();
+    let (net, meta) = esrl_nn::from_safetensors(&bytes).unwrap();
+    let mut bad = net.clone();
+    let mut w = bad.weight(0).to_vec();
+    w[3] = f32::INFINITY;
+    bad.set_weight(0, &w);
+    std::fs::write(&f, esrl_nn::to_safetensors(&bad, &meta)).unwrap();
+    let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
+    assert!(!ok && err.contains("`hidden.0.weight`") && err.contains("finite"), "{err}");
+}
+
+#[test]
+fn json_lines_service_answers_an_open_pipe_and_survives_bad_bytes() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_esrl"))
+        .args(["env", "transitions", "--map", "maze"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            if tx.send(line.unwrap()).is_err() {
+                break;
+            }
+        }
+    });
+    // The README's interactive use: one query, stdin stays open, the reply must come.
+    stdin.write_all(b"{\"state\": [27, 29, 0, 0], \"action\": 3}\n").unwrap();
+    stdin.flush().unwrap();
+    let reply = rx.recv_timeout(Duration::from_secs(10)).expect("no reply while stdin is open");
+    assert!(reply.starts_with("{\"outcomes\":"), "{reply}");
+    // Invalid UTF-8 gets an error line and the service goes on.
+    stdin.write_all(b"\xff\xfe\n{\"state\": [27, 29, 0, 0], \"action\": 4}\n").unwrap();
+    stdin.flush().unwrap();
+    let err = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(err.contains("\"error\"") && err.contains("line 2") && err.contains("UTF-8"), "{err}");
+    let next = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(next.starts_with("{\"outcomes\":"), "{next}");
+    drop(stdin);
+    assert!(child.wait().unwrap().success());
+}
+
+#[test]
+fn every_results_file_reads_back() {
+    // barto-small has no selected regions: the selected means are NaN, written as null.
+    let d = dir("plot");
+    let (ok, err) = esrl(&["train", "--map", "barto-small", "--episodes", "50", "--out", s(&d), "--quiet"]);
+    assert!(ok, "{err}");
+    let stat = d.join("stat");
+    for out in [d.join("check"), stat.clone()] {
+        if out == stat {
+            let (ok, err) = esrl(&[
+                "check",
+                s(&d),
+                "--method",
+                "okamoto",
+                "--eps",
+                "0.2",
+                "--eps-return",
+                "40",
+                "--out",
+                s(&stat),
+                "--quiet",
+            ]);
+            assert!(ok, "{err}");
+        }
+        let json = std::fs::read_to_string(out.join("results.json")).unwrap();
+        assert!(json.contains("\"mean_selected\": null"), "{json}");
+        let redrawn = d.join("redrawn");
+        let (ok, err) = esrl(&["plot", "heatmap", s(&out.join("results.json")), "--out", s(&redrawn)]);
+        assert!(ok, "{err}");
+        for f in ["heatmap-goal.png", "heatmap-return.svg"] {
+            assert_eq!(std::fs::read(out.join(f)).unwrap(), std::fs::read(redrawn.join(f)).unwrap(), "{f}");
+        }
+    }
+}
+
+#[test]
+fn a_map_edited_between_stop_and_resume_is_refused() {
+    let d = dir("edited-map");
+    std::fs::create_dir_all(&d).unwrap();
+    let map = d.join("m.track");
+    let text = "dim: 5 5\n.....\n..xx.\ns.xg.\n..xx.\n.....\n";
+    std::fs::write(&map, text).unwrap();
+    let run_dir = d.join("run");
+    let (ok, err) =
+        esrl(&["train", "--map", s(&map), "--episodes", "100", "--stop-after", "50", "--out", s(&run_dir), "--quiet"]);
+    assert!(ok, "{err}");
+    for edited in [text.replacen(".....\n", "....x\n", 1), "dim: 4 5\n.....\n..xx.\ns.xg.\n..xx.\n".to_string()] {
+        std::fs::write(&map, &edited).unwrap();
+        let (ok, err) = esrl(&["train", "--resume", s(&run_dir), "--quiet"]);
+        assert!(!ok && err.contains("was the map or layout file edited"), "{err}");
+    }
+    std::fs::write(&map, text).unwrap();
+    let (ok, err) = esrl(&["train", "--resume", s(&run_dir), "--quiet", "--no-check"]);
+    assert!(ok, "{err}");
+}
+
+#[test]
+fn absurd_check_parameters_are_refused_before_any_work() {
+    let d = finished_run("absurd");
+    let t0 = Instant::now();
+    let (ok, err) = esrl(&["check", s(&d), "--method", "okamoto", "--eps", "1e-6", "--quiet"]);
+    assert!(!ok && err.contains("--max-steps") && err.contains("simulated steps"), "{err}");
+    let (ok, err) = esrl(&["check", s(&d), "--method", "okamoto", "--eps", "1e-4", "--quiet"]);
+    assert!(!ok && err.contains("--max-steps"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(10), "refusing took {:?}", t0.elapsed());
+    for t in ["0", "100000"] {
+        let (ok, err) = esrl(&["check", s(&d), "--method", "okamoto", "--eps", "0.1", "--threads", t, "--quiet"]);
+        assert!(!ok && err.contains(&format!("--threads {t}")), "{err}");
+    }
+    let (ok, err) = esrl(&["check", s(&d), "--max-states", "10", "--quiet"]);
+    assert!(!ok && err.contains("more than 10 reachable states") && err.contains("--max-states"), "{err}");
+    // Stage settings that would take hours fail before the first episode.
+    let e = dir("absurd-stages");
+    let small = ["--set", "stages.pretrain=50", "--set", "stages.interval=25", "--set", "stages.count=2"];
+    let (ok, err) = run(&train_args(&e, 100, &[&small[..], &["--stages", "eid", "--set", "stages.eps=1e-6"]].concat()));
+    assert!(!ok && err.contains("stages") && !e.join("metrics.csv").exists(), "{err}");
+    let (ok, err) =
+        run(&train_args(&e, 100, &[&small[..], &["--stages", "eid", "--set", "stages.method=okamotoo"]].concat()));
+    assert!(!ok && err.contains("okamotoo") && !e.join("metrics.csv").exists(), "{err}");
+}
+
+#[test]
+fn compare_refuses_a_run_given_twice_and_works_without_a_writable_cache() {
+    let d = finished_run("twice");
+    let out = dir("twice-out");
+    let other = format!("{}/", s(&d));
+    let (ok, err) = esrl(&["compare", s(&d), &other, "--out", s(&out), "--quiet"]);
+    assert!(!ok && err.contains("given twice"), "{err}");
+    // The cache cannot be written (a file where its folder belongs): noted, not fatal.
+    std::fs::write(d.join("compare-cache"), b"not a folder").unwrap();
+    let (ok, err) = esrl(&[
+        "compare",
+        s(&d),
+        "--method",
+        "okamoto",
+        "--eps",
+        "0.2",
+        "--eps-return",
+        "40",
+        "--out",
+        s(&out),
+        "--quiet",
+    ]);
+    assert!(ok && err.contains("not cached"), "{err}");
+    assert!(out.join("table.csv").exists());
+}
+
+#[test]
+fn errors_name_the_file_once_and_small_inputs_are_checked() {
+    let d = dir("small");
+    std::fs::create_dir_all(&d).unwrap();
+    let bad = d.join("bad.track");
+    std::fs::write(&bad, "dim: 2 3\n.sg\n.q.\n").unwrap();
+    let (ok, err) = esrl(&["map", "show", s(&bad)]);
+    assert!(!ok && err.matches("unknown cell character").count() == 1, "{err}");
+    let (ok, err) = esrl(&["map", "show", s(&d)]);
+    assert!(!ok && err.matches("Is a directory").count() == 1, "{err}");
+    std::fs::write(&bad, "dimension: 2 3\n.sg\n...\n").unwrap();
+    let (ok, err) = esrl(&["map", "show", s(&bad)]);
+    assert!(!ok && err.contains("bad.track:1:1") && err.contains("dim: HEIGHT WIDTH"), "{err}");
+    let (ok, err) = run(&train_args(&d.join("r"), 10, &["--seed", "9223372036854775808"]));
+    assert!(!ok && err.contains("--seed") && err.contains("9223372036854775807"), "{err}");
+    // An output that cannot be written names its path.
+    let file = d.join("a-file");
+    std::fs::write(&file, b"x").unwrap();
+    let (ok, err) = esrl(&["map", "show", "tiny", "--png", s(&file.join("m.png"))]);
+    assert!(!ok && err.contains(s(&file.join("m.png"))), "{err}");
+}
