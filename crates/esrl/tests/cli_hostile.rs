@@ -437,3 +437,34 @@ fn errors_name_the_file_once_and_small_inputs_are_checked() {
     let (ok, err) = esrl(&["map", "show", "tiny", "--png", s(&file.join("m.png"))]);
     assert!(!ok && err.contains(s(&file.join("m.png"))), "{err}");
 }
+
+#[test]
+fn time_based_checkpoints_resume_to_the_same_policy() {
+    let (reference, timed) = (dir("timed-ref"), dir("timed"));
+    let (ok, err) = run(&train_args(&reference, 150, &["--no-check"]));
+    assert!(ok, "{err}");
+    // Episode checkpoints off, a time-based one at every episode (1 µs apart).
+    let timed_args = ["--no-check", "--set", "checkpoint_every=0", "--set", "checkpoint_minutes=0.00000001"];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_esrl"))
+        .args(train_args(&timed, 150, &timed_args))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let waited = Instant::now();
+    while !timed.join("checkpoint.bin").exists() {
+        assert!(waited.elapsed() < Duration::from_secs(20), "no time-based checkpoint was written");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let (ok, err) = esrl(&["train", "--resume", s(&timed), "--quiet", "--no-check"]);
+    assert!(ok, "{err}");
+    assert_eq!(
+        std::fs::read(reference.join("policy.safetensors")).unwrap(),
+        std::fs::read(timed.join("policy.safetensors")).unwrap()
+    );
+    assert_eq!(metrics(&reference), metrics(&timed));
+    // Time-based checkpoints write no policy snapshots: checkpoints/ holds the final one only.
+    let snapshots: Vec<_> = std::fs::read_dir(timed.join("checkpoints")).unwrap().collect();
+    assert_eq!(snapshots.len(), 1);
+}
