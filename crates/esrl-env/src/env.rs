@@ -136,7 +136,7 @@ pub struct TaskDefaults {
 /// MDP is uniform over regions.
 pub trait Environment: Send + Sync {
     /// A state: small, copyable, hashable (the exact checker keys its chain by it).
-    type State: Copy + Eq + Hash + Debug + Send + Sync + StateCodec;
+    type State: Copy + Eq + Hash + Debug + Send + Sync + StateCodec + 'static;
 
     /// A short name for outputs, e.g. `racetrack:maze`.
     fn name(&self) -> String;

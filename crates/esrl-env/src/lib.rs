@@ -11,7 +11,6 @@ pub mod env;
 pub mod grid;
 pub mod minigrid;
 pub mod racetrack;
-pub mod rng;
 
 pub use env::{
     fingerprint, Environment, FiniteEnvironment, Fnv, Outcome, RewardStructure, StateCodec, Status, TaskDefaults,
@@ -20,4 +19,6 @@ pub use env::{
 pub use grid::{Cell, GridLayout};
 pub use minigrid::{MgState, MiniGrid};
 pub use racetrack::{Racetrack, RtState};
-pub use rng::{Purpose, Rng};
+/// The seeded random streams (the `esrl-rng` crate), re-exported.
+pub use esrl_rng as rng;
+pub use esrl_rng::{Purpose, Rng};

@@ -10,6 +10,7 @@
 use crate::codec::{CheckpointError, Reader, Writer};
 use crate::config::A2cConfig;
 use crate::episode::{EpisodeAcc, EpisodeStats};
+use crate::learner::{EpisodeInput, Learner, Streams};
 use esrl_env::{Environment, Rng};
 use esrl_nn::policy::sample_index;
 use esrl_nn::{softmax, ActionRule, Adam, Head, Mlp, MlpSpec, Policy, Scratch, Workspace};
@@ -80,16 +81,10 @@ impl A2c {
         Policy { net: self.actor.clone(), rule: ActionRule::Sample }
     }
 
-    /// Runs one episode from `start`, sampling actions from π_θ with `explore`, then updates
-    /// actor and critic once.
-    pub fn run_episode<E: Environment>(
-        &mut self,
-        env: &E,
-        start: E::State,
-        horizon: usize,
-        env_rng: &mut Rng,
-        explore: &mut Rng,
-    ) -> EpisodeStats {
+    /// Runs one episode from `input.start`, sampling actions from π_θ with the exploration
+    /// stream, then updates actor and critic once.
+    pub fn run_episode<E: Environment>(&mut self, env: &E, input: EpisodeInput<E::State>, rngs: Streams) -> EpisodeStats {
+        let (start, horizon, env_rng, explore) = (input.start, input.horizon, rngs.env, rngs.explore);
         let n_in = env.obs_len();
         let mut acc = EpisodeAcc::new(self.gamma);
         self.obs.clear();
@@ -233,5 +228,32 @@ impl A2c {
             }
         }
         Ok(())
+    }
+}
+
+impl<E: Environment> Learner<E> for A2c {
+    fn run_episode(&mut self, env: &E, input: EpisodeInput<E::State>, rngs: Streams) -> EpisodeStats {
+        A2c::run_episode(self, env, input, rngs)
+    }
+    fn policy(&self) -> Policy {
+        A2c::policy(self)
+    }
+    fn exploration(&self) -> f64 {
+        f64::NAN
+    }
+    fn used_per_cell(&self) -> &[u64] {
+        &self.used_per_cell
+    }
+    fn checkpoint_tag(&self) -> u8 {
+        1
+    }
+    fn write(&self, w: &mut Writer) {
+        A2c::write(self, w)
+    }
+    fn read(&mut self, r: &mut Reader) -> Result<(), CheckpointError> {
+        A2c::read(self, r)
+    }
+    fn validate(&self, env: &E) -> Result<(), CheckpointError> {
+        A2c::validate(self, env.layout().cells.len())
     }
 }

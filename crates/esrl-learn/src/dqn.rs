@@ -11,19 +11,10 @@
 use crate::codec::{CheckpointError, Reader, Writer};
 use crate::config::{DqnConfig, ReplayKind};
 use crate::episode::{EpisodeAcc, EpisodeStats};
+use crate::learner::{EpisodeInput, Learner, Streams};
 use crate::replay::{Prioritized, RegionPriorities, ReplayBuffer, Stored};
 use esrl_env::{Environment, Rng, StateCodec};
 use esrl_nn::{ActionRule, Adam, Head, Mlp, MlpSpec, Policy, Scratch, Workspace};
-
-/// The random streams a DQN episode draws from.
-pub struct DqnStreams<'a> {
-    /// Environment noise.
-    pub env: &'a mut Rng,
-    /// ε-greedy coin flips and random actions.
-    pub explore: &'a mut Rng,
-    /// Replay sampling.
-    pub replay: &'a mut Rng,
-}
 
 /// A DQN-family agent: online and target networks, optimiser, replay, ε.
 #[derive(Clone, Debug)]
@@ -41,7 +32,8 @@ pub struct Dqn<S> {
     regions: RegionPriorities,
     /// Current exploration rate ε.
     pub epsilon: f64,
-    /// Importance-sampling exponent β (annealed by the trainer).
+    /// Importance-sampling exponent β (DQNPR; annealed linearly from `per_beta0` to 1 over
+    /// the run).
     pub beta: f64,
     /// Learning steps taken.
     pub learn_steps: u64,
@@ -115,18 +107,22 @@ impl<S: Copy + StateCodec> Dqn<S> {
         self.regions.set_weights(&self.buffer, w);
     }
 
-    /// Runs one episode from `start` (in region `region`), learning after every step.
+    /// Runs one episode from `input.start`, learning after every step.
     pub fn run_episode<E: Environment<State = S>>(
         &mut self,
         env: &E,
-        start: S,
-        region: u32,
-        horizon: usize,
-        rngs: DqnStreams,
+        input: EpisodeInput<S>,
+        rngs: Streams,
     ) -> EpisodeStats {
+        // DQNPR's β anneals linearly from β0 to 1 over the run.
+        if self.cfg.per_beta0 > 0.0 {
+            let progress = input.episode as f64 / input.episodes.max(1) as f64;
+            self.beta = self.cfg.per_beta0 + (1.0 - self.cfg.per_beta0) * progress.min(1.0);
+        }
+        let region = input.region;
         let mut acc = EpisodeAcc::new(self.gamma as f64);
-        let mut s = start;
-        for _t in 0..horizon {
+        let mut s = input.start;
+        for _t in 0..input.horizon {
             // ε-greedy action selection.
             let a = if rngs.explore.uniform() < self.epsilon {
                 rngs.explore.index(env.n_actions())
@@ -304,5 +300,39 @@ impl<S: Copy + StateCodec> Dqn<S> {
             return Err(CheckpointError::Corrupt("a network or optimiser value is not finite".into()));
         }
         Ok(())
+    }
+}
+
+impl<E: Environment> Learner<E> for Dqn<E::State> {
+    fn run_episode(&mut self, env: &E, input: EpisodeInput<E::State>, rngs: Streams) -> EpisodeStats {
+        Dqn::run_episode(self, env, input, rngs)
+    }
+    fn policy(&self) -> Policy {
+        Dqn::policy(self)
+    }
+    fn exploration(&self) -> f64 {
+        self.epsilon
+    }
+    fn set_region_priorities(&mut self, w: Vec<f64>) -> Result<(), String> {
+        Dqn::set_region_priorities(self, w);
+        Ok(())
+    }
+    fn replay_region_counts(&self) -> Option<Vec<u64>> {
+        Some(self.buffer.region_counts().to_vec())
+    }
+    fn used_per_cell(&self) -> &[u64] {
+        &self.used_per_cell
+    }
+    fn checkpoint_tag(&self) -> u8 {
+        0
+    }
+    fn write(&self, w: &mut Writer) {
+        Dqn::write(self, w)
+    }
+    fn read(&mut self, r: &mut Reader) -> Result<(), CheckpointError> {
+        Dqn::read(self, r)
+    }
+    fn validate(&self, env: &E) -> Result<(), CheckpointError> {
+        Dqn::validate(self, env)
     }
 }

@@ -11,6 +11,7 @@ pub mod codec;
 pub mod config;
 pub mod dqn;
 pub mod episode;
+pub mod learner;
 pub mod replay;
 pub mod sumtree;
 pub mod trainer;
@@ -19,4 +20,5 @@ pub use config::{
     A2cConfig, Algo, ConfigError, DqnConfig, Objective, ReplayKind, StageKind, StagesConfig, TrainConfig,
 };
 pub use episode::{EpisodeEnd, EpisodeStats};
-pub use trainer::{EpisodeRecord, Learner, Trainer};
+pub use learner::Learner;
+pub use trainer::{EpisodeRecord, Trainer};

@@ -6,11 +6,10 @@
 //! so two algorithms with the same seed draw the same start regions, and a learner and its
 //! evaluation-stage variants agree exactly until the first stage.
 
-use crate::a2c::A2c;
 use crate::codec::{read_rng, write_rng, CheckpointError, Reader, Writer};
-use crate::config::{Algo, TrainConfig};
-use crate::dqn::{Dqn, DqnStreams};
+use crate::config::TrainConfig;
 use crate::episode::{EpisodeEnd, EpisodeStats};
+use crate::learner::{self, EpisodeInput, Learner, Streams};
 use esrl_env::{Environment, Purpose, Rng};
 use esrl_nn::Policy;
 use std::fmt::Write as _;
@@ -30,21 +29,12 @@ pub struct EpisodeRecord {
     pub elapsed: f64,
 }
 
-/// The agent being trained.
-#[derive(Clone, Debug)]
-pub enum Learner<S> {
-    /// DQN, DQNPR or DDQN.
-    Dqn(Box<Dqn<S>>),
-    /// A2C.
-    A2c(Box<A2c>),
-}
-
 /// A training run in progress.
 pub struct Trainer<'e, E: Environment> {
     env: &'e E,
     cfg: TrainConfig,
-    /// The agent.
-    pub learner: Learner<E::State>,
+    /// The agent (which algorithm, the trainer never asks).
+    learner: Box<dyn Learner<E>>,
     starts: Rng,
     env_rng: Rng,
     explore: Rng,
@@ -73,10 +63,7 @@ impl<'e, E: Environment> Trainer<'e, E> {
     pub fn new(env: &'e E, cfg: &TrainConfig) -> Self {
         let seed = cfg.seed;
         let mut init = Rng::stream(seed, Purpose::NetworkInit, 0, 0);
-        let learner = match cfg.algo {
-            Algo::A2c => Learner::A2c(Box::new(A2c::new(env, &cfg.a2c, &cfg.hidden, cfg.gamma, &mut init))),
-            _ => Learner::Dqn(Box::new(Dqn::new(env, &cfg.dqn, &cfg.hidden, cfg.gamma, &mut init))),
-        };
+        let learner = learner::build(env, cfg, &mut init);
         Trainer {
             env,
             cfg: cfg.clone(),
@@ -106,10 +93,7 @@ impl<'e, E: Environment> Trainer<'e, E> {
 
     /// The policy as it would be checked now (greedy Q-network, or the stochastic actor).
     pub fn policy(&self) -> Policy {
-        match &self.learner {
-            Learner::Dqn(d) => d.policy(),
-            Learner::A2c(a) => a.policy(),
-        }
+        self.learner.policy()
     }
 
     /// EID (eq. 15): draw start regions ∝ `w` from now on (`None`: uniform again).
@@ -119,29 +103,17 @@ impl<'e, E: Environment> Trainer<'e, E> {
 
     /// EPR (eq. 16): replay priorities per region. Errors for A2C, which has no replay.
     pub fn set_region_priorities(&mut self, w: Vec<f64>) -> Result<(), String> {
-        match &mut self.learner {
-            Learner::Dqn(d) => {
-                d.set_region_priorities(w);
-                Ok(())
-            }
-            Learner::A2c(_) => Err("EPR needs a replay buffer; A2C has none (use EID)".into()),
-        }
+        self.learner.set_region_priorities(w)
     }
 
-    /// Transitions held per region in the replay buffer (None for A2C).
+    /// Transitions held per region in the replay buffer (None for learners without one).
     pub fn replay_region_counts(&self) -> Option<Vec<u64>> {
-        match &self.learner {
-            Learner::Dqn(d) => Some(d.buffer.region_counts().to_vec()),
-            Learner::A2c(_) => None,
-        }
+        self.learner.replay_region_counts()
     }
 
     /// Per grid cell: how many states on it were used for learning.
     pub fn used_per_cell(&self) -> &[u64] {
-        match &self.learner {
-            Learner::Dqn(d) => &d.used_per_cell,
-            Learner::A2c(a) => &a.used_per_cell,
-        }
+        self.learner.used_per_cell()
     }
 
     /// Draws the start region: uniform, or ∝ the EID weights.
@@ -167,21 +139,16 @@ impl<'e, E: Environment> Trainer<'e, E> {
         let region = self.draw_region();
         let start = self.env.sample_initial(region, &mut self.starts);
         self.start_counts[region] += 1;
-        let horizon = self.cfg.horizon;
-        let (stats, epsilon) = match &mut self.learner {
-            Learner::Dqn(d) => {
-                if self.cfg.dqn.per_beta0 > 0.0 {
-                    let progress = self.episode as f64 / self.cfg.episodes.max(1) as f64;
-                    d.beta = self.cfg.dqn.per_beta0 + (1.0 - self.cfg.dqn.per_beta0) * progress.min(1.0);
-                }
-                let eps = d.epsilon;
-                let rngs = DqnStreams { env: &mut self.env_rng, explore: &mut self.explore, replay: &mut self.replay };
-                (d.run_episode(self.env, start, region as u32, horizon, rngs), eps)
-            }
-            Learner::A2c(a) => {
-                (a.run_episode(self.env, start, horizon, &mut self.env_rng, &mut self.explore), f64::NAN)
-            }
+        let input = EpisodeInput {
+            start,
+            region: region as u32,
+            horizon: self.cfg.horizon,
+            episode: self.episode,
+            episodes: self.cfg.episodes,
         };
+        let epsilon = self.learner.exploration();
+        let rngs = Streams { env: &mut self.env_rng, explore: &mut self.explore, replay: &mut self.replay };
+        let stats = self.learner.run_episode(self.env, input, rngs);
         let rec = EpisodeRecord {
             episode: self.episode,
             region: region as u32,
@@ -252,16 +219,8 @@ impl<'e, E: Environment> Trainer<'e, E> {
             w.f64(r.epsilon);
             w.f64(r.elapsed);
         }
-        match &self.learner {
-            Learner::Dqn(d) => {
-                w.u8(0);
-                d.write(&mut w);
-            }
-            Learner::A2c(a) => {
-                w.u8(1);
-                a.write(&mut w);
-            }
-        }
+        w.u8(self.learner.checkpoint_tag());
+        self.learner.write(&mut w);
         let mut out = Vec::with_capacity(w.buf.len() + 24);
         out.extend_from_slice(MAGIC);
         out.extend_from_slice(&VERSION.to_le_bytes());
@@ -346,11 +305,10 @@ impl<'e, E: Environment> Trainer<'e, E> {
                 elapsed,
             });
         }
-        match (r.u8("learner")?, &mut t.learner) {
-            (0, Learner::Dqn(d)) => d.read(&mut r)?,
-            (1, Learner::A2c(a)) => a.read(&mut r)?,
-            _ => return Err(CheckpointError::Mismatch("the checkpoint holds another algorithm".into())),
+        if r.u8("learner")? != t.learner.checkpoint_tag() {
+            return Err(CheckpointError::Mismatch("the checkpoint holds another algorithm".into()));
         }
+        t.learner.read(&mut r)?;
         if !r.is_empty() {
             return Err(CheckpointError::Format("trailing bytes after the checkpoint".into()));
         }
@@ -387,9 +345,6 @@ impl<'e, E: Environment> Trainer<'e, E> {
         if !(self.elapsed_before.is_finite() && self.elapsed_before >= 0.0) {
             return bad("elapsed time is not a non-negative number".into());
         }
-        match &self.learner {
-            Learner::Dqn(d) => d.validate(self.env),
-            Learner::A2c(a) => a.validate(self.env.layout().cells.len()),
-        }
+        self.learner.validate(self.env)
     }
 }

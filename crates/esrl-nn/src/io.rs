@@ -269,7 +269,7 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
 #[cfg(test)]
 mod tests {
     use super::*;
-    use esrl_env::Rng;
+    use esrl_rng::Rng;
     use safetensors::tensor::TensorView;
 
     #[test]

@@ -12,7 +12,7 @@
 
 use crate::gemm::{dot, gemm, Mat};
 use crate::kernels;
-use esrl_env::Rng;
+use esrl_rng::Rng;
 
 /// The output head.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
