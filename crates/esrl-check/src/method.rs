@@ -65,6 +65,7 @@ impl Method {
 
 /// What is estimated per region.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Property {
     /// Probability of reaching a goal within T steps without a crash.

@@ -310,3 +310,55 @@ mod tests {
         assert!((lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3, "{lo} {hi}");
     }
 }
+
+/// Two-sided 95% Student-t quantile t_{0.975, df}, from the usual three-decimal table for
+/// df = 1..30 and the normal 1.96 beyond (NaN for df = 0).
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    if df == 0 {
+        f64::NAN
+    } else {
+        T.get(df - 1).copied().unwrap_or(1.96)
+    }
+}
+
+/// Mean of independent values with its 95% Student-t interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MeanInterval {
+    /// Number of values.
+    pub n: usize,
+    /// Their mean (the empty sum, −0, for none).
+    pub mean: f64,
+    /// Half-width of the 95% interval (NaN for fewer than two values).
+    pub half: f64,
+}
+
+/// The mean of `values` and its 95% Student-t interval (sample standard deviation).
+pub fn mean_interval(values: &[f64]) -> MeanInterval {
+    let n = values.len();
+    let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+    let sd =
+        if n > 1 { (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { f64::NAN };
+    MeanInterval { n, mean, half: t975(n.saturating_sub(1)) * sd / (n as f64).sqrt() }
+}
+
+#[cfg(test)]
+mod interval_tests {
+    use super::*;
+
+    #[test]
+    fn student_t_interval_of_a_hand_computed_sample() {
+        // 1, 2, 3, 4: mean 2.5, s = sqrt(5/3), t_{0.975,3} = 3.182, half = 3.182·s/2.
+        let m = mean_interval(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(m.n, 4);
+        assert_eq!(m.mean, 2.5);
+        assert!((m.half - 3.182 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        assert!(mean_interval(&[7.0]).half.is_nan());
+        assert!(mean_interval(&[]).half.is_nan());
+        assert_eq!(t975(1), 12.706);
+        assert_eq!(t975(100), 1.96);
+    }
+}

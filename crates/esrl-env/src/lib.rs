@@ -7,18 +7,20 @@
 //! unit that evaluation stages reweight and heat maps colour. No global RNG: every random
 //! draw comes from an explicit [`rng::Rng`] stream.
 
+pub mod any;
 pub mod env;
 pub mod grid;
 pub mod minigrid;
 pub mod racetrack;
 
+pub use any::{AnyEnv, EnvError, EnvKind};
 pub use env::{
     fingerprint, Environment, FiniteEnvironment, Fnv, Outcome, RewardStructure, StateCodec, Status, TaskDefaults,
     Transition,
 };
-pub use grid::{Cell, GridLayout};
-pub use minigrid::{MgState, MiniGrid};
-pub use racetrack::{Racetrack, RtState};
 /// The seeded random streams (the `esrl-rng` crate), re-exported.
 pub use esrl_rng as rng;
 pub use esrl_rng::{Purpose, Rng};
+pub use grid::{Cell, GridLayout};
+pub use minigrid::{MgState, MiniGrid};
+pub use racetrack::{Racetrack, RtState};

@@ -83,7 +83,12 @@ impl A2c {
 
     /// Runs one episode from `input.start`, sampling actions from π_θ with the exploration
     /// stream, then updates actor and critic once.
-    pub fn run_episode<E: Environment>(&mut self, env: &E, input: EpisodeInput<E::State>, rngs: Streams) -> EpisodeStats {
+    pub fn run_episode<E: Environment>(
+        &mut self,
+        env: &E,
+        input: EpisodeInput<E::State>,
+        rngs: Streams,
+    ) -> EpisodeStats {
         let (start, horizon, env_rng, explore) = (input.start, input.horizon, rngs.env, rngs.explore);
         let n_in = env.obs_len();
         let mut acc = EpisodeAcc::new(self.gamma);

@@ -1,10 +1,13 @@
-//! Training configuration: every hyperparameter with the paper's default (Appendix A and
-//! `paper-notes.md`), serialisable as TOML, validated with messages that name the field.
+//! Training configuration: every hyperparameter of the learners and the training loop with the
+//! paper's default (Appendix A), serialisable as TOML, validated with messages that name the
+//! field. Evaluation stages have their own settings in `esrl-stages`, which composes both.
 
+use esrl_env::EnvKind;
 use serde::{Deserialize, Serialize};
 
 /// The learning algorithm.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
     /// Deep Q-learning with soft target updates (Algorithm 1).
@@ -127,86 +130,6 @@ impl Default for A2cConfig {
     }
 }
 
-/// Which evaluation stages shape training.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum StageKind {
-    /// No stages (the baselines).
-    None,
-    /// Evaluation-based initial distribution (eq. 15).
-    Eid,
-    /// Evaluation-based prioritised replay (eq. 16).
-    Epr,
-}
-
-/// What a stage measures.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Objective {
-    /// Goal probability (the paper's G).
-    Goal,
-    /// Expected discounted return, normalised to [0, 1] by the return bounds (R).
-    Return,
-}
-
-/// Evaluation stages: schedule, objective, and the checker settings of each stage.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StagesConfig {
-    /// `none`, `eid` or `epr`.
-    pub kind: StageKind,
-    /// `goal` or `return`.
-    pub objective: Objective,
-    /// Pre-training episodes P before the first stage (10,000).
-    pub pretrain: u64,
-    /// Episodes L between stages (10,000).
-    pub interval: u64,
-    /// Number of stages N (Racetrack 10, MiniGrid 3); M = P + N·L.
-    pub count: u64,
-    /// Checking method of a stage (okamoto, clopper-pearson, bernstein, exact, ...).
-    pub method: String,
-    /// Half-width ε of a stage's estimates (0.05; for returns in normalised units).
-    pub eps: f64,
-    /// Error probability κ of a stage (0.05).
-    pub kappa: f64,
-    /// Minimal priority ε_p of eq. 15 and 16 (0.2).
-    pub eps_p: f64,
-    /// Exponent α of eq. 16 (1).
-    pub alpha: f64,
-}
-
-impl Default for StagesConfig {
-    fn default() -> Self {
-        StagesConfig {
-            kind: StageKind::None,
-            objective: Objective::Goal,
-            pretrain: 10_000,
-            interval: 10_000,
-            count: 10,
-            method: "okamoto".into(),
-            eps: 0.05,
-            kappa: 0.05,
-            eps_p: 0.2,
-            alpha: 1.0,
-        }
-    }
-}
-
-impl StagesConfig {
-    /// Total episodes M = P + N·L.
-    pub fn total_episodes(&self) -> u64 {
-        self.pretrain + self.count * self.interval
-    }
-
-    /// Episode counts after which the stages run: P, P + L, ..., P + (N−1)·L.
-    pub fn stage_points(&self) -> Vec<u64> {
-        if self.kind == StageKind::None {
-            return Vec::new();
-        }
-        (0..self.count).map(|k| self.pretrain + k * self.interval).collect()
-    }
-}
-
 /// The largest step limit T accepted (an episode of more steps is a mistake, not a task).
 pub const MAX_HORIZON: usize = 100_000;
 
@@ -215,7 +138,7 @@ pub const MAX_HORIZON: usize = 100_000;
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// Environment kind: `racetrack` or `minigrid`.
-    pub env: String,
+    pub env: EnvKind,
     /// Racetrack map (shipped name or .track path) or MiniGrid layout (`zigzag` or a file).
     pub map: String,
     /// Racetrack noise; `None`: the map's default.
@@ -243,14 +166,12 @@ pub struct TrainConfig {
     pub dqn: DqnConfig,
     /// A2C hyperparameters.
     pub a2c: A2cConfig,
-    /// Evaluation stages.
-    pub stages: StagesConfig,
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
-            env: "racetrack".into(),
+            env: EnvKind::Racetrack,
             map: "maze".into(),
             noise: None,
             obstacles: 6,
@@ -264,19 +185,7 @@ impl Default for TrainConfig {
             checkpoint_minutes: 5.0,
             dqn: DqnConfig::default(),
             a2c: A2cConfig::default(),
-            stages: StagesConfig::default(),
         }
-    }
-}
-
-/// The settings in which an environment's defaults differ from [`TrainConfig::default`]
-/// (Racetrack's), as dotted config keys with TOML values: for MiniGrid the paper's section 4.2
-/// (zig-zag layout, hidden layers of 128, learning rate 1e-4, N = 3 stages). A caller fills
-/// in those the user did not set.
-pub fn env_defaults(env: &str) -> &'static [(&'static str, &'static str)] {
-    match env {
-        "minigrid" => &[("map", "\"zigzag\""), ("hidden", "[128, 128]"), ("dqn.lr", "0.0001"), ("stages.count", "3")],
-        _ => &[],
     }
 }
 
@@ -293,25 +202,6 @@ pub struct ConfigError {
 }
 
 impl TrainConfig {
-    /// The paper's name of this variant: DQN, EID^G_DQN, EPR^R_DDQN, ...
-    pub fn variant_name(&self) -> String {
-        let base = self.algo.paper_name();
-        let obj = match self.stages.objective {
-            Objective::Goal => "G",
-            Objective::Return => "R",
-        };
-        match self.stages.kind {
-            StageKind::None => base.to_string(),
-            StageKind::Eid => format!("EID^{obj}_{base}"),
-            StageKind::Epr => format!("EPR^{obj}_{base}"),
-        }
-    }
-
-    /// A file-name-safe form of [`TrainConfig::variant_name`]: dqn, eid-g-dqn, ...
-    pub fn variant_slug(&self) -> String {
-        self.variant_name().to_lowercase().replace(['^', '_'], "-")
-    }
-
     /// Applies the algorithm's implied settings (prioritised replay for DQNPR, dueling head
     /// for DDQN).
     pub fn apply_algo(&mut self) {
@@ -327,9 +217,6 @@ impl TrainConfig {
         let err =
             |field: &str, value: String, fix: &str| Err(ConfigError { field: field.into(), value, fix: fix.into() });
         let prob = |v: f64| (0.0..=1.0).contains(&v);
-        if self.env != "racetrack" && self.env != "minigrid" {
-            return err("env", self.env.clone(), "use racetrack or minigrid");
-        }
         if self.episodes == 0 {
             return err("episodes", "0".into(), "train for at least 1 episode");
         }
@@ -405,51 +292,6 @@ impl TrainConfig {
         }
         if !prob(d.per_beta0) {
             return err("dqn.per_beta0", d.per_beta0.to_string(), "β lies in [0, 1] (0 = no importance weights)");
-        }
-        let st = &self.stages;
-        if st.kind != StageKind::None {
-            if st.count == 0 || st.interval == 0 {
-                return err("stages.count", st.count.to_string(), "stages need count >= 1 and interval >= 1");
-            }
-            if self.episodes != st.total_episodes() {
-                return err(
-                    "episodes",
-                    self.episodes.to_string(),
-                    &format!(
-                        "with stages, M = P + N·L = {} + {}·{} = {}; set episodes to that (baselines train for the same M)",
-                        st.pretrain,
-                        st.count,
-                        st.interval,
-                        st.total_episodes()
-                    ),
-                );
-            }
-            if !(st.kappa > 0.0 && st.kappa < 1.0) {
-                return err(
-                    "stages.kappa",
-                    st.kappa.to_string(),
-                    "the error probability must lie in (0, 1), e.g. 0.05",
-                );
-            }
-            if !(st.eps > 0.0 && st.eps < 1.0) {
-                return err("stages.eps", st.eps.to_string(), "the half-width must lie in (0, 1), e.g. 0.05");
-            }
-            if !(st.eps_p >= 0.0 && st.eps_p.is_finite()) {
-                return err("stages.eps_p", st.eps_p.to_string(), "the minimal priority must be >= 0 (paper: 0.2)");
-            }
-            if !(st.alpha >= 0.0 && st.alpha.is_finite()) {
-                return err("stages.alpha", st.alpha.to_string(), "α must be >= 0 (paper: 1)");
-            }
-            if st.kind == StageKind::Epr && self.algo == Algo::A2c {
-                return err("stages.kind", "epr".into(), "EPR reweights a replay buffer and A2C has none; use eid");
-            }
-            if st.kind == StageKind::Epr && self.dqn.replay == ReplayKind::Prioritized {
-                return err(
-                    "stages.kind",
-                    "epr".into(),
-                    "EPR replaces the TD priorities of DQNPR; use algo dqn or ddqn",
-                );
-            }
         }
         let a = &self.a2c;
         for (f, v) in [("a2c.actor_lr", a.actor_lr), ("a2c.critic_lr", a.critic_lr)] {

@@ -15,7 +15,7 @@ fn corridor() -> MiniGrid {
 
 fn config(algo: Algo, episodes: u64, seed: u64) -> TrainConfig {
     let mut c = TrainConfig {
-        env: "minigrid".into(),
+        env: esrl_env::EnvKind::Minigrid,
         map: "corridor".into(),
         obstacles: 0,
         algo,

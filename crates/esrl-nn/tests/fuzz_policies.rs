@@ -3,8 +3,8 @@
 //! error, never panic or abort; a file that loads can be evaluated. Runs for
 //! `ESRL_FUZZ_SECONDS` (default 3; CI sets 30).
 
-use esrl_rng::Rng;
 use esrl_nn::{from_safetensors, to_safetensors, Head, Mlp, MlpSpec};
+use esrl_rng::Rng;
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 

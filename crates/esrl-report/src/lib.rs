@@ -6,11 +6,15 @@
 //! beside the target, then renamed, so no reader ever sees half a file.
 
 pub mod barchart;
+pub mod cache;
 pub mod canvas;
 pub mod color;
+pub mod compare;
 mod draw;
 pub mod mapview;
+pub mod results;
 pub mod rundir;
+pub mod stagefiles;
 pub mod svg;
 
 use std::io::Write;

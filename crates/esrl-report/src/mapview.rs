@@ -55,7 +55,20 @@ fn wrap(text: &str, max: usize) -> Vec<String> {
     lines
 }
 
+/// Where a picture's parts go: pixels per cell and the grid's top-left corner.
+struct Geometry {
+    cell: f64,
+    margin: f64,
+    grid_x: f64,
+    grid_y: f64,
+    /// Grid height and width in cells.
+    h: f64,
+    w: f64,
+}
+
 impl MapPicture<'_> {
+    /// The whole picture: width, height and the drawing primitives in painting order
+    /// (title, cells, selection outlines, then the colour bar or the legend).
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
         let title: Vec<String> = self.title.iter().flat_map(|t| wrap(t, TITLE_CHARS)).collect();
         let (h, w) = (self.layout.height as f64, self.layout.width as f64);
@@ -66,14 +79,13 @@ impl MapPicture<'_> {
         let title_h = title.len() as f64 * (text + 6.0) + 4.0;
         let bar_w = if self.heat.is_some() { 110.0 } else { 0.0 };
         let legend_h = if self.heat.is_none() { 30.0 } else { 0.0 };
-        let grid_x = margin;
-        let grid_y = margin + title_h;
+        let g = Geometry { cell, margin, grid_x: margin, grid_y: margin + title_h, h, w };
         let width = (margin * 2.0 + w * cell + bar_w)
             .max(title.iter().map(|t| t.chars().count() as f64 * 8.0 * 2.0).fold(0.0, f64::max) + 2.0 * margin);
         let label_lines = self.heat.as_ref().map(|hv| hv.label.split_whitespace().count()).unwrap_or(0) as f64;
-        let bar_bottom = grid_y + (h * cell).max(120.0) + 6.0 + label_lines * 10.0;
+        let bar_bottom = g.grid_y + (h * cell).max(120.0) + 6.0 + label_lines * 10.0;
         let height =
-            (grid_y + h * cell + legend_h + if self.heat.is_some() { 0.0 } else { 10.0 }).max(bar_bottom) + margin;
+            (g.grid_y + h * cell + legend_h + if self.heat.is_some() { 0.0 } else { 10.0 }).max(bar_bottom) + margin;
         let mut p = Vec::new();
         for (i, t) in title.iter().enumerate() {
             p.push(Prim::Text {
@@ -84,16 +96,32 @@ impl MapPicture<'_> {
                 text: t.clone(),
             });
         }
+        self.cells(&g, &mut p);
+        match &self.heat {
+            Some(hv) => {
+                self.selection_outlines(&g, &mut p);
+                color_bar(hv, &g, &mut p);
+            }
+            None => self.legend(&g, &mut p),
+        }
+        (width.max(margin * 2.0 + 400.0).ceil(), height.ceil(), p)
+    }
+
+    fn is_selected(&self, k: usize) -> bool {
+        self.selected.is_some_and(|s| k != usize::MAX && s[k])
+    }
+
+    /// One rectangle per cell: its heat value, else selected, else its kind's colour.
+    fn cells(&self, g: &Geometry, p: &mut Vec<Prim>) {
         let mut region_of = vec![usize::MAX; self.layout.cells.len()];
         for (k, &(r, c)) in self.region_cells.iter().enumerate() {
             region_of[r as usize * self.layout.width + c as usize] = k;
         }
-        let selected = |k: usize| self.selected.is_some_and(|s| k != usize::MAX && s[k]);
         for r in 0..self.layout.height {
             for c in 0..self.layout.width {
                 let idx = r * self.layout.width + c;
                 let k = region_of[idx];
-                let (x, y) = (grid_x + c as f64 * cell, grid_y + r as f64 * cell);
+                let (x, y) = (g.grid_x + c as f64 * g.cell, g.grid_y + r as f64 * g.cell);
                 let base = match self.layout.cells[idx] {
                     Cell::Wall => color::WALL,
                     Cell::Free => color::FREE,
@@ -107,91 +135,48 @@ impl MapPicture<'_> {
                         let t = if hv.hi > hv.lo { (v - hv.lo) / (hv.hi - hv.lo) } else { 0.5 };
                         (color::scale(t), Some(format!("x={r} y={c}: {v:.4}")))
                     }
-                    _ if self.heat.is_none() && selected(k) => {
+                    _ if self.heat.is_none() && self.is_selected(k) => {
                         (color::SELECTED, Some(format!("x={r} y={c} (selected)")))
                     }
                     _ => (base, None),
                 };
-                p.push(Prim::Rect { x, y, w: cell, h: cell, fill, tip });
+                p.push(Prim::Rect { x, y, w: g.cell, h: g.cell, fill, tip });
             }
         }
-        if self.heat.is_some() {
-            for (k, &(r, c)) in self.region_cells.iter().enumerate() {
-                if selected(k) {
-                    let (x, y) = (grid_x + c as f64 * cell, grid_y + r as f64 * cell);
-                    p.push(Prim::Outline {
-                        x,
-                        y,
-                        w: cell,
-                        h: cell,
-                        color: color::OUTLINE,
-                        width: (cell / 8.0).max(1.0).floor(),
-                    });
-                }
-            }
-        }
-        if let Some(hv) = &self.heat {
-            let bx = grid_x + w * cell + 20.0;
-            let bh = (h * cell).max(120.0);
-            let steps = 64;
-            for s in 0..steps {
-                let t = 1.0 - (s as f64 + 0.5) / steps as f64;
-                let y = grid_y + s as f64 * bh / steps as f64;
-                p.push(Prim::Rect {
-                    x: bx,
+    }
+
+    /// On a heat map, selected regions are outlined.
+    fn selection_outlines(&self, g: &Geometry, p: &mut Vec<Prim>) {
+        for (k, &(r, c)) in self.region_cells.iter().enumerate() {
+            if self.is_selected(k) {
+                let (x, y) = (g.grid_x + c as f64 * g.cell, g.grid_y + r as f64 * g.cell);
+                p.push(Prim::Outline {
+                    x,
                     y,
-                    w: 18.0,
-                    h: (bh / steps as f64).ceil(),
-                    fill: color::scale(t),
-                    tip: None,
+                    w: g.cell,
+                    h: g.cell,
+                    color: color::OUTLINE,
+                    width: (g.cell / 8.0).max(1.0).floor(),
                 });
-            }
-            p.push(Prim::Outline { x: bx, y: grid_y, w: 18.0, h: bh, color: color::INK, width: 1.0 });
-            let fmt = |v: f64| {
-                if v == 0.0 {
-                    "0".to_string()
-                } else if v.abs() >= 100.0 {
-                    format!("{v:.0}")
-                } else if v.abs() >= 0.01 {
-                    format!("{v:.2}")
-                } else {
-                    format!("{v:.1e}")
-                }
-            };
-            p.push(Prim::Text { x: bx + 24.0, y: grid_y, size: 8.0, anchor: "start", text: fmt(hv.hi) });
-            p.push(Prim::Text {
-                x: bx + 24.0,
-                y: grid_y + bh / 2.0 - 4.0,
-                size: 8.0,
-                anchor: "start",
-                text: fmt((hv.lo + hv.hi) / 2.0),
-            });
-            p.push(Prim::Text { x: bx + 24.0, y: grid_y + bh - 8.0, size: 8.0, anchor: "start", text: fmt(hv.lo) });
-            for (i, word) in hv.label.split_whitespace().enumerate() {
-                p.push(Prim::Text {
-                    x: bx,
-                    y: grid_y + bh + 6.0 + i as f64 * 10.0,
-                    size: 8.0,
-                    anchor: "start",
-                    text: word.to_string(),
-                });
-            }
-        } else {
-            let ly = grid_y + h * cell + 12.0;
-            let mut lx = margin;
-            let mut items =
-                vec![("wall", color::WALL), ("free", color::FREE), ("start", color::START), ("goal", color::GOAL)];
-            if self.selected.is_some() {
-                items.push(("selected", color::SELECTED));
-            }
-            for (name, c) in items {
-                p.push(Prim::Rect { x: lx, y: ly, w: 12.0, h: 12.0, fill: c, tip: None });
-                p.push(Prim::Outline { x: lx, y: ly, w: 12.0, h: 12.0, color: color::INK, width: 1.0 });
-                p.push(Prim::Text { x: lx + 16.0, y: ly + 2.0, size: 8.0, anchor: "start", text: name.to_string() });
-                lx += 16.0 + name.len() as f64 * 8.0 + 14.0;
             }
         }
-        (width.max(margin * 2.0 + 400.0).ceil(), height.ceil(), p)
+    }
+
+    /// Without heat values: the colours' legend under the grid.
+    fn legend(&self, g: &Geometry, p: &mut Vec<Prim>) {
+        let ly = g.grid_y + g.h * g.cell + 12.0;
+        let mut lx = g.margin;
+        let mut items =
+            vec![("wall", color::WALL), ("free", color::FREE), ("start", color::START), ("goal", color::GOAL)];
+        if self.selected.is_some() {
+            items.push(("selected", color::SELECTED));
+        }
+        for (name, c) in items {
+            p.push(Prim::Rect { x: lx, y: ly, w: 12.0, h: 12.0, fill: c, tip: None });
+            p.push(Prim::Outline { x: lx, y: ly, w: 12.0, h: 12.0, color: color::INK, width: 1.0 });
+            p.push(Prim::Text { x: lx + 16.0, y: ly + 2.0, size: 8.0, anchor: "start", text: name.to_string() });
+            lx += 16.0 + name.len() as f64 * 8.0 + 14.0;
+        }
     }
 
     /// The picture as PNG bytes.
@@ -204,6 +189,50 @@ impl MapPicture<'_> {
     pub fn to_svg(&self) -> String {
         let (w, h, prims) = self.primitives();
         render_svg(w, h, &prims)
+    }
+}
+
+/// The colour bar right of the grid: the scale from `hi` (top) to `lo`, with three values
+/// and the label under it, one word a line.
+fn color_bar(hv: &HeatValues, g: &Geometry, p: &mut Vec<Prim>) {
+    let bx = g.grid_x + g.w * g.cell + 20.0;
+    let bh = (g.h * g.cell).max(120.0);
+    let grid_y = g.grid_y;
+    let steps = 64;
+    for s in 0..steps {
+        let t = 1.0 - (s as f64 + 0.5) / steps as f64;
+        let y = grid_y + s as f64 * bh / steps as f64;
+        p.push(Prim::Rect { x: bx, y, w: 18.0, h: (bh / steps as f64).ceil(), fill: color::scale(t), tip: None });
+    }
+    p.push(Prim::Outline { x: bx, y: grid_y, w: 18.0, h: bh, color: color::INK, width: 1.0 });
+    let fmt = |v: f64| {
+        if v == 0.0 {
+            "0".to_string()
+        } else if v.abs() >= 100.0 {
+            format!("{v:.0}")
+        } else if v.abs() >= 0.01 {
+            format!("{v:.2}")
+        } else {
+            format!("{v:.1e}")
+        }
+    };
+    p.push(Prim::Text { x: bx + 24.0, y: grid_y, size: 8.0, anchor: "start", text: fmt(hv.hi) });
+    p.push(Prim::Text {
+        x: bx + 24.0,
+        y: grid_y + bh / 2.0 - 4.0,
+        size: 8.0,
+        anchor: "start",
+        text: fmt((hv.lo + hv.hi) / 2.0),
+    });
+    p.push(Prim::Text { x: bx + 24.0, y: grid_y + bh - 8.0, size: 8.0, anchor: "start", text: fmt(hv.lo) });
+    for (i, word) in hv.label.split_whitespace().enumerate() {
+        p.push(Prim::Text {
+            x: bx,
+            y: grid_y + bh + 6.0 + i as f64 * 10.0,
+            size: 8.0,
+            anchor: "start",
+            text: word.to_string(),
+        });
     }
 }
 

@@ -10,9 +10,12 @@
 //! owns all I/O. A stage happens right after the episode that brings the count to a stage
 //! point, before any checkpoint of that episode, so resumed runs never repeat or skip one.
 
-use esrl_check::{check_exact, check_statistical, CheckTask, Method, Property, RegionResult, TaskError};
+pub mod config;
+
+pub use config::{env_defaults, RunConfig, StageKind, StagesConfig};
+use esrl_check::{check_exact, check_statistical, CheckTask, Property, RegionResult, TaskError};
 use esrl_env::{Environment, FiniteEnvironment, Purpose, Rng};
-use esrl_learn::{EpisodeRecord, Objective, StageKind, StagesConfig, Trainer};
+use esrl_learn::{EpisodeRecord, Trainer};
 use esrl_nn::Policy;
 
 /// Why a stage cannot run.
@@ -21,9 +24,6 @@ pub enum StageError {
     /// The stage's check failed.
     #[error("evaluation stage: {0}")]
     Check(TaskError),
-    /// The method name is unknown.
-    #[error("stages.method = {0}: use okamoto, clopper-pearson, bernstein, wilson, chow-robbins or exact")]
-    Method(String),
     /// EPR on a learner without replay.
     #[error("{0}")]
     Learner(String),
@@ -93,17 +93,12 @@ pub fn stage_task<E: Environment>(
     horizon: usize,
     gamma: f64,
     index: usize,
-) -> Result<CheckTask, StageError> {
-    let method = Method::parse(&cfg.method).ok_or_else(|| StageError::Method(cfg.method.clone()))?;
+) -> CheckTask {
     let (lo, hi) = env.rewards().return_bounds(gamma, horizon);
-    let property = match cfg.objective {
-        Objective::Goal => Property::Goal,
-        Objective::Return => Property::Return,
-    };
-    Ok(CheckTask {
-        properties: vec![property],
+    CheckTask {
+        properties: vec![cfg.objective],
         regions: (0..env.n_regions()).collect(),
-        method,
+        method: cfg.method,
         eps_goal: cfg.eps,
         // ε is given in normalised units; the checker works in return units.
         eps_return: cfg.eps * (hi - lo),
@@ -112,16 +107,16 @@ pub fn stage_task<E: Environment>(
         seed: Rng::stream(seed, Purpose::Evaluation, u64::MAX, index as u64).next_u64(),
         horizon,
         gamma,
-    })
+    }
 }
 
 /// E per region from a check: the goal probability, or the return normalised by the bounds.
-pub fn evaluation_values(results: &[RegionResult], objective: Objective, bounds: (f64, f64)) -> Vec<f64> {
+pub fn evaluation_values(results: &[RegionResult], objective: Property, bounds: (f64, f64)) -> Vec<f64> {
     results
         .iter()
         .map(|r| match objective {
-            Objective::Goal => r.goal.as_ref().map_or(0.0, |e| e.value),
-            Objective::Return => {
+            Property::Goal => r.goal.as_ref().map_or(0.0, |e| e.value),
+            Property::Return => {
                 r.ret.as_ref().map_or(0.0, |e| ((e.value - bounds.0) / (bounds.1 - bounds.0)).clamp(0.0, 1.0))
             }
         })
@@ -142,18 +137,18 @@ pub fn epr_priorities(values: &[f64], eps_p: f64, alpha: f64) -> Vec<f64> {
 /// priorities.
 pub fn run_stage<E: Environment, V: Evaluator<E>>(
     trainer: &mut Trainer<E>,
+    st: &StagesConfig,
     evaluator: &V,
     index: usize,
 ) -> Result<StageOutcome, StageError> {
     let cfg = trainer.config().clone();
     let env = trainer.env();
-    let task = stage_task(env, &cfg.stages, cfg.seed, cfg.horizon, cfg.gamma, index)?;
+    let task = stage_task(env, st, cfg.seed, cfg.horizon, cfg.gamma, index);
     let started = std::time::Instant::now();
     let results = evaluator.evaluate(env, &trainer.policy(), &task)?;
     let seconds = started.elapsed().as_secs_f64();
     let bounds = env.rewards().return_bounds(cfg.gamma, cfg.horizon);
-    let values = evaluation_values(&results, cfg.stages.objective, bounds);
-    let st = &cfg.stages;
+    let values = evaluation_values(&results, st.objective, bounds);
     let distribution = match st.kind {
         StageKind::Eid => {
             let w = eid_weights(&values, st.eps_p);
@@ -184,6 +179,7 @@ fn normalise(v: Vec<f64>) -> Vec<f64> {
 /// way. `on_episode` sees every episode's record; `on_stage` every stage's outcome.
 pub fn train<E, V, FE, FS>(
     trainer: &mut Trainer<E>,
+    stages: &StagesConfig,
     evaluator: &V,
     stop: u64,
     mut on_episode: FE,
@@ -195,17 +191,17 @@ where
     FE: FnMut(&Trainer<E>, &EpisodeRecord) -> Result<(), String>,
     FS: FnMut(&Trainer<E>, &StageOutcome) -> Result<(), String>,
 {
-    let points = trainer.config().stages.stage_points();
+    let points = stages.stage_points();
     let stop = stop.min(trainer.config().episodes);
     // A stage at episode 0 (P = 0) comes before any training.
     if trainer.episode == 0 && points.first() == Some(&0) {
-        let outcome = run_stage(trainer, evaluator, 1)?;
+        let outcome = run_stage(trainer, stages, evaluator, 1)?;
         on_stage(trainer, &outcome).map_err(StageError::Callback)?;
     }
     while trainer.episode < stop {
         let rec = trainer.run_episode();
         if let Some(k) = points.iter().position(|&p| p == trainer.episode && p > 0) {
-            let outcome = run_stage(trainer, evaluator, k + 1)?;
+            let outcome = run_stage(trainer, stages, evaluator, k + 1)?;
             on_stage(trainer, &outcome).map_err(StageError::Callback)?;
         }
         on_episode(trainer, &rec).map_err(StageError::Callback)?;

@@ -1,27 +1,31 @@
 //! Evaluation stages: the formulas of eq. 15 and 16, the schedule, fairness between a
 //! learner and its variants, start-region frequencies under EID, and resume across stages.
 
+use esrl_check::Property;
 use esrl_env::{Environment, Racetrack};
-use esrl_learn::{Algo, Objective, StageKind, TrainConfig, Trainer};
-use esrl_stages::{eid_weights, epr_priorities, train, Exact, Statistical};
+use esrl_learn::{Algo, TrainConfig, Trainer};
+use esrl_stages::{eid_weights, epr_priorities, train, Exact, RunConfig, StageKind, Statistical};
 
-fn config(algo: Algo, kind: StageKind, seed: u64) -> TrainConfig {
-    let mut c = TrainConfig { map: "tiny".into(), algo, seed, ..TrainConfig::default() };
+fn config(algo: Algo, kind: StageKind, seed: u64) -> RunConfig {
+    let mut c = RunConfig {
+        train: TrainConfig { map: "tiny".into(), algo, seed, ..TrainConfig::default() },
+        ..RunConfig::default()
+    };
     c.stages.kind = kind;
-    c.stages.objective = Objective::Goal;
+    c.stages.objective = Property::Goal;
     c.stages.pretrain = 60;
     c.stages.interval = 40;
     c.stages.count = 2;
-    c.episodes = c.stages.total_episodes();
-    c.dqn.eps_decay = 0.99;
+    c.train.episodes = c.stages.total_episodes();
+    c.train.dqn.eps_decay = 0.99;
     c.apply_algo();
     c.validate().unwrap();
     c
 }
 
-fn run<'e>(env: &'e Racetrack, cfg: &TrainConfig) -> Trainer<'e, Racetrack> {
-    let mut t = Trainer::new(env, cfg);
-    train(&mut t, &Exact, cfg.episodes, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+fn run<'e>(env: &'e Racetrack, cfg: &RunConfig) -> Trainer<'e, Racetrack> {
+    let mut t = Trainer::new(env, &cfg.train);
+    train(&mut t, &cfg.stages, &Exact, cfg.train.episodes, |_, _| Ok(()), |_, _| Ok(())).unwrap();
     t
 }
 
@@ -45,9 +49,9 @@ fn formulas_of_eq_15_and_16() {
 fn schedule_has_n_stages_every_l_episodes_after_p() {
     let c = config(Algo::Dqn, StageKind::Eid, 1);
     assert_eq!(c.stages.stage_points(), vec![60, 100]);
-    assert_eq!(c.episodes, 140);
+    assert_eq!(c.train.episodes, 140);
     let mut bad = c.clone();
-    bad.episodes = 150;
+    bad.train.episodes = 150;
     assert!(bad.validate().unwrap_err().to_string().contains("M = P + N·L"));
 }
 
@@ -84,14 +88,15 @@ fn eid_draws_start_regions_in_proportion_to_the_weights() {
     cfg.stages.pretrain = 10;
     cfg.stages.interval = 20_000;
     cfg.stages.count = 1;
-    cfg.episodes = cfg.stages.total_episodes();
-    let mut t = Trainer::new(&env, &cfg);
+    cfg.train.episodes = cfg.stages.total_episodes();
+    let mut t = Trainer::new(&env, &cfg.train);
     let mut weights = Vec::new();
     let mut before = Vec::new();
     train(
         &mut t,
+        &cfg.stages,
         &Exact,
-        cfg.episodes,
+        cfg.train.episodes,
         |_, _| Ok(()),
         |t, o| {
             weights = o.distribution.clone();
@@ -116,20 +121,22 @@ fn statistical_and_exact_stages_both_run_and_resume_is_bit_identical_across_a_st
     let env = Racetrack::load("tiny", None).unwrap();
     let cfg = config(Algo::Dqn, StageKind::Epr, 9);
     let full = {
-        let mut t = Trainer::new(&env, &cfg);
-        train(&mut t, &Statistical { threads: 2 }, cfg.episodes, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+        let mut t = Trainer::new(&env, &cfg.train);
+        train(&mut t, &cfg.stages, &Statistical { threads: 2 }, cfg.train.episodes, |_, _| Ok(()), |_, _| Ok(()))
+            .unwrap();
         t
     };
     // Stop right at the first stage point (the stage has run), checkpoint, resume.
-    let mut part = Trainer::new(&env, &cfg);
-    train(&mut part, &Statistical { threads: 1 }, 60, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+    let mut part = Trainer::new(&env, &cfg.train);
+    train(&mut part, &cfg.stages, &Statistical { threads: 1 }, 60, |_, _| Ok(()), |_, _| Ok(())).unwrap();
     let bytes = part.checkpoint("c");
-    let mut resumed = Trainer::resume(&env, &cfg, &|s| s == "c", &bytes).unwrap();
+    let mut resumed = Trainer::resume(&env, &cfg.train, &|s| s == "c", &bytes).unwrap();
     let mut stages_seen = 0;
     train(
         &mut resumed,
+        &cfg.stages,
         &Statistical { threads: 2 },
-        cfg.episodes,
+        cfg.train.episodes,
         |_, _| Ok(()),
         |_, _| {
             stages_seen += 1;

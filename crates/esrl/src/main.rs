@@ -1,10 +1,10 @@
 //! The `esrl` command: thin front end over the esrl crates. Flags are parsed and validated
 //! here, then handed to library code; only this crate prints for people.
 
+mod args;
 mod commands;
-mod maparg;
-mod policyarg;
 mod runconfig;
+mod subject;
 
 use clap::{Parser, Subcommand};
 

@@ -1,8 +1,12 @@
-//! Resolving a training configuration: defaults ← TOML file ← flags ← `--set key=value`,
-//! with errors that name the file and the field.
+//! Resolving a run's configuration: defaults ← the environment's own defaults ← TOML file ←
+//! flags ← `--set key=value`, with errors that name the file and the field. The `[stages]`
+//! table becomes the `esrl-stages` part of a [`RunConfig`], everything else the learners'.
 
 use anyhow::{anyhow, bail, Context, Result};
+use esrl_env::EnvKind;
 use esrl_learn::TrainConfig;
+use esrl_stages::{RunConfig, StagesConfig};
+use std::path::Path;
 
 /// Reads a TOML file into a table (empty when no file is given).
 pub fn read_table(path: Option<&str>) -> Result<toml::Table> {
@@ -19,9 +23,14 @@ pub fn set_dotted(table: &mut toml::Table, key: &str, value: &str) -> Result<()>
         .ok()
         .and_then(|mut t| t.remove("v"))
         .unwrap_or_else(|| toml::Value::String(value.to_string()));
+    set_value(table, key, parsed)
+}
+
+/// Sets `key` (dotted) to a TOML value.
+pub fn set_value(table: &mut toml::Table, key: &str, value: toml::Value) -> Result<()> {
     let parts: Vec<&str> = key.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
-        bail!("--set {key}={value}: the key must be a dotted field name such as dqn.lr");
+        bail!("--set {key}: the key must be a dotted field name such as dqn.lr");
     }
     let mut t = table;
     for p in &parts[..parts.len() - 1] {
@@ -31,18 +40,21 @@ pub fn set_dotted(table: &mut toml::Table, key: &str, value: &str) -> Result<()>
             .as_table_mut()
             .ok_or_else(|| anyhow!("--set {key}: `{p}` is a value, not a section"))?;
     }
-    t.insert(parts[parts.len() - 1].to_string(), parsed);
+    t.insert(parts[parts.len() - 1].to_string(), value);
     Ok(())
 }
 
 /// Fills in the settings in which the table's environment differs from the Racetrack
-/// defaults (`esrl_learn::config::env_defaults`, e.g. MiniGrid's hidden layers and learning
-/// rate), wherever the table does not set them.
-pub fn apply_env_defaults(table: &mut toml::Table) -> Result<()> {
-    let Some(env) = table.get("env").and_then(|v| v.as_str()).map(str::to_string) else {
-        return Ok(());
-    };
-    for &(k, v) in esrl_learn::config::env_defaults(&env) {
+/// defaults ([`esrl_stages::env_defaults`], e.g. MiniGrid's hidden layers and learning rate),
+/// wherever the table does not set them.
+pub fn apply_env_defaults(table: &mut toml::Table, source: &str) -> Result<()> {
+    let Some(env) = table.get("env") else { return Ok(()) };
+    let kind: EnvKind = env
+        .as_str()
+        .ok_or_else(|| anyhow!("{source}: field `env` must be a string (racetrack or minigrid)"))?
+        .parse()
+        .map_err(|e| anyhow!("{source}: field `env`: {e}"))?;
+    for &(k, v) in esrl_stages::env_defaults(kind) {
         let (section, key) = k.split_once('.').map_or((None, k), |(s, k)| (Some(s), k));
         let present = match section {
             None => table.contains_key(key),
@@ -55,30 +67,67 @@ pub fn apply_env_defaults(table: &mut toml::Table) -> Result<()> {
     Ok(())
 }
 
-/// Deserialises a table without validating it; a value of the wrong type is reported with
-/// its dotted field name (`horizon`, `dqn.lr`).
-pub fn to_config_unchecked(table: toml::Table, source: &str) -> Result<TrainConfig> {
-    serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+/// Deserialises one part, naming the dotted field of a value of the wrong type.
+fn part<T: serde::de::DeserializeOwned>(value: toml::Value, prefix: &str, source: &str) -> Result<T> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let message = e.into_inner().message().trim().to_string();
-        if path == "." || message.contains("unknown field") {
-            anyhow!("{source}: {message}")
+        let field = if path == "." { prefix.trim_end_matches('.').to_string() } else { format!("{prefix}{path}") };
+        if field.is_empty() || message.contains("unknown field") {
+            let within =
+                if prefix.is_empty() { String::new() } else { format!(" in [{}]", prefix.trim_end_matches('.')) };
+            anyhow!("{source}: {message}{within}")
         } else {
-            anyhow!("{source}: field `{path}`: {message}")
+            anyhow!("{source}: field `{field}`: {message}")
         }
     })
 }
 
+/// Deserialises a table without validating it: `[stages]` into the stages' settings, the
+/// rest into the learners'.
+pub fn to_config_unchecked(mut table: toml::Table, source: &str) -> Result<RunConfig> {
+    let stages = match table.remove("stages") {
+        None => StagesConfig::default(),
+        Some(v @ toml::Value::Table(_)) => part(v, "stages.", source)?,
+        Some(_) => bail!("{source}: `stages` must be a table ([stages])"),
+    };
+    let train: TrainConfig = part(toml::Value::Table(table), "", source)?;
+    Ok(RunConfig { train, stages })
+}
+
 /// Deserialises and validates a table into a configuration; `source` names it in errors.
-pub fn to_config(table: toml::Table, source: &str) -> Result<TrainConfig> {
+pub fn to_config(table: toml::Table, source: &str) -> Result<RunConfig> {
     let mut cfg = to_config_unchecked(table, source)?;
     cfg.apply_algo();
     cfg.validate().map_err(|e| anyhow!("{source}: {e}"))?;
     Ok(cfg)
 }
 
+/// A run directory's `config.toml`, validated, and its text.
+pub fn read_run_config(dir: &Path) -> Result<(RunConfig, String)> {
+    let path = dir.join("config.toml");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("{} is not a run directory (no readable config.toml)", dir.display()))?;
+    let table = text.parse::<toml::Table>().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok((to_config(table, &path.display().to_string())?, text))
+}
+
+/// Whether the configuration text stored in a checkpoint is `cfg`: compared by value, so
+/// edits to comments or layout of config.toml, or to the checkpoint frequency, do not matter.
+pub fn same_values(cfg: &RunConfig, stored: &str) -> bool {
+    let Ok(table) = stored.parse::<toml::Table>() else { return false };
+    let Ok(mut old) = to_config_unchecked(table, "checkpoint") else { return false };
+    old.apply_algo();
+    let mut new = cfg.clone();
+    for c in [&mut old.train, &mut new.train] {
+        c.checkpoint_every = 0;
+        c.checkpoint_minutes = 0.0;
+    }
+    old == new
+}
+
 /// The resolved configuration as TOML, with a header naming the esrl version.
-pub fn to_toml(cfg: &TrainConfig) -> Result<String> {
+pub fn to_toml(cfg: &RunConfig) -> Result<String> {
     let body = toml::to_string_pretty(cfg).context("serialising the configuration")?;
     Ok(format!(
         "# esrl {} — resolved training configuration (every hyperparameter; edit and pass back as CONFIG)\n{body}",
@@ -97,8 +146,8 @@ mod tests {
         set_dotted(&mut t, "map", "tiny").unwrap();
         set_dotted(&mut t, "algo", "a2c").unwrap();
         let cfg = to_config(t, "test").unwrap();
-        assert_eq!(cfg.dqn.lr, 0.01);
-        assert_eq!(cfg.map, "tiny");
+        assert_eq!(cfg.train.dqn.lr, 0.01);
+        assert_eq!(cfg.train.map, "tiny");
         let mut t = toml::Table::new();
         set_dotted(&mut t, "dqn.tau", "2").unwrap();
         let e = to_config(t, "cfg.toml").unwrap_err().to_string();
@@ -107,13 +156,27 @@ mod tests {
         set_dotted(&mut t, "dqn.learning_rate", "2").unwrap();
         let e = to_config(t, "cfg.toml").unwrap_err().to_string();
         assert!(e.contains("learning_rate"), "{e}");
+        for (k, v, field) in
+            [("horizon", "-1", "horizon"), ("stages.method", "okamotoo", "stages.method"), ("env", "foo", "env")]
+        {
+            let mut t = toml::Table::new();
+            set_dotted(&mut t, k, v).unwrap();
+            let e = to_config(t, "cfg.toml").unwrap_err().to_string();
+            assert!(e.contains(&format!("field `{field}`")), "{e}");
+        }
     }
 
     #[test]
-    fn resolved_config_round_trips() {
-        let cfg = TrainConfig::default();
+    fn resolved_config_round_trips_and_keeps_the_stages_table() {
+        let mut cfg = RunConfig::default();
+        cfg.stages.kind = esrl_stages::StageKind::Eid;
+        cfg.stages.method = esrl_check::Method::ClopperPearson;
+        cfg.train.episodes = cfg.stages.total_episodes();
         let text = to_toml(&cfg).unwrap();
+        assert!(text.contains("[stages]\nkind = \"eid\""), "{text}");
+        assert!(text.contains("method = \"clopper-pearson\""), "{text}");
         let back = to_config(text.parse().unwrap(), "x").unwrap();
         assert_eq!(back, cfg);
+        assert!(same_values(&cfg, &text.replace("# esrl", "# edited comment, esrl")));
     }
 }

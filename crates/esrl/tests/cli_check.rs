@@ -100,7 +100,7 @@ fn impossible_parameters_are_refused() {
     let (ok, err) = esrl(&["check", s(&run), "--kappa", "1.2"]);
     assert!(!ok && err.contains("kappa = 1.2"), "{err}");
     let (ok, err) = esrl(&["check", s(&run), "--method", "magic"]);
-    assert!(!ok && err.contains("--method magic"), "{err}");
+    assert!(!ok && err.contains("invalid value 'magic' for '--method") && err.contains("clopper-pearson"), "{err}");
     let (ok, err) = esrl(&["check", s(&run), "--map", "maze"]);
     assert!(ok, "a tiny-trained 15-input policy runs on maze too: {err}");
     let (ok, err) =

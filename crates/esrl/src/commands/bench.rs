@@ -1,8 +1,10 @@
 //! `esrl bench`: throughput of the hot paths, measured on this machine, one core.
 
+use crate::args::EnvArgs;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use esrl_env::{Environment, Purpose, Racetrack, Rng, RtState};
+use esrl_env::{with_env, AnyEnv, Environment, Purpose, Racetrack, Rng, RtState};
+use esrl_learn::Algo;
 use std::hint::black_box;
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
@@ -25,30 +27,24 @@ pub enum BenchCommand {
 /// Arguments of `esrl bench check`.
 #[derive(Args, Debug)]
 pub struct CheckBenchArgs {
-    /// racetrack, or minigrid (zig-zag, six obstacles).
-    #[arg(long, default_value = "racetrack")]
-    env: String,
+    /// The environment (MiniGrid: zig-zag, six obstacles).
+    #[command(flatten)]
+    env: EnvArgs,
     /// A trained policy (file or run directory) on the map; default: a random network
     /// (15-64-64-9 for Racetrack, 385-128-128-3 for MiniGrid).
     #[arg(long)]
     policy: Option<String>,
-    /// Map.
-    #[arg(long, default_value = "maze")]
-    map: String,
 }
 
 /// Arguments of `esrl bench nn`.
 #[derive(Args, Debug)]
 pub struct NnBenchArgs {
+    /// The environment whose observations feed the network (Racetrack: 15 inputs, 9 actions).
+    #[command(flatten)]
+    env: EnvArgs,
     /// Hidden layer sizes.
     #[arg(long, value_delimiter = ',', default_value = "64,64")]
     hidden: Vec<usize>,
-    /// Input size (15: Racetrack).
-    #[arg(long, default_value_t = 15)]
-    input: usize,
-    /// Output size (9: Racetrack).
-    #[arg(long, default_value_t = 9)]
-    output: usize,
     /// Learning steps to time.
     #[arg(long, default_value_t = 20_000)]
     steps: usize,
@@ -57,16 +53,13 @@ pub struct NnBenchArgs {
 /// Arguments of `esrl bench train`.
 #[derive(Args, Debug)]
 pub struct TrainBenchArgs {
-    /// racetrack, or minigrid (zig-zag, six obstacles, 385-128-128-3 with lr 1e-4 as in the
-    /// paper).
-    #[arg(long, default_value = "racetrack")]
-    env: String,
-    /// Map (Racetrack).
-    #[arg(long, default_value = "maze")]
-    map: String,
+    /// The environment (MiniGrid: zig-zag, six obstacles, 385-128-128-3 with lr 1e-4 as in
+    /// the paper).
+    #[command(flatten)]
+    env: EnvArgs,
     /// Algorithm.
-    #[arg(long, default_value = "dqn")]
-    algo: String,
+    #[arg(long, value_enum, default_value_t = Algo::Dqn)]
+    algo: Algo,
     /// Episodes to time.
     #[arg(long, default_value_t = 3000)]
     episodes: u64,
@@ -75,12 +68,9 @@ pub struct TrainBenchArgs {
 /// Arguments of `esrl bench env`.
 #[derive(Args, Debug)]
 pub struct EnvBenchArgs {
-    /// racetrack or minigrid (the zig-zag layout with six obstacles).
-    #[arg(long, default_value = "racetrack")]
-    env: String,
-    /// Map to measure on.
-    #[arg(long, default_value = "maze")]
-    map: String,
+    /// The environment (MiniGrid: the zig-zag layout with six obstacles).
+    #[command(flatten)]
+    env: EnvArgs,
     /// Steps (and observations) to time.
     #[arg(long, default_value_t = 50_000_000)]
     steps: u64,
@@ -122,28 +112,37 @@ fn step_rate<E: Environment>(env: &E, steps: u64) -> f64 {
 }
 
 fn bench_env(a: EnvBenchArgs) -> Result<()> {
-    if a.env == "minigrid" {
-        let g = esrl_env::MiniGrid::load(None, 6)?;
-        println!(
-            "MiniGrid step (zig-zag, 6 obstacles, random actions): {:.2} M steps/s",
-            step_rate(&g, a.steps / 5) / 1e6
-        );
+    let t = match a.env.load()? {
+        AnyEnv::Racetrack(t) => t,
+        AnyEnv::MiniGrid(g) => return bench_minigrid_env(&g, a.steps),
+    };
+    let map = t.map_name().to_string();
+    bench_racetrack_env(&t, &map, a.steps, a.queries)
+}
+
+fn bench_minigrid_env(g: &esrl_env::MiniGrid, steps: u64) -> Result<()> {
+    {
+        let a_steps = steps;
+        println!("MiniGrid step ({}, random actions): {:.2} M steps/s", g.name(), step_rate(g, a_steps / 5) / 1e6);
         for n in [0, 3] {
             let g = esrl_env::MiniGrid::load(None, n)?;
-            println!("  for scale, with {n} obstacles: {:.2} M steps/s", step_rate(&g, a.steps / 10) / 1e6);
+            println!("  for scale, with {n} obstacles: {:.2} M steps/s", step_rate(&g, a_steps / 10) / 1e6);
         }
         let s = g.sample_initial(0, &mut Rng::seed_from_u64(1));
         let mut obs = vec![0f32; g.obs_len()];
-        let n = a.steps / 10;
+        let n = a_steps / 10;
         let t0 = Instant::now();
         for _ in 0..n {
             g.observe(black_box(&s), &mut obs);
             black_box(&obs);
         }
         println!("MiniGrid observe (385 numbers): {:.1} M/s", n as f64 / t0.elapsed().as_secs_f64() / 1e6);
-        return Ok(());
     }
-    let t = Racetrack::load(&a.map, None)?;
+    Ok(())
+}
+
+fn bench_racetrack_env(t: &Racetrack, map: &str, steps: u64, queries: u64) -> Result<()> {
+    let a = (map, steps, queries);
     let horizon = t.task_defaults().horizon;
     // Step: random actions, restart from a uniformly random region on termination or at T.
     let mut env_rng = Rng::stream(1, Purpose::Environment, 0, 0);
@@ -152,7 +151,7 @@ fn bench_env(a: EnvBenchArgs) -> Result<()> {
     let mut steps_in_episode = 0;
     let mut terminal = 0u64;
     let start = Instant::now();
-    for _ in 0..a.steps {
+    for _ in 0..a.1 {
         let tr = t.step(&s, act_rng.index(9), &mut env_rng);
         steps_in_episode += 1;
         if tr.status.is_terminal() || steps_in_episode == horizon {
@@ -165,7 +164,7 @@ fn bench_env(a: EnvBenchArgs) -> Result<()> {
     }
     let dt = start.elapsed().as_secs_f64();
     black_box(terminal);
-    println!("step (random actions, {}): {:.1} M steps/s", a.map, a.steps as f64 / dt / 1e6);
+    println!("step (random actions, {}): {:.1} M steps/s", a.0, a.1 as f64 / dt / 1e6);
 
     // Observe: states of every region at varied velocities.
     let states: Vec<RtState> = t
@@ -176,17 +175,17 @@ fn bench_env(a: EnvBenchArgs) -> Result<()> {
         .collect();
     let mut obs = [0f32; 15];
     let start = Instant::now();
-    for i in 0..a.steps {
+    for i in 0..a.1 {
         t.observe(black_box(&states[i as usize % states.len()]), &mut obs);
         black_box(&obs);
     }
     let dt = start.elapsed().as_secs_f64();
-    println!("observe: {:.1} M observations/s", a.steps as f64 / dt / 1e6);
+    println!("observe: {:.1} M observations/s", a.1 as f64 / dt / 1e6);
 
     // The JSON-lines service, through a real pipe.
     let exe = std::env::current_exe().context("cannot find the esrl executable")?;
     let mut child = Command::new(exe)
-        .args(["env", "transitions", "--map", &a.map])
+        .args(["env", "transitions", "--map", a.0])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
@@ -194,7 +193,7 @@ fn bench_env(a: EnvBenchArgs) -> Result<()> {
     let mut stdin = child.stdin.take().context("no stdin")?;
     let stdout = child.stdout.take().context("no stdout")?;
     let cells = t.region_cells().to_vec();
-    let n = a.queries;
+    let n = a.2;
     let start = Instant::now();
     let writer = std::thread::spawn(move || -> std::io::Result<()> {
         let mut w = std::io::BufWriter::with_capacity(1 << 16, &mut stdin);
@@ -233,55 +232,61 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn bench_nn(a: NnBenchArgs) -> Result<()> {
-    use esrl_nn::{Adam, Head, Mlp, MlpSpec, Scratch, Workspace};
-    let spec = MlpSpec { input: a.input, hidden: a.hidden.clone(), output: a.output, head: Head::Linear };
-    let mut rng = Rng::stream(1, Purpose::Other, 0, 0);
-    let mut online = Mlp::new(spec.clone(), &mut rng);
-    let mut target = online.clone();
-    let mut adam = Adam::new(online.params.len(), 8e-4);
-    let b = 64;
-    let pool = 4096;
-    let xs: Vec<f32> = (0..pool * a.input).map(|_| (rng.uniform() * 20.0) as f32).collect();
-    let (mut ws_o, mut ws_t) = (Workspace::default(), Workspace::default());
-    let mut grads = vec![0.0; online.params.len()];
-    let mut obs_s = vec![0.0; b * a.input];
-    let mut obs_s2 = vec![0.0; b * a.input];
-    let mut d_out = vec![0.0; b * a.output];
-    let mut times = Vec::with_capacity(a.steps);
-    for step in 0..a.steps + 200 {
+    let env = a.env.load()?;
+    with_env!(&env, e => bench_nn_on(e, &a.hidden, a.steps))
+}
+
+/// The real DQN learning step ([`Dqn::learn`]: replay sampling, observations, targets,
+/// forward, backward, Adam, soft update) on a buffer of 20,000 transitions, then greedy
+/// actions and batched inference of its online network.
+fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Result<()> {
+    use esrl_learn::dqn::Dqn;
+    use esrl_learn::learner::{EpisodeInput, Streams};
+    use esrl_nn::{Scratch, Workspace};
+    // Never learn while the buffer fills.
+    let cfg = esrl_learn::DqnConfig { learn_start: usize::MAX, ..Default::default() };
+    let mut dqn = Dqn::new(env, &cfg, hidden, 0.99, &mut Rng::stream(1, Purpose::NetworkInit, 0, 0));
+    let (mut env_rng, mut explore, mut replay) = (
+        Rng::stream(1, Purpose::Environment, 0, 0),
+        Rng::stream(1, Purpose::Exploration, 0, 0),
+        Rng::stream(1, Purpose::Replay, 0, 0),
+    );
+    let mut starts = Rng::stream(1, Purpose::Starts, 0, 0);
+    let horizon = env.task_defaults().horizon;
+    while dqn.buffer.len() < 20_000 {
+        let region = starts.index(env.n_regions());
+        let start = env.sample_initial(region, &mut starts);
+        let input = EpisodeInput { start, region: region as u32, horizon, episode: 0, episodes: 1 };
+        dqn.run_episode(env, input, Streams { env: &mut env_rng, explore: &mut explore, replay: &mut replay });
+    }
+    let mut times = Vec::with_capacity(steps);
+    for step in 0..steps + 200 {
         let t0 = Instant::now();
-        // Inputs copied in from host slices every step, as in nn-backend.md's protocol.
-        for k in 0..b {
-            let i = rng.index(pool);
-            let j = rng.index(pool);
-            obs_s[k * a.input..(k + 1) * a.input].copy_from_slice(&xs[i * a.input..(i + 1) * a.input]);
-            obs_s2[k * a.input..(k + 1) * a.input].copy_from_slice(&xs[j * a.input..(j + 1) * a.input]);
-        }
-        let qn = target.forward(&obs_s2, b, &mut ws_t);
-        let y: Vec<f32> =
-            qn.chunks_exact(a.output).map(|r| 0.99 * r.iter().copied().fold(f32::MIN, f32::max)).collect();
-        let q = online.forward(&obs_s, b, &mut ws_o);
-        d_out.fill(0.0);
-        for k in 0..b {
-            let act = k % a.output;
-            d_out[k * a.output + act] = -2.0 * (y[k] - q[k * a.output + act]) / b as f32;
-        }
-        online.backward(&mut ws_o, &d_out, &mut grads);
-        adam.step(&mut online.params, &grads);
-        target.soft_update_from(&online, 0.001);
+        black_box(dqn.learn(env, &mut replay));
         if step >= 200 {
             times.push(t0.elapsed().as_secs_f64());
         }
     }
-    println!("network {}: DQN learning step (batch 64): median {:.1} µs", spec.describe(), median(times) * 1e6);
+    let net = dqn.online.clone();
+    println!(
+        "network {}: DQN learning step (batch 64, replay sampling and observations included): median {:.1} µs",
+        net.spec().describe(),
+        median(times) * 1e6
+    );
+    let pool = 4096;
+    let n_in = env.obs_len();
+    let mut xs = vec![0f32; pool * n_in];
+    for i in 0..pool {
+        env.observe(&dqn.buffer.get(i).s, &mut xs[i * n_in..(i + 1) * n_in]);
+    }
     let mut sc = Scratch::default();
     let n = 200_000;
     let mut times = Vec::with_capacity(n);
     let mut acc = 0usize;
     for i in 0..n {
-        let x = &xs[(i % pool) * a.input..(i % pool + 1) * a.input];
+        let x = &xs[(i % pool) * n_in..(i % pool + 1) * n_in];
         let t0 = Instant::now();
-        acc += online.argmax_one(black_box(x), &mut sc);
+        acc += net.argmax_one(black_box(x), &mut sc);
         times.push(t0.elapsed().as_secs_f64());
     }
     black_box(acc);
@@ -291,8 +296,8 @@ fn bench_nn(a: NnBenchArgs) -> Result<()> {
     let mut ws = Workspace::default();
     let t0 = Instant::now();
     for r in 0..reps {
-        let off = (r % (pool / batch)) * batch * a.input;
-        black_box(online.forward(&xs[off..off + batch * a.input], batch, &mut ws));
+        let off = (r % (pool / batch)) * batch * n_in;
+        black_box(net.forward(&xs[off..off + batch * n_in], batch, &mut ws));
     }
     let dt = t0.elapsed().as_secs_f64();
     println!("batched inference (batch {batch}): {:.2} M states/s", (reps * batch) as f64 / dt / 1e6);
@@ -300,50 +305,33 @@ fn bench_nn(a: NnBenchArgs) -> Result<()> {
 }
 
 fn bench_train(a: TrainBenchArgs) -> Result<()> {
-    use esrl_learn::{Algo, TrainConfig};
-    let algo = match a.algo.as_str() {
-        "dqn" => Algo::Dqn,
-        "dqnpr" => Algo::Dqnpr,
-        "ddqn" => Algo::Ddqn,
-        "a2c" => Algo::A2c,
-        other => anyhow::bail!("unknown algorithm {other} (dqn, dqnpr, ddqn, a2c)"),
-    };
-    let mut cfg = TrainConfig { map: a.map.clone(), algo, episodes: a.episodes, ..TrainConfig::default() };
-    cfg.apply_algo();
-    let (steps, dt, on) = match a.env.as_str() {
-        "racetrack" => {
-            let env = Racetrack::load(&a.map, None)?;
-            let (steps, dt) = time_training(&env, &cfg);
-            (steps, dt, a.map.clone())
-        }
-        "minigrid" => {
-            let env = esrl_env::MiniGrid::load(None, 6)?;
-            let mut table = toml::Table::new();
-            for (k, v) in [
-                ("env", "\"minigrid\""),
-                ("algo", &format!("{:?}", algo.as_str())),
-                ("episodes", &a.episodes.to_string()),
-            ] {
-                crate::runconfig::set_dotted(&mut table, k, v)?;
-            }
-            crate::runconfig::apply_env_defaults(&mut table)?;
-            cfg = crate::runconfig::to_config(table, "bench train --env minigrid")?;
-            let (steps, dt) = time_training(&env, &cfg);
-            (steps, dt, "minigrid zig-zag".into())
-        }
-        other => anyhow::bail!("--env {other}: expected racetrack or minigrid"),
-    };
+    // The configuration `esrl train` would resolve for these flags (MiniGrid: its defaults).
+    let env = a.env.load()?;
+    let mut table = toml::Table::new();
+    let kind = env.kind();
+    for (k, v) in [
+        ("env", toml::Value::String(kind.as_str().into())),
+        ("map", toml::Value::String(a.env.map.clone().unwrap_or_else(|| kind.default_map().into()))),
+        ("algo", toml::Value::String(a.algo.as_str().into())),
+        ("episodes", toml::Value::Integer(a.episodes as i64)),
+    ] {
+        crate::runconfig::set_value(&mut table, k, v)?;
+    }
+    crate::runconfig::apply_env_defaults(&mut table, "bench train")?;
+    let cfg = crate::runconfig::to_config(table, "bench train")?.train;
+    let (steps, dt) = with_env!(&env, e => time_training(e, &cfg));
+    let on = with_env!(&env, e => e.name());
     println!(
         "training loop {} on {} ({} episodes, {} steps, one learning step per step): {:.0} steps/s",
-        algo.paper_name(),
+        a.algo.paper_name(),
         on,
         a.episodes,
         steps,
         steps as f64 / dt
     );
-    let bytes = match a.env.as_str() {
-        "minigrid" => esrl_learn::replay::ReplayBuffer::<esrl_env::MgState>::bytes_per_transition(),
-        _ => esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition(),
+    let bytes = match env {
+        AnyEnv::MiniGrid(_) => esrl_learn::replay::ReplayBuffer::<esrl_env::MgState>::bytes_per_transition(),
+        AnyEnv::Racetrack(_) => esrl_learn::replay::ReplayBuffer::<RtState>::bytes_per_transition(),
     };
     println!("replay memory: {bytes} bytes per stored transition");
     Ok(())
@@ -363,43 +351,38 @@ fn time_training<E: Environment>(env: &E, cfg: &esrl_learn::TrainConfig) -> (u64
 fn bench_check(a: CheckBenchArgs) -> Result<()> {
     use esrl_check::{check_exact, CheckTask, Property};
     use esrl_nn::{ActionRule, Head, Mlp, MlpSpec, Policy};
-    let random = |input: usize, hidden: usize, output: usize| Policy {
-        net: Mlp::new(
-            MlpSpec { input, hidden: vec![hidden, hidden], output, head: Head::Linear },
-            &mut Rng::stream(1, Purpose::Other, 0, 0),
-        ),
-        rule: ActionRule::Greedy,
-    };
-    match a.env.as_str() {
-        "minigrid" => {
-            let env = esrl_env::MiniGrid::load(None, 6)?;
-            let policy = match &a.policy {
-                Some(p) => crate::policyarg::load_policy(p, None, None, false)?.policy,
-                None => random(env.obs_len(), 128, 3),
-            };
-            stage_and_sequential(&env, &policy, 0.05)
+    let env = a.env.load()?;
+    let policy = match &a.policy {
+        Some(p) => crate::subject::Subject::load(p, a.env.map.as_deref(), None, false)?.policy,
+        None => {
+            let (input, output) = with_env!(&env, e => (e.obs_len(), e.n_actions()));
+            let hidden = if input > 64 { 128 } else { 64 };
+            Policy {
+                net: Mlp::new(
+                    MlpSpec { input, hidden: vec![hidden, hidden], output, head: Head::Linear },
+                    &mut Rng::stream(1, Purpose::Other, 0, 0),
+                ),
+                rule: ActionRule::Greedy,
+            }
         }
-        "racetrack" => {
-            let env = Racetrack::load(&a.map, None)?;
-            let policy = match &a.policy {
-                Some(p) => crate::policyarg::load_policy(p, Some(&a.map), None, false)?.policy,
-                None => random(15, 64, 9),
-            };
-            stage_and_sequential(&env, &policy, 1.0)?;
+    };
+    match &env {
+        AnyEnv::MiniGrid(e) => stage_and_sequential(e, &policy, 0.05),
+        AnyEnv::Racetrack(e) => {
+            stage_and_sequential(e, &policy, 1.0)?;
             let t0 = Instant::now();
             let task =
-                CheckTask::exact(vec![Property::Goal, Property::Return], (0..env.n_regions()).collect(), 100, 0.99);
-            let (_, size) = check_exact(&env, &policy, &task)?;
+                CheckTask::exact(vec![Property::Goal, Property::Return], (0..e.n_regions()).collect(), 100, 0.99);
+            let (_, size) = check_exact(e, &policy, &task)?;
             println!(
                 "exact analysis, all {} start cells, both properties: {:.1} ms ({} states, {} transitions)",
-                env.n_regions(),
+                e.n_regions(),
                 t0.elapsed().as_secs_f64() * 1e3,
                 size.states,
                 size.transitions
             );
             Ok(())
         }
-        other => anyhow::bail!("--env {other}: expected racetrack or minigrid"),
     }
 }
 

@@ -6,11 +6,11 @@
 //! whenever no further input is already waiting, so an interactive client gets every reply at
 //! once while a piped batch of millions of lines is still written in large blocks.
 
-use crate::maparg::load_racetrack;
+use crate::args::EnvArgs;
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::N_ACTIONS;
-use esrl_env::{Environment, FiniteEnvironment, MgState, MiniGrid, Purpose, Racetrack, Rng};
+use esrl_env::{AnyEnv, Environment, FiniteEnvironment, MgState, MiniGrid, Purpose, Racetrack, Rng};
 use serde::Deserialize;
 use std::fmt::Write as _;
 use std::io::{BufRead, Write};
@@ -29,46 +29,28 @@ pub enum EnvCommand {
     Observe(ObserveArgs),
 }
 
-/// Which environment a command speaks to.
-#[derive(Args, Debug)]
-pub struct EnvSelect {
-    /// racetrack, or minigrid: states {"agent":[x,y],"dir":d,"obstacles":[[x,y],...],"steps":n}
-    /// (x = column), actions 0 left, 1 right, 2 forward; transitions are *sampled* (the
-    /// obstacles move at random): --samples successors per query.
-    #[arg(long, default_value = "racetrack")]
-    env: String,
-    /// MiniGrid: number of obstacles of the layout (states must list exactly that many).
-    #[arg(long, default_value_t = 6)]
-    obstacles: usize,
-}
-
 /// Arguments of `esrl env transitions`.
 #[derive(Args, Debug)]
 pub struct TransitionsArgs {
+    /// The environment. MiniGrid states are {"agent":[x,y],"dir":d,"obstacles":[[x,y],...],"steps":n}
+    /// (x = column), actions 0 left, 1 right, 2 forward; its transitions are *sampled* (the
+    /// obstacles move at random): --samples successors per query.
     #[command(flatten)]
-    select: EnvSelect,
-    /// A shipped map name or a .track file (MiniGrid: zigzag or a layout file).
-    #[arg(long, default_value = "maze")]
-    map: String,
+    env: EnvArgs,
     /// MiniGrid: sampled successors per query.
     #[arg(long, default_value_t = 1)]
     samples: u32,
     /// MiniGrid: seed of the sampling streams (one stream per query line and sample).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Probability that an action fails (default: the map's, e.g. maze 0.1).
-    #[arg(long)]
-    noise: Option<f64>,
 }
 
 /// Arguments of `esrl env observe`.
 #[derive(Args, Debug)]
 pub struct ObserveArgs {
+    /// The environment (MiniGrid states as for `transitions`).
     #[command(flatten)]
-    select: EnvSelect,
-    /// A shipped map name or a .track file (MiniGrid: zigzag or a layout file).
-    #[arg(long, default_value = "maze")]
-    map: String,
+    env: EnvArgs,
 }
 
 #[derive(Deserialize)]
@@ -132,56 +114,47 @@ struct Query {
 /// `esrl env ...`.
 pub fn run(c: EnvCommand) -> Result<()> {
     match c {
-        EnvCommand::Transitions(a) if a.select.env == "minigrid" => {
-            let env = minigrid(&a.select, &a.map)?;
-            let (samples, seed) = (a.samples, a.seed);
-            let mut line = 0u64;
-            serve(|q: MgQuery, out| {
-                line += 1;
-                let s = mg_state(&env, &q.state)?;
-                let a = q.action.ok_or("missing \"action\" (0 left, 1 right, 2 forward)")?;
-                if !(0..3).contains(&a) {
-                    return Err(format!("action {a} is not 0 (left), 1 (right) or 2 (forward)"));
-                }
-                out.push_str("{\"samples\":[");
-                for k in 0..samples {
-                    if k > 0 {
-                        out.push(',');
+        EnvCommand::Transitions(a) => match a.env.load()? {
+            AnyEnv::MiniGrid(env) => {
+                let (samples, seed) = (a.samples, a.seed);
+                let mut line = 0u64;
+                serve(|q: MgQuery, out| {
+                    line += 1;
+                    let s = mg_state(&env, &q.state)?;
+                    let a = q.action.ok_or("missing \"action\" (0 left, 1 right, 2 forward)")?;
+                    if !(0..3).contains(&a) {
+                        return Err(format!("action {a} is not 0 (left), 1 (right) or 2 (forward)"));
                     }
-                    let mut rng = Rng::stream(seed, Purpose::Other, line, k as u64);
-                    let t = env.step(&s, a as usize, &mut rng);
-                    out.push_str("{\"state\":");
-                    mg_json(&t.state, out);
-                    let _ = write!(out, ",\"reward\":{},\"status\":\"{}\"}}", t.reward, t.status.as_str());
-                }
-                out.push_str("]}");
-                Ok(())
-            })
-        }
-        EnvCommand::Transitions(a) => {
-            let t = load_racetrack(&a.map, a.noise, None)?;
-            serve(|q, out| transitions_line(&t, q, out))
-        }
-        EnvCommand::Observe(a) if a.select.env == "minigrid" => {
-            let env = minigrid(&a.select, &a.map)?;
-            let mut obs = vec![0f32; env.obs_len()];
-            serve(|q: MgQuery, out| {
-                let s = mg_state(&env, &q.state)?;
-                env.observe(&s, &mut obs);
-                write_obs(&obs, out);
-                Ok(())
-            })
-        }
-        EnvCommand::Observe(a) => {
-            let t = load_racetrack(&a.map, None, None)?;
-            serve(|q, out| observe_line(&t, q, out))
-        }
+                    out.push_str("{\"samples\":[");
+                    for k in 0..samples {
+                        if k > 0 {
+                            out.push(',');
+                        }
+                        let mut rng = Rng::stream(seed, Purpose::Other, line, k as u64);
+                        let t = env.step(&s, a as usize, &mut rng);
+                        out.push_str("{\"state\":");
+                        mg_json(&t.state, out);
+                        let _ = write!(out, ",\"reward\":{},\"status\":\"{}\"}}", t.reward, t.status.as_str());
+                    }
+                    out.push_str("]}");
+                    Ok(())
+                })
+            }
+            AnyEnv::Racetrack(t) => serve(|q, out| transitions_line(&t, q, out)),
+        },
+        EnvCommand::Observe(a) => match a.env.load()? {
+            AnyEnv::MiniGrid(env) => {
+                let mut obs = vec![0f32; env.obs_len()];
+                serve(|q: MgQuery, out| {
+                    let s = mg_state(&env, &q.state)?;
+                    env.observe(&s, &mut obs);
+                    write_obs(&obs, out);
+                    Ok(())
+                })
+            }
+            AnyEnv::Racetrack(t) => serve(|q, out| observe_line(&t, q, out)),
+        },
     }
-}
-
-fn minigrid(sel: &EnvSelect, map: &str) -> Result<MiniGrid> {
-    let layout = if map == "maze" || map == "zigzag" { None } else { Some(map) };
-    Ok(MiniGrid::load(layout, sel.obstacles)?)
 }
 
 fn write_obs(obs: &[f32], out: &mut String) {

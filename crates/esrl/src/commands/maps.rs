@@ -1,7 +1,6 @@
 //! `esrl maps` and `esrl map show`.
 
-use crate::maparg::load_racetrack;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::BUILTIN_MAPS;
 use esrl_env::{Environment, Racetrack};
@@ -77,11 +76,22 @@ pub fn run(c: MapCommand) -> Result<()> {
     }
 }
 
+/// Loads a shipped map or a `.track` file, with an optional selected-region overlay file.
+fn load_racetrack(map: &str, overlay: Option<&str>) -> Result<Racetrack> {
+    let mut t = Racetrack::load(map, None)?;
+    if let Some(path) = overlay {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read selected-region overlay {path}"))?;
+        t.set_selected_overlay(path, &text)?;
+    }
+    Ok(t)
+}
+
 /// Grids with more cells than this are not written as SVG (one element per cell).
 const MAX_SVG_CELLS: usize = 1 << 20;
 
 fn show(a: ShowArgs) -> Result<()> {
-    let t = load_racetrack(&a.map, None, a.overlay.as_deref())?;
+    let t = load_racetrack(&a.map, a.overlay.as_deref())?;
     let cells = t.layout().cells.len();
     if a.svg.is_some() && cells > MAX_SVG_CELLS {
         anyhow::bail!(

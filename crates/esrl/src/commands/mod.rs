@@ -5,5 +5,4 @@ pub mod check;
 pub mod compare;
 pub mod env;
 pub mod maps;
-pub mod stagefiles;
 pub mod train;

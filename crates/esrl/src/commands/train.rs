@@ -1,13 +1,24 @@
 //! `esrl train`: train a policy into a run directory, resumable and bit-reproducible.
+//!
+//! The command first resolves everything into a [`TrainPlan`] (configuration, environment,
+//! stage task, run directory): a bad value fails there, before the run directory is touched.
+//! Then it takes the directory's lock, trains, finishes the run's files and hands the final
+//! policy, in memory, to the check.
 
-use crate::maparg::{load_env, AnyEnv};
-use crate::runconfig::{apply_env_defaults, read_table, set_dotted, to_config, to_config_unchecked, to_toml};
+use crate::args::EnvArgs;
+use crate::runconfig::{
+    apply_env_defaults, read_run_config, read_table, same_values, set_dotted, set_value, to_config,
+    to_config_unchecked, to_toml,
+};
+use crate::subject::Subject;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use esrl_env::Environment;
-use esrl_learn::{EpisodeEnd, TrainConfig, Trainer};
+use esrl_check::{Method, Property};
+use esrl_env::{with_env, with_finite_env, AnyEnv, Environment};
+use esrl_learn::{Algo, EpisodeEnd, Trainer};
+use esrl_nn::Policy;
 use esrl_report::write_atomic;
-use esrl_stages::Evaluator;
+use esrl_stages::{Evaluator, RunConfig, StageKind};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -17,17 +28,14 @@ use std::path::{Path, PathBuf};
 pub struct TrainArgs {
     /// TOML configuration (see a run directory's config.toml for every field).
     config: Option<String>,
-    /// Environment: racetrack or minigrid [config: env; default racetrack]. MiniGrid takes
-    /// the paper's MiniGrid settings unless set: layout zigzag, 6 obstacles, hidden [128,128],
-    /// lr 1e-4, 40,000 episodes, 3 stages.
-    #[arg(long)]
-    env: Option<String>,
-    /// Map: a shipped name or a .track file (MiniGrid: a layout file) [config: map; default maze / zigzag].
-    #[arg(long)]
-    map: Option<String>,
-    /// Algorithm: dqn, dqnpr, ddqn (dueling) or a2c [config: algo; default dqn].
-    #[arg(long)]
-    algo: Option<String>,
+    /// Environment, map, noise and obstacles [config: env, map, noise, obstacles]. MiniGrid
+    /// takes the paper's MiniGrid settings unless set: layout zigzag, 6 obstacles, hidden
+    /// [128,128], lr 1e-4, 40,000 episodes, 3 stages.
+    #[command(flatten)]
+    env: EnvArgs,
+    /// Algorithm [config: algo; default dqn].
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
     /// Training episodes M [config: episodes; default M = P + N·L of the stage schedule:
     /// 110,000 for Racetrack, 40,000 for MiniGrid, as in the paper; baselines included].
     #[arg(long)]
@@ -35,16 +43,13 @@ pub struct TrainArgs {
     /// Master seed [config: seed; default 1; at most 2^63 − 1, TOML's largest integer].
     #[arg(long, value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
     seed: Option<u64>,
-    /// Racetrack noise [config: noise; default the map's].
-    #[arg(long)]
-    noise: Option<f64>,
     /// Evaluation stages: none, eid (reweight start regions) or epr (reweight replay)
     /// [config: stages.kind].
-    #[arg(long)]
-    stages: Option<String>,
+    #[arg(long, value_enum)]
+    stages: Option<StageKind>,
     /// Objective of the stages: goal (probability) or return [config: stages.objective].
-    #[arg(long)]
-    objective: Option<String>,
+    #[arg(long, value_enum)]
+    objective: Option<Property>,
     /// Override any field, e.g. --set dqn.lr=0.001 --set hidden=[128,128] (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -54,7 +59,7 @@ pub struct TrainArgs {
     out: Option<PathBuf>,
     /// Continue the run in this directory from its last checkpoint (from the start if it was
     /// stopped before its first one; a finished run gets its final files and check completed).
-    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "map", "algo", "episodes", "seed", "noise", "set", "out", "stages", "objective"])]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "env", "map", "noise", "obstacles", "algo", "episodes", "seed", "set", "out", "stages", "objective"])]
     resume: Option<PathBuf>,
     /// Replace an existing run directory.
     #[arg(long)]
@@ -66,184 +71,197 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Skip the exact check of the final policy (written to RUN/check).
+    /// Skip the check of the final policy (written to RUN/check).
     #[arg(long)]
     no_check: bool,
 }
 
-/// `esrl train`.
-pub fn run(a: TrainArgs) -> Result<()> {
-    let (cfg, dir, toml_text, resuming) = match &a.resume {
-        Some(dir) => {
-            let path = dir.join("config.toml");
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("{} is not a run directory (no config.toml)", dir.display()))?;
-            let table = text.parse::<toml::Table>().with_context(|| format!("{}", path.display()))?;
-            (to_config(table, &path.display().to_string())?, dir.clone(), text, true)
-        }
-        None => {
-            let mut table = read_table(a.config.as_deref())?;
-            let mut flag = |k: &str, v: Option<String>| -> Result<()> {
-                if let Some(v) = v {
-                    set_dotted(&mut table, k, &v)?;
-                }
-                Ok(())
-            };
-            flag("env", a.env.clone().map(|m| format!("{m:?}")))?;
-            flag("map", a.map.clone().map(|m| format!("{m:?}")))?;
-            flag("algo", a.algo.clone().map(|m| format!("{m:?}")))?;
-            flag("episodes", a.episodes.map(|v| v.to_string()))?;
-            flag("seed", a.seed.map(|v| v.to_string()))?;
-            flag("noise", a.noise.map(|v| v.to_string()))?;
-            flag("stages.kind", a.stages.clone().map(|m| format!("{m:?}")))?;
-            flag("stages.objective", a.objective.clone().map(|m| format!("{m:?}")))?;
-            for s in &a.set {
-                let (k, v) =
-                    s.split_once('=').with_context(|| format!("--set {s}: expected KEY=VALUE, e.g. dqn.lr=0.001"))?;
-                set_dotted(&mut table, k.trim(), v.trim())?;
-            }
-            let source = a.config.clone().unwrap_or_else(|| "command line".into());
-            // MiniGrid: the paper's MiniGrid settings where the user gave none.
-            apply_env_defaults(&mut table)?;
-            // Without an explicit episode count, every variant, baselines included, trains for
-            // M = P + N·L of the stage schedule (the paper's 110,000 for Racetrack, 40,000 for
-            // MiniGrid with the default schedules), so variants stay comparable.
-            if !table.contains_key("episodes") {
-                let probe = to_config_unchecked(table.clone(), &source)?;
-                table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
-            }
-            let cfg = to_config(table, &source)?;
-            let map_stem =
-                Path::new(&cfg.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let dir = a
-                .out
-                .clone()
-                .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{}", map_stem, cfg.variant_slug(), cfg.seed)));
-            let text = to_toml(&cfg)?;
-            (cfg, dir, text, false)
-        }
-    };
-    if !resuming && dir.join("config.toml").exists() && !a.force {
-        bail!(
-            "run directory {} already exists; continue it with --resume {}, replace it with --force, or choose --out",
-            dir.display(),
-            dir.display()
-        );
-    }
-    let env = load_env(&cfg.env, &cfg.map, cfg.noise, cfg.obstacles)?;
-    let exact_stages = cfg.stages.method == "exact";
-    if exact_stages && cfg.stages.kind != esrl_learn::StageKind::None && matches!(env, AnyEnv::MiniGrid(_)) {
-        bail!("stages.method = exact needs a finite environment; MiniGrid stages need a statistical method (okamoto, clopper-pearson, ...)");
-    }
-    // The stage task is built now, so an unknown stages.method or a stage that could need hours
-    // of simulation fails before the first episode, not at the first stage.
-    crate::with_env!(&env, e => {
-        let task = esrl_stages::stage_task(e, &cfg.stages, cfg.seed, cfg.horizon, cfg.gamma, 1)?;
-        if !cfg.stages.stage_points().is_empty() {
-            task.check_work(e, esrl_check::DEFAULT_MAX_STEPS)
-                .context("stages: every evaluation stage would take hours; loosen stages.eps or stages.kappa")?;
-        }
-    });
-    // One writer per run directory, from here until the process ends.
-    let _lock = esrl_report::rundir::RunLock::acquire(&dir)?;
-    let opts = RunOptions { resuming, force: a.force, quiet: a.quiet, stop_after: a.stop_after };
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let statistical = esrl_stages::Statistical { threads };
-    let complete = match &env {
-        AnyEnv::Racetrack(env) if exact_stages => train(env, &cfg, &esrl_stages::Exact, &dir, &toml_text, opts)?,
-        AnyEnv::Racetrack(env) => train(env, &cfg, &statistical, &dir, &toml_text, opts)?,
-        AnyEnv::MiniGrid(env) => train(env, &cfg, &statistical, &dir, &toml_text, opts)?,
-    };
-    // The final check is part of finishing a run: a resumed finished run without it gets it.
-    if complete && !a.no_check && !dir.join("check").join("results.json").exists() {
-        crate::commands::check::check_finished_run(&dir, cfg.env == "racetrack")?;
-    }
-    Ok(())
-}
-
-/// Whether the configuration stored in a checkpoint is `cfg`: compared by value, so edits
-/// to comments or layout of config.toml, or to the checkpoint frequency, do not matter.
-fn same_config(cfg: &TrainConfig, stored: &str) -> bool {
-    let Ok(table) = stored.parse::<toml::Table>() else { return false };
-    let Ok(mut old) = to_config_unchecked(table, "checkpoint") else { return false };
-    old.apply_algo();
-    let mut new = cfg.clone();
-    for c in [&mut old, &mut new] {
-        c.checkpoint_every = 0;
-        c.checkpoint_minutes = 0.0;
-    }
-    old == new
-}
-
-/// How `train` treats the run directory and the terminal.
-struct RunOptions {
+/// A training run, resolved and validated.
+struct TrainPlan {
+    cfg: RunConfig,
+    /// config.toml as written (or as found, when resuming).
+    text: String,
+    dir: PathBuf,
+    env: AnyEnv,
     resuming: bool,
     force: bool,
     quiet: bool,
     stop_after: Option<u64>,
+    no_check: bool,
 }
 
-/// Trains; returns whether the run is complete.
-fn train<E: Environment, V: Evaluator<E>>(
-    env: &E,
-    cfg: &TrainConfig,
-    evaluator: &V,
-    dir: &Path,
-    toml_text: &str,
-    o: RunOptions,
-) -> Result<bool> {
-    let RunOptions { resuming, force, quiet, stop_after } = o;
+/// The TOML value of a typed flag (its serde name).
+fn value_of<T: serde::Serialize>(v: T) -> Result<toml::Value> {
+    toml::Value::try_from(v).context("a flag value")
+}
+
+impl TrainArgs {
+    /// The configuration: defaults ← environment defaults ← CONFIG ← flags ← --set.
+    fn config(&self) -> Result<(RunConfig, String)> {
+        let mut table = read_table(self.config.as_deref())?;
+        let flags: [(&str, Option<toml::Value>); 9] = [
+            ("env", self.env.env.map(value_of).transpose()?),
+            ("map", self.env.map.clone().map(toml::Value::String)),
+            ("noise", self.env.noise.map(toml::Value::Float)),
+            ("obstacles", self.env.obstacles.map(|n| toml::Value::Integer(n as i64))),
+            ("algo", self.algo.map(value_of).transpose()?),
+            ("episodes", self.episodes.map(|n| toml::Value::Integer(n as i64))),
+            ("seed", self.seed.map(|n| toml::Value::Integer(n as i64))),
+            ("stages.kind", self.stages.map(value_of).transpose()?),
+            ("stages.objective", self.objective.map(value_of).transpose()?),
+        ];
+        for (k, v) in flags {
+            if let Some(v) = v {
+                set_value(&mut table, k, v)?;
+            }
+        }
+        for s in &self.set {
+            let (k, v) =
+                s.split_once('=').with_context(|| format!("--set {s}: expected KEY=VALUE, e.g. dqn.lr=0.001"))?;
+            set_dotted(&mut table, k.trim(), v.trim())?;
+        }
+        let source = self.config.clone().unwrap_or_else(|| "command line".into());
+        // MiniGrid: the paper's MiniGrid settings where the user gave none.
+        apply_env_defaults(&mut table, &source)?;
+        // Without an explicit episode count, every variant, baselines included, trains for
+        // M = P + N·L of the stage schedule (the paper's 110,000 for Racetrack, 40,000 for
+        // MiniGrid with the default schedules), so variants stay comparable.
+        if !table.contains_key("episodes") {
+            let probe = to_config_unchecked(table.clone(), &source)?;
+            table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
+        }
+        let cfg = to_config(table, &source)?;
+        let text = to_toml(&cfg)?;
+        Ok((cfg, text))
+    }
+
+    /// Resolves every setting before any work: a bad value fails here.
+    fn plan(self) -> Result<TrainPlan> {
+        let (cfg, text, dir) = match &self.resume {
+            Some(dir) => {
+                let (cfg, text) = read_run_config(dir)?;
+                (cfg, text, dir.clone())
+            }
+            None => {
+                let (cfg, text) = self.config()?;
+                let map_stem =
+                    Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                let dir = self.out.clone().unwrap_or_else(|| {
+                    PathBuf::from(format!("runs/{}-{}-seed{}", map_stem, cfg.variant_slug(), cfg.train.seed))
+                });
+                (cfg, text, dir)
+            }
+        };
+        let resuming = self.resume.is_some();
+        if !resuming && dir.join("config.toml").exists() && !self.force {
+            bail!(
+                "run directory {} already exists; continue it with --resume {}, replace it with --force, or choose --out",
+                dir.display(),
+                dir.display()
+            );
+        }
+        let t = &cfg.train;
+        let env = AnyEnv::load(t.env, &t.map, t.noise, t.obstacles)?;
+        // A stage that could need hours of simulation fails before the first episode, not at
+        // the first stage.
+        if !cfg.stages.stage_points().is_empty() {
+            with_env!(&env, e => esrl_stages::stage_task(e, &cfg.stages, t.seed, t.horizon, t.gamma, 1)
+                .check_work(e, esrl_check::DEFAULT_MAX_STEPS)
+                .context("stages: every evaluation stage would take hours; loosen stages.eps or stages.kappa")?);
+        }
+        Ok(TrainPlan {
+            cfg,
+            text,
+            dir,
+            env,
+            resuming,
+            force: self.force,
+            quiet: self.quiet,
+            stop_after: self.stop_after,
+            no_check: self.no_check,
+        })
+    }
+}
+
+/// `esrl train`.
+pub fn run(a: TrainArgs) -> Result<()> {
+    let plan = a.plan()?;
+    // One writer per run directory, from here until the process ends.
+    let _lock = esrl_report::rundir::RunLock::acquire(&plan.dir)?;
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let statistical = esrl_stages::Statistical { threads };
+    let exact_stages = plan.cfg.stages.method == Method::Exact && plan.cfg.stages.kind != StageKind::None;
+    let outcome = if exact_stages {
+        with_finite_env!(&plan.env, e => train(e, &plan, &esrl_stages::Exact)?,
+            _ => bail!("stages.method = exact needs a finite environment"))
+    } else {
+        with_env!(&plan.env, e => train(e, &plan, &statistical)?)
+    };
+    // The final check is part of finishing a run: a resumed finished run without it gets it.
+    if let Some(policy) = outcome {
+        if !plan.no_check && !plan.dir.join("check").join("results.json").exists() {
+            let TrainPlan { cfg, env, dir, .. } = plan;
+            crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir))?;
+        }
+    }
+    Ok(())
+}
+
+/// The run's directory as training starts: a resumed trainer, or a fresh one in a fresh (or
+/// cleared) directory.
+fn start<'e, E: Environment>(env: &'e E, p: &TrainPlan) -> Result<Trainer<'e, E>> {
+    let dir = &p.dir;
     let ckpt_path = dir.join("checkpoint.bin");
     // Temporary files of writes that a kill interrupted (this process holds the lock).
     esrl_report::rundir::remove_stale_temporaries(dir).with_context(|| format!("cleaning {}", dir.display()))?;
-    let mut trainer = if resuming && ckpt_path.exists() {
+    if p.resuming && ckpt_path.exists() {
         let bytes = std::fs::read(&ckpt_path).with_context(|| format!("cannot read {}", ckpt_path.display()))?;
-        Trainer::resume(env, cfg, &|stored| same_config(cfg, stored), &bytes).with_context(|| {
+        return Trainer::resume(env, &p.cfg.train, &|stored| same_values(&p.cfg, stored), &bytes).with_context(|| {
             format!(
                 "{} (replace the run with: esrl train --force --out {} [same settings])",
                 ckpt_path.display(),
                 dir.display()
             )
-        })?
-    } else {
-        if resuming {
-            // Stopped before its first checkpoint: the run starts again from episode 0, which
-            // gives the same run as if it had never stopped.
-            eprintln!("{}: no checkpoint yet, starting the run from its first episode", dir.display());
-        }
-        if force || resuming {
-            esrl_report::rundir::clear_except_lock(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
-        }
-        std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
-        write_atomic(&dir.join("config.toml"), toml_text.as_bytes())?;
-        Trainer::new(env, cfg)
-    };
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(cfg.episodes) };
-    bar.set_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes  {per_sec}  eta {eta}  {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix(format!("{} {}", cfg.variant_name(), env.name()));
-    bar.set_position(trainer.episode);
+        });
+    }
+    if p.resuming {
+        // Stopped before its first checkpoint: the run starts again from episode 0, which
+        // gives the same run as if it had never stopped.
+        eprintln!("{}: no checkpoint yet, starting the run from its first episode", dir.display());
+    }
+    if p.force || p.resuming {
+        esrl_report::rundir::clear_except_lock(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+    }
+    std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
+    write_atomic(&dir.join("config.toml"), p.text.as_bytes())?;
+    Ok(Trainer::new(env, &p.cfg.train))
+}
+
+/// Trains; returns the final policy once the run is complete (None when it stopped early).
+fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V) -> Result<Option<Policy>> {
+    let (cfg, dir, text) = (&p.cfg, p.dir.as_path(), p.text.as_str());
+    let mut trainer = start(env, p)?;
+    let episodes = cfg.train.episodes;
+    if trainer.episode >= episodes {
+        // Finishing is idempotent: a run killed while writing its final files gets them now.
+        finish(&trainer, cfg, dir, text)?;
+        eprintln!("run {} is complete ({} episodes); its final files are in place", dir.display(), trainer.episode);
+        return Ok(Some(trainer.policy()));
+    }
+    let bar = progress_bar(&format!("{} {}", cfg.variant_name(), env.name()), episodes, trainer.episode, p.quiet);
     let mut recent = std::collections::VecDeque::with_capacity(100);
-    let every = if cfg.checkpoint_every == 0 { u64::MAX } else { cfg.checkpoint_every };
-    let every_time =
-        (cfg.checkpoint_minutes > 0.0).then(|| std::time::Duration::from_secs_f64(cfg.checkpoint_minutes * 60.0));
+    let every = if cfg.train.checkpoint_every == 0 { u64::MAX } else { cfg.train.checkpoint_every };
+    let every_time = (cfg.train.checkpoint_minutes > 0.0)
+        .then(|| std::time::Duration::from_secs_f64(cfg.train.checkpoint_minutes * 60.0));
     let mut last_checkpoint = std::time::Instant::now();
     let started = std::time::Instant::now();
     let first = trainer.episode;
     let mut steps = 0u64;
-    let stop = stop_after.unwrap_or(u64::MAX).min(cfg.episodes);
-    if trainer.episode >= cfg.episodes {
-        // Finishing is idempotent: a run killed while writing its final files gets them now.
-        finish(&trainer, dir, toml_text)?;
-        eprintln!("run {} is complete ({} episodes); its final files are in place", dir.display(), trainer.episode);
-        return Ok(true);
-    }
+    let stop = p.stop_after.unwrap_or(u64::MAX).min(episodes);
     let mut stage_seconds = 0.0;
     let result = esrl_stages::train(
         &mut trainer,
+        &cfg.stages,
         evaluator,
         stop,
         |t, rec| {
@@ -252,19 +270,19 @@ fn train<E: Environment, V: Evaluator<E>>(
                 recent.pop_front();
             }
             recent.push_back(rec.stats.end == EpisodeEnd::Goal);
-            if t.episode % 50 == 0 || t.episode == cfg.episodes {
+            if t.episode % 50 == 0 || t.episode == episodes {
                 let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len() as f64;
                 let eps = if rec.epsilon.is_nan() { String::new() } else { format!("ε {:.3}  ", rec.epsilon) };
                 bar.set_message(format!("{eps}goal {:.0}% (last 100)", 100.0 * success));
                 bar.set_position(t.episode);
             }
-            if t.episode % every == 0 && t.episode < cfg.episodes {
-                save(t, dir, toml_text, false).map_err(|e| format!("{e:#}"))?;
+            if t.episode % every == 0 && t.episode < episodes {
+                save(t, cfg, dir, text, false).map_err(|e| format!("{e:#}"))?;
                 last_checkpoint = std::time::Instant::now();
-            } else if every_time.is_some_and(|d| last_checkpoint.elapsed() >= d) && t.episode < cfg.episodes {
+            } else if every_time.is_some_and(|d| last_checkpoint.elapsed() >= d) && t.episode < episodes {
                 // Time-based: the trainer state only; the policy snapshots in checkpoints/
                 // stay at fixed episode counts, so the run's files do not depend on timing.
-                save_state(t, dir, toml_text).map_err(|e| format!("{e:#}"))?;
+                save_state(t, dir, text).map_err(|e| format!("{e:#}"))?;
                 last_checkpoint = std::time::Instant::now();
             }
             Ok(())
@@ -272,7 +290,7 @@ fn train<E: Environment, V: Evaluator<E>>(
         |t, outcome| {
             stage_seconds += outcome.seconds;
             let mean = outcome.values.iter().sum::<f64>() / outcome.values.len().max(1) as f64;
-            if !quiet {
+            if !p.quiet {
                 bar.suspend(|| {
                     eprintln!(
                         "stage {}/{} after {} episodes: mean E {:.4} ({:.2} s)",
@@ -280,66 +298,71 @@ fn train<E: Environment, V: Evaluator<E>>(
                     )
                 });
             }
-            crate::commands::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))
+            esrl_report::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))
         },
     );
     result?;
-    let complete = trainer.episode >= cfg.episodes;
+    let complete = trainer.episode >= episodes;
     if complete {
-        finish(&trainer, dir, toml_text)?;
+        finish(&trainer, cfg, dir, text)?;
     } else {
-        save(&trainer, dir, toml_text, false)?;
-        crate::commands::stagefiles::write_intensity(&trainer, dir)?;
+        save(&trainer, cfg, dir, text, false)?;
+        esrl_report::stagefiles::write_intensity(&trainer, cfg, dir)?;
     }
     bar.finish_and_clear();
     if !complete {
         eprintln!(
             "stopped after {} of {} episodes; continue with: esrl train --resume {}",
             trainer.episode,
-            cfg.episodes,
+            episodes,
             dir.display()
         );
     }
     let secs = started.elapsed().as_secs_f64();
-    let done = trainer.episode - first;
     let success = recent.iter().filter(|&&g| g).count() as f64 / recent.len().max(1) as f64;
     eprintln!(
-        "{}: trained {} episodes ({} steps) in {:.1} s ({:.1} s in evaluation stages): {:.0} steps/s; goal in {:.0}% of the last {} episodes",
+        "{}: trained {} episodes ({steps} steps) in {secs:.1} s ({stage_seconds:.1} s in evaluation stages): {:.0} steps/s; goal in {:.0}% of the last {} episodes",
         cfg.variant_name(),
-        done,
-        steps,
-        secs,
-        stage_seconds,
+        trainer.episode - first,
         steps as f64 / (secs - stage_seconds).max(1e-9),
         100.0 * success,
         recent.len()
     );
     eprintln!("run directory: {}", dir.display());
-    Ok(complete)
+    Ok(complete.then(|| trainer.policy()))
+}
+
+/// The training progress bar (hidden when `quiet`).
+fn progress_bar(prefix: &str, episodes: u64, position: u64, quiet: bool) -> ProgressBar {
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(episodes) };
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes  {per_sec}  eta {eta}  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(prefix.to_string());
+    bar.set_position(position);
+    bar
 }
 
 /// Policy file metadata: what the network is for and where it came from.
-pub fn policy_metadata<E: Environment>(
-    env: &E,
-    cfg: &TrainConfig,
-    rule: &str,
-    episode: u64,
-) -> BTreeMap<String, String> {
+pub fn policy_metadata<E: Environment>(env: &E, cfg: &RunConfig, rule: &str, episode: u64) -> BTreeMap<String, String> {
+    let t = &cfg.train;
     let mut m = BTreeMap::new();
     m.insert("env".into(), env.name());
-    m.insert("obstacles".into(), cfg.obstacles.to_string());
-    m.insert("map".into(), cfg.map.clone());
-    if let Some(noise) = cfg.noise {
+    m.insert("obstacles".into(), t.obstacles.to_string());
+    m.insert("map".into(), t.map.clone());
+    if let Some(noise) = t.noise {
         m.insert("noise".into(), noise.to_string());
     }
-    m.insert("horizon".into(), cfg.horizon.to_string());
-    m.insert("gamma".into(), cfg.gamma.to_string());
+    m.insert("horizon".into(), t.horizon.to_string());
+    m.insert("gamma".into(), t.gamma.to_string());
     m.insert("observation".into(), env.obs_layout());
     m.insert("n_actions".into(), env.n_actions().to_string());
-    m.insert("algorithm".into(), cfg.algo.as_str().into());
+    m.insert("algorithm".into(), t.algo.as_str().into());
     m.insert("variant".into(), cfg.variant_name());
     m.insert("action_rule".into(), rule.into());
-    m.insert("seed".into(), cfg.seed.to_string());
+    m.insert("seed".into(), t.seed.to_string());
     m.insert("episodes".into(), episode.to_string());
     m.insert("esrl_version".into(), env!("CARGO_PKG_VERSION").into());
     m
@@ -347,7 +370,7 @@ pub fn policy_metadata<E: Environment>(
 
 /// A checkpoint at a fixed episode count: the policy snapshot, then the trainer state; with
 /// `last`, the final policy.safetensors before the state that marks the run complete.
-fn save<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str, last: bool) -> Result<()> {
+fn save<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str, last: bool) -> Result<()> {
     let policy = t.policy();
     if policy.net.params.iter().any(|v| !v.is_finite()) {
         bail!(
@@ -355,31 +378,31 @@ fn save<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str, last: bool)
             t.episode
         );
     }
-    let meta = policy_metadata(t.env(), t.config(), policy.rule.as_str(), t.episode);
+    let meta = policy_metadata(t.env(), cfg, policy.rule.as_str(), t.episode);
     let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
     write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
     if last {
         write_atomic(&dir.join("policy.safetensors"), &bytes)?;
     }
-    save_state(t, dir, toml_text)
+    save_state(t, dir, text)
 }
 
 /// The trainer state and the metrics so far.
-fn save_state<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str) -> Result<()> {
+fn save_state<E: Environment>(t: &Trainer<E>, dir: &Path, text: &str) -> Result<()> {
     write_atomic(&dir.join("metrics.csv"), t.metrics_csv().as_bytes())?;
-    write_atomic(&dir.join("checkpoint.bin"), &t.checkpoint(toml_text))?;
+    write_atomic(&dir.join("checkpoint.bin"), &t.checkpoint(text))?;
     Ok(())
 }
 
 /// Writes every final file of a complete run (policy, metrics, checkpoint, intensity, stage
 /// summary). Idempotent: the bytes depend on the trainer state only, so `--resume` of a run
 /// killed half-way through finishing writes the same files again.
-fn finish<E: Environment>(t: &Trainer<E>, dir: &Path, toml_text: &str) -> Result<()> {
+fn finish<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str) -> Result<()> {
     std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
-    save(t, dir, toml_text, true)?;
-    crate::commands::stagefiles::write_intensity(t, dir)?;
-    if !t.config().stages.stage_points().is_empty() {
-        crate::commands::stagefiles::write_stage_summary(dir)?;
+    save(t, cfg, dir, text, true)?;
+    esrl_report::stagefiles::write_intensity(t, cfg, dir)?;
+    if !cfg.stages.stage_points().is_empty() {
+        esrl_report::stagefiles::write_stage_summary(dir)?;
     }
     Ok(())
 }

@@ -1,27 +1,35 @@
 //! Files of evaluation stages and training intensity in a run directory.
 
-use anyhow::{Context, Result};
+use crate::mapview::{HeatValues, MapPicture};
+use crate::write_atomic;
+use esrl_check::Property;
 use esrl_env::{Cell, Environment};
-use esrl_learn::{Objective, TrainConfig, Trainer};
-use esrl_report::mapview::{HeatValues, MapPicture};
-use esrl_report::write_atomic;
+use esrl_learn::Trainer;
 use esrl_stages::StageOutcome;
+use esrl_stages::{RunConfig, StageKind};
 use std::fmt::Write as _;
+use std::io::Result;
 use std::path::Path;
+
+/// `create_dir_all` whose error names the folder.
+fn create_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot create {}: {e}", dir.display())))
+}
 
 /// Writes `stages/stage-NN/`: the stage's E per region (JSON, CSV, heat map), the new start or
 /// replay distribution, and `stage.json` with its episode count and wall time.
-pub fn write_stage<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, o: &StageOutcome) -> Result<()> {
+pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &StageOutcome) -> Result<()> {
     let sdir = dir.join("stages").join(format!("stage-{:02}", o.index));
-    std::fs::create_dir_all(&sdir).with_context(|| format!("cannot create {}", sdir.display()))?;
+    create_dir(&sdir)?;
     let selected = env.selected();
     let sel: Vec<f64> = o.values.iter().zip(selected).filter(|(_, &s)| s).map(|(v, _)| *v).collect();
     let mean = o.values.iter().sum::<f64>() / o.values.len().max(1) as f64;
     let mean_sel = if sel.is_empty() { f64::NAN } else { sel.iter().sum::<f64>() / sel.len() as f64 };
     let dist_kind = match cfg.stages.kind {
-        esrl_learn::StageKind::Eid => "start",
-        esrl_learn::StageKind::Epr => "replay",
-        esrl_learn::StageKind::None => "none",
+        StageKind::Eid => "start",
+        StageKind::Epr => "replay",
+        StageKind::None => "none",
     };
     let mut csv = format!("region,row,col,selected,E,estimate,lo,hi,runs,{dist_kind}_probability\n");
     for (k, r) in o.results.iter().enumerate() {
@@ -48,8 +56,8 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, o: &S
         "stage": o.index,
         "episode": o.episode,
         "seconds": o.seconds,
-        "objective": match cfg.stages.objective { Objective::Goal => "goal", Objective::Return => "return" },
-        "method": cfg.stages.method,
+        "objective": cfg.stages.objective.as_str(),
+        "method": cfg.stages.method.as_str(),
         "eps": cfg.stages.eps,
         "kappa": cfg.stages.kappa,
         "mean_E": mean,
@@ -59,10 +67,13 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, o: &S
         "distribution": o.distribution,
         "regions": o.results,
     });
-    write_atomic(&sdir.join("stage.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+    write_atomic(
+        &sdir.join("stage.json"),
+        serde_json::to_string_pretty(&json).map_err(std::io::Error::other)?.as_bytes(),
+    )?;
     let label = match cfg.stages.objective {
-        Objective::Goal => "E = goal probability",
-        Objective::Return => "E = normalised return",
+        Property::Goal => "E = goal probability",
+        Property::Return => "E = normalised return",
     };
     let pic = MapPicture {
         layout: env.layout(),
@@ -71,7 +82,7 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &TrainConfig, dir: &Path, o: &S
         heat: Some(HeatValues { values: o.values.clone(), lo: 0.0, hi: 1.0, label: label.into() }),
         title: vec![
             format!("{} on {}: stage {} after {} episodes", cfg.variant_name(), env.name(), o.index, o.episode),
-            format!("method {}  eps {}  kappa {}", cfg.stages.method, cfg.stages.eps, cfg.stages.kappa),
+            format!("method {}  eps {}  kappa {}", cfg.stages.method.as_str(), cfg.stages.eps, cfg.stages.kappa),
         ],
     };
     write_atomic(&sdir.join("evaluation.png"), &pic.to_png())?;
@@ -102,7 +113,9 @@ pub fn write_stage_summary(dir: &Path) -> Result<()> {
         for e in entries.flatten() {
             let p = e.path().join("stage.json");
             if let Ok(text) = std::fs::read_to_string(&p) {
-                let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}", p.display()))?;
+                let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+                    std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {e}", p.display()))
+                })?;
                 rows.push((
                     v["stage"].as_u64().unwrap_or(0),
                     v["episode"].as_u64().unwrap_or(0),
@@ -118,14 +131,14 @@ pub fn write_stage_summary(dir: &Path) -> Result<()> {
     for r in rows {
         let _ = writeln!(csv, "{},{},{:.3},{:.6},{:.6}", r.0, r.1, r.2, r.3, r.4);
     }
-    std::fs::create_dir_all(&sdir)?;
+    create_dir(&sdir)?;
     write_atomic(&sdir.join("summary.csv"), csv.as_bytes())?;
     Ok(())
 }
 
 /// Writes training intensity: per cell, episodes started there and states on it used for
 /// learning (CSV and two heat maps).
-pub fn write_intensity<E: Environment>(t: &Trainer<E>, dir: &Path) -> Result<()> {
+pub fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path) -> Result<()> {
     let env = t.env();
     let layout = env.layout();
     let mut starts = vec![0u64; layout.cells.len()];
@@ -148,7 +161,7 @@ pub fn write_intensity<E: Environment>(t: &Trainer<E>, dir: &Path) -> Result<()>
         let _ = writeln!(csv, "{},{},{kind},{},{}", i / layout.width, i % layout.width, starts[i], used[i]);
     }
     write_atomic(&dir.join("intensity.csv"), csv.as_bytes())?;
-    let name = t.config().variant_name();
+    let name = cfg.variant_name();
     for (stem, per_cell, label) in [
         ("intensity-starts", &starts, "episodes started"),
         ("intensity-used", &used.to_vec(), "states used for learning"),

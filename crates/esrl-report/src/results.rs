@@ -1,0 +1,164 @@
+//! The files of a check: `results.json` (everything, read back by `esrl plot heatmap`),
+//! `results.csv` (one row per region) and heat maps per property (PNG and SVG).
+
+use crate::mapview::{HeatValues, MapPicture};
+use crate::write_atomic;
+use esrl_check::{ChainSize, CheckTask, Estimate, Method, Property, RegionResult, Summary};
+use esrl_env::{EnvKind, Environment};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Everything a check wrote, as results.json.
+#[derive(Serialize, Deserialize, Debug)]
+pub struct ResultsFile {
+    /// esrl version.
+    pub esrl_version: String,
+    /// The policy file.
+    pub policy: String,
+    /// Environment name.
+    pub env: String,
+    /// Map name or path.
+    pub map: String,
+    /// Environment kind (racetrack, minigrid).
+    #[serde(default = "racetrack_kind")]
+    pub env_kind: EnvKind,
+    /// Racetrack noise as given (none: the map's default, or not Racetrack).
+    pub noise: Option<f64>,
+    /// MiniGrid obstacles.
+    #[serde(default)]
+    pub obstacles: usize,
+    /// Action rule.
+    pub action_rule: String,
+    /// The task.
+    pub task: CheckTask,
+    /// The guarantee of each property.
+    pub guarantees: Vec<(Property, String)>,
+    /// Exact analysis: size of the chain.
+    pub chain: Option<ChainSize>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+    /// Threads used.
+    pub threads: usize,
+    /// Summary of the goal probability.
+    pub goal_summary: Option<Summary>,
+    /// Summary of the return.
+    pub return_summary: Option<Summary>,
+    /// Per-region results.
+    pub regions: Vec<RegionResult>,
+}
+
+fn racetrack_kind() -> EnvKind {
+    EnvKind::Racetrack
+}
+
+/// Why a results file cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ResultsError {
+    /// Unreadable.
+    #[error("cannot read {path}: {cause}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        cause: std::io::Error,
+    },
+    /// Not a results file of esrl.
+    #[error("{path} is not an esrl results.json: {cause}")]
+    Format {
+        /// The file.
+        path: String,
+        /// The cause.
+        cause: serde_json::Error,
+    },
+}
+
+/// Reads a results.json.
+pub fn read_results(path: &Path) -> Result<ResultsFile, ResultsError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|cause| ResultsError::Io { path: p.clone(), cause })?;
+    serde_json::from_str(&text).map_err(|cause| ResultsError::Format { path: p, cause })
+}
+
+/// `results.csv`: one row per region.
+pub fn results_csv(f: &ResultsFile) -> String {
+    let mut s =
+        String::from("region,row,col,selected,goal,goal_lo,goal_hi,goal_runs,return,return_lo,return_hi,return_runs\n");
+    for r in &f.regions {
+        let cols = |e: &Option<Estimate>| match e {
+            Some(e) => format!("{},{},{},{}", e.value, e.lo, e.hi, e.runs),
+            None => ",,,".into(),
+        };
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{}",
+            r.region,
+            r.cell.0,
+            r.cell.1,
+            r.selected as u8,
+            cols(&r.goal),
+            cols(&r.ret)
+        );
+    }
+    s
+}
+
+/// Writes the CSV, the heat maps and, last, results.json: where results.json exists, the
+/// check's other files do too (a run's final check is redone until it does).
+pub fn write_results<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> std::io::Result<()> {
+    write_atomic(&out.join("results.csv"), results_csv(f).as_bytes())?;
+    write_heatmaps(env, f, out)?;
+    let json = serde_json::to_string_pretty(f).map_err(std::io::Error::other)?;
+    write_atomic(&out.join("results.json"), json.as_bytes())
+}
+
+/// The heat map of each checked property (`heatmap-goal.png`, `.svg`, ...).
+pub fn write_heatmaps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> std::io::Result<()> {
+    let bounds = env.rewards().return_bounds(f.task.gamma, f.task.horizon);
+    for p in &f.task.properties {
+        let mut values = vec![f64::NAN; env.n_regions()];
+        for r in &f.regions {
+            let e = match p {
+                Property::Goal => &r.goal,
+                Property::Return => &r.ret,
+            };
+            if let Some(e) = e {
+                values[r.region] = e.value;
+            }
+        }
+        let (lo, hi, label) = match p {
+            Property::Goal => (0.0, 1.0, "goal probability".to_string()),
+            Property::Return => (bounds.0, bounds.1, "expected discounted return".to_string()),
+        };
+        let guarantee = f.guarantees.iter().find(|g| g.0 == *p).map(|g| g.1.clone()).unwrap_or_default();
+        let eps = match p {
+            Property::Goal => f.task.eps_goal,
+            Property::Return => f.task.eps_return,
+        };
+        let method_line = if f.task.method == Method::Exact {
+            "method: exact".to_string()
+        } else {
+            format!("method: {}  eps {}  kappa {}", f.task.method.as_str(), eps, f.task.kappa)
+        };
+        let pic = MapPicture {
+            layout: env.layout(),
+            region_cells: env.region_cells(),
+            selected: Some(env.selected()),
+            heat: Some(HeatValues { values, lo, hi, label }),
+            title: vec![
+                format!(
+                    "{} on {} - {}",
+                    Path::new(&f.policy).file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+                    f.env,
+                    p.as_str()
+                ),
+                method_line,
+                guarantee,
+            ],
+        };
+        let stem = format!("heatmap-{}", p.as_str());
+        write_atomic(&out.join(format!("{stem}.png")), &pic.to_png())?;
+        write_atomic(&out.join(format!("{stem}.svg")), pic.to_svg().as_bytes())?;
+    }
+    Ok(())
+}

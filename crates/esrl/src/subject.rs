@@ -1,0 +1,175 @@
+//! What a check is about: a policy, the environment it acts in, and the step limit and
+//! discount that go with it, resolved once from a policy file, a run directory, or a run that
+//! has just finished training (handed over in memory).
+
+use crate::runconfig::read_run_config;
+use anyhow::{bail, Context, Result};
+use esrl_env::{AnyEnv, EnvKind};
+use esrl_learn::MAX_HORIZON;
+use esrl_nn::{ActionRule, Policy};
+use esrl_stages::RunConfig;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+/// A policy with the environment and task settings it is checked on.
+pub struct Subject {
+    /// The policy.
+    pub policy: Policy,
+    /// The file it is (or was written to).
+    pub policy_file: PathBuf,
+    /// The run directory, if it came from one.
+    pub run_dir: Option<PathBuf>,
+    /// The environment.
+    pub env: AnyEnv,
+    /// Map name or path as given.
+    pub map: String,
+    /// Racetrack: the noise in effect; None elsewhere.
+    pub noise: Option<f64>,
+    /// MiniGrid obstacles.
+    pub obstacles: usize,
+    /// Step limit T.
+    pub horizon: usize,
+    /// Discount γ.
+    pub gamma: f64,
+}
+
+impl Subject {
+    /// A run's final policy, in memory, with the run's own environment and settings.
+    pub fn of_run(cfg: &RunConfig, env: AnyEnv, policy: Policy, dir: &Path) -> Subject {
+        let noise = match &env {
+            AnyEnv::Racetrack(e) => Some(e.noise()),
+            AnyEnv::MiniGrid(_) => None,
+        };
+        Subject {
+            policy,
+            policy_file: dir.join("policy.safetensors"),
+            run_dir: Some(dir.to_path_buf()),
+            env,
+            map: cfg.train.map.clone(),
+            noise,
+            obstacles: cfg.train.obstacles,
+            horizon: cfg.train.horizon,
+            gamma: cfg.train.gamma,
+        }
+    }
+
+    /// Loads a policy file or a run directory's final policy. `map` and `noise` override
+    /// the run's; `greedy` evaluates a stochastic (actor) policy by its most likely action.
+    pub fn load(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: bool) -> Result<Subject> {
+        let p = Path::new(arg);
+        let (path, run_dir) = if p.is_dir() {
+            let f = p.join("policy.safetensors");
+            if !f.exists() {
+                if let Some(pid) = esrl_report::rundir::writer(p) {
+                    bail!(
+                        "{} is being trained by esrl process {pid} and has no final policy yet; wait for it to finish",
+                        p.display()
+                    );
+                }
+                bail!(
+                    "{} has no policy.safetensors (is the run finished? continue it with `esrl train --resume {}`)",
+                    p.display(),
+                    p.display()
+                );
+            }
+            (f, Some(p.to_path_buf()))
+        } else {
+            (p.to_path_buf(), None)
+        };
+        let file = path.display().to_string();
+        let bytes = std::fs::read(&path).with_context(|| format!("cannot read policy file {file}"))?;
+        let (net, meta) = esrl_nn::from_safetensors(&bytes).with_context(|| format!("policy file {file}"))?;
+        let rule = match meta.get("action_rule").map(String::as_str) {
+            Some("sample") if !greedy => ActionRule::Sample,
+            _ => ActionRule::Greedy,
+        };
+        // What the policy says of itself: `env = racetrack:maze` or `minigrid:zigzag:6`.
+        let named = meta.get("env").map(|e| parse_env_name(e, &file)).transpose()?;
+        let meta_noise =
+            meta_value(&meta, &file, "noise", None, |n: &f64| (0.0..=1.0).contains(n), "a probability in [0, 1]")?;
+        let (kind, run_map, run_noise, obstacles, horizon, gamma) = match &run_dir {
+            // The run's own configuration, validated with the same rules as `esrl train`.
+            Some(d) => {
+                let (cfg, _) = read_run_config(d)?;
+                let t = cfg.train;
+                (t.env, Some(t.map), t.noise, t.obstacles, t.horizon, t.gamma)
+            }
+            None => {
+                let (kind, map, obstacles) = named.clone().unwrap_or((EnvKind::Racetrack, None, 6));
+                let obstacles = meta_value(&meta, &file, "obstacles", Some(obstacles), |_| true, "a whole number")?;
+                let horizon = meta_value(
+                    &meta,
+                    &file,
+                    "horizon",
+                    Some(100),
+                    |h: &usize| (1..=MAX_HORIZON).contains(h),
+                    &format!("a step limit in 1..={MAX_HORIZON}"),
+                )?;
+                let gamma = meta_value(
+                    &meta,
+                    &file,
+                    "gamma",
+                    Some(0.99),
+                    |g: &f64| (0.0..=1.0).contains(g),
+                    "a discount in [0, 1]",
+                )?;
+                (kind, map, meta_noise, obstacles.unwrap_or(6), horizon.unwrap_or(100), gamma.unwrap_or(0.99))
+            }
+        };
+        let meta_map = meta.get("map").cloned().or_else(|| named.and_then(|n| n.1));
+        let map = map
+            .map(str::to_string)
+            .or(run_map)
+            .or(meta_map)
+            .with_context(|| format!("{file}: the policy does not say which map it was trained on; give --map"))?;
+        let noise = noise.or(run_noise);
+        let env = AnyEnv::load(kind, &map, noise, obstacles)?;
+        let noise = match &env {
+            AnyEnv::Racetrack(e) => Some(e.noise()),
+            AnyEnv::MiniGrid(_) => None,
+        };
+        Ok(Subject {
+            policy: Policy { net, rule },
+            policy_file: path,
+            run_dir,
+            env,
+            map,
+            noise,
+            obstacles,
+            horizon,
+            gamma,
+        })
+    }
+}
+
+/// Splits an environment name written by esrl (`racetrack:maze`, `minigrid:zigzag:6`) into
+/// kind, map and obstacle count.
+fn parse_env_name(name: &str, file: &str) -> Result<(EnvKind, Option<String>, usize)> {
+    let mut parts = name.split(':');
+    let kind = parts
+        .next()
+        .unwrap_or("")
+        .parse::<EnvKind>()
+        .map_err(|e| anyhow::anyhow!("policy file {file}: metadata field `env` = `{name}`: {e}"))?;
+    let map = parts.next().map(str::to_string);
+    let obstacles = parts.next().and_then(|v| v.parse().ok()).unwrap_or(6);
+    Ok((kind, map, obstacles))
+}
+
+/// A metadata field of a policy file parsed and checked (`default` when absent): a value that
+/// does not parse or fails `ok` is an error naming the file, the field and what it must be.
+fn meta_value<T: FromStr>(
+    meta: &BTreeMap<String, String>,
+    file: &str,
+    key: &str,
+    default: Option<T>,
+    ok: impl Fn(&T) -> bool,
+    want: &str,
+) -> Result<Option<T>> {
+    let Some(text) = meta.get(key) else { return Ok(default) };
+    match text.trim().parse::<T>() {
+        Ok(v) if ok(&v) => Ok(Some(v)),
+        _ => bail!("policy file {file}: metadata field `{key}` = `{text}` is not {want}; fix or remove it"),
+    }
+}
