@@ -144,6 +144,9 @@ pub struct Rule {
     lo: f64,
     hi: f64,
     looks: Vec<u64>,
+    /// Approximate rules look every `batch` runs (0: at `looks`); kept as a step, not a
+    /// list, so a tiny ε costs no memory before the work bound refuses it.
+    batch: u64,
     max_runs: u64,
 }
 
@@ -166,6 +169,7 @@ impl Rule {
     /// probability `kappa` (per region). `method` must not be [`Method::Exact`].
     pub fn new(method: Method, property: Property, eps: f64, kappa: f64, lo: f64, hi: f64) -> Rule {
         let range = hi - lo;
+        let mut batch = 0;
         let (looks, max_runs) = match method {
             Method::Okamoto => {
                 let n = okamoto_runs(eps, kappa, range);
@@ -202,12 +206,12 @@ impl Rule {
                 (geometric_looks(first.max(8), n, LOOKS), n)
             }
             Method::Wilson | Method::ChowRobbins => {
-                let cap = 4 * okamoto_runs(eps, kappa, range);
-                ((1..=cap.div_ceil(APPROX_BATCH)).map(|i| (i * APPROX_BATCH).min(cap)).collect(), cap)
+                batch = APPROX_BATCH;
+                (Vec::new(), okamoto_runs(eps, kappa, range).saturating_mul(4))
             }
             Method::Exact => panic!("exact analysis has no stopping rule"),
         };
-        Rule { method, property, eps, kappa, lo, hi, looks, max_runs }
+        Rule { method, property, eps, kappa, lo, hi, looks, batch, max_runs }
     }
 
     /// Most runs this rule can ask for.
@@ -222,6 +226,9 @@ impl Rule {
 
     /// The next run count at which the rule looks, after `done` runs.
     pub fn next_look(&self, done: u64) -> u64 {
+        if let Some(k) = done.checked_div(self.batch) {
+            return (k + 1).saturating_mul(self.batch).min(self.max_runs);
+        }
         self.looks.iter().copied().find(|&n| n > done).unwrap_or(self.max_runs)
     }
 

@@ -72,8 +72,8 @@ pub enum TaskError {
     #[error("kappa = {0}: the error probability must lie strictly between 0 and 1, e.g. 0.05")]
     Kappa(f64),
     /// ε not positive.
-    #[error("eps = {0}: the half-width must be positive, e.g. 0.05 for probabilities")]
-    Eps(f64),
+    #[error("{0} = {1}: the half-width must be positive, e.g. 0.05 for probabilities")]
+    Eps(&'static str, f64),
     /// Unknown region.
     #[error("region {0} does not exist (the environment has {1} regions)")]
     Region(usize, usize),
@@ -96,6 +96,18 @@ pub enum TaskError {
         runs: u64,
         /// Step limit.
         horizon: usize,
+        /// The limit.
+        limit: f64,
+    },
+    /// Backward induction over the chain would take too long.
+    #[error("exact analysis of {states} states over T = {horizon} steps needs about {work:.2e} state updates, more than the limit of {limit:.1e}: use a statistical method (e.g. --method clopper-pearson) or raise the limit (--max-steps)")]
+    ExactTooLong {
+        /// States of the chain.
+        states: usize,
+        /// Step limit.
+        horizon: usize,
+        /// States × T.
+        work: f64,
         /// The limit.
         limit: f64,
     },
@@ -134,9 +146,9 @@ impl CheckTask {
         if !(self.kappa > 0.0 && self.kappa < 1.0) {
             return Err(TaskError::Kappa(self.kappa));
         }
-        for e in [self.eps_goal, self.eps_return] {
+        for (name, e) in [("eps", self.eps_goal), ("eps_return", self.eps_return)] {
             if !(e > 0.0 && e.is_finite()) {
-                return Err(TaskError::Eps(e));
+                return Err(TaskError::Eps(name, e));
             }
         }
         if let Some(&r) = self.regions.iter().find(|&&r| r >= env.n_regions()) {
@@ -312,20 +324,31 @@ pub fn check_exact<E: FiniteEnvironment>(
     policy: &Policy,
     task: &CheckTask,
 ) -> Result<(Vec<RegionResult>, ChainSize), TaskError> {
-    check_exact_within(env, policy, task, DEFAULT_MAX_STATES)
+    check_exact_within(env, policy, task, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS)
 }
 
 /// Exact check over a chain of at most `max_states` states (else [`TaskError::ChainTooLarge`],
-/// found while exploring, so memory stays bounded).
+/// found while exploring, so memory stays bounded) whose backward induction takes at most
+/// `max_steps` state updates (states × T; else [`TaskError::ExactTooLong`]).
 pub fn check_exact_within<E: FiniteEnvironment>(
     env: &E,
     policy: &Policy,
     task: &CheckTask,
     max_states: usize,
+    max_steps: f64,
 ) -> Result<(Vec<RegionResult>, ChainSize), TaskError> {
     task.validate(env, policy)?;
     let chain =
         build_chain_within(env, policy, task.horizon, max_states).map_err(|e| TaskError::ChainTooLarge(e.limit))?;
+    let work = chain.states.len() as f64 * task.horizon as f64;
+    if work > max_steps {
+        return Err(TaskError::ExactTooLong {
+            states: chain.states.len(),
+            horizon: task.horizon,
+            work,
+            limit: max_steps,
+        });
+    }
     let values = solve_regions(&chain, task.horizon, task.gamma);
     let est = |v: f64| Estimate { value: v, lo: v, hi: v, runs: 0 };
     let results = task

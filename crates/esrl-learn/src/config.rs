@@ -130,6 +130,12 @@ impl Default for A2cConfig {
     }
 }
 
+/// The widest hidden layer accepted.
+pub const MAX_LAYER: usize = 8192;
+
+/// The most weights between consecutive hidden layers accepted (64 MiB of f32 per copy).
+pub const MAX_HIDDEN_WEIGHTS: usize = 1 << 24;
+
 /// The largest step limit T accepted (an episode of more steps is a mistake, not a task).
 pub const MAX_HORIZON: usize = 100_000;
 
@@ -251,6 +257,14 @@ impl TrainConfig {
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return err("hidden", format!("{:?}", self.hidden), "give one or more positive layer sizes, e.g. [64, 64]");
+        }
+        let between: usize = self.hidden.windows(2).map(|w| w[0].saturating_mul(w[1])).fold(0, usize::saturating_add);
+        if self.hidden.iter().any(|&h| h > MAX_LAYER) || between > MAX_HIDDEN_WEIGHTS {
+            return err(
+                "hidden",
+                format!("{:?}", self.hidden),
+                &format!("layers of at most {MAX_LAYER} units and at most {MAX_HIDDEN_WEIGHTS} weights between hidden layers (the paper: [64, 64] and [128, 128])"),
+            );
         }
         let d = &self.dqn;
         if !(d.lr > 0.0 && d.lr.is_finite()) {

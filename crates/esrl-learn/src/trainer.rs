@@ -14,6 +14,19 @@ use esrl_env::{Environment, Purpose, Rng};
 use esrl_nn::Policy;
 use std::fmt::Write as _;
 
+/// The environment fingerprint ([`esrl_env::fingerprint`]) a version-2 checkpoint records,
+/// read from the first bytes of the file (`prefix`; its first 64 KiB are plenty); None for
+/// older or unreadable checkpoints.
+pub fn checkpoint_environment(prefix: &[u8]) -> Option<u64> {
+    let mut r = Reader::new(prefix);
+    if r.take(8, "magic").ok()? != MAGIC || r.u32("version").ok()? != 2 {
+        return None;
+    }
+    r.take(12, "header").ok()?;
+    r.str("config").ok()?;
+    r.u64("environment fingerprint").ok()
+}
+
 /// One row of `metrics.csv`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EpisodeRecord {

@@ -35,6 +35,17 @@ pub enum NnFileError {
         /// What is wrong.
         problem: String,
     },
+    /// Hidden layers are not numbered 0, 1, 2, ...
+    #[error("tensor `hidden.{missing}.weight` is missing although the file has `hidden.{found}`: hidden layers are numbered 0, 1, 2, ... without gaps")]
+    Gap {
+        /// The first missing layer.
+        missing: usize,
+        /// A layer beyond it that the file has.
+        found: usize,
+    },
+    /// Both a linear and a dueling head.
+    #[error("the file has both a linear head (out.*) and a dueling head (advantage.*, value.*); keep one")]
+    TwoHeads,
     /// Metadata contradicts the tensors.
     #[error("metadata field `{field}`: {problem}")]
     Metadata {
@@ -180,11 +191,12 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
     layer_ids.dedup();
     let n_hidden = layer_ids.len();
     if let Some((k, &i)) = layer_ids.iter().enumerate().find(|(k, &i)| i != *k) {
-        return Err(NnFileError::Missing(format!(
-            "hidden.{k}.weight (the file has hidden.{i} but layers must be numbered 0, 1, 2, ... without gaps)"
-        )));
+        return Err(NnFileError::Gap { missing: k, found: i });
     }
-    let dueling = names.iter().any(|n| n == "advantage.weight");
+    let dueling = names.iter().any(|n| n.starts_with("advantage.") || n.starts_with("value."));
+    if dueling && names.iter().any(|n| n.starts_with("out.")) {
+        return Err(NnFileError::TwoHeads);
+    }
     let head = match meta.get("head").map(String::as_str) {
         None if dueling => Head::Dueling { mean_subtract: true },
         None | Some("linear") => Head::Linear,
@@ -401,7 +413,12 @@ mod tests {
     #[test]
     fn gaps_unknown_tensors_and_non_finite_weights_are_errors() {
         let e = error_of(&file_with(None, Some(("hidden.5.weight", vec![3, 3], f32_bytes(&[0.; 9]))), None));
-        assert!(e.contains("hidden.1.weight") && e.contains("without gaps"), "{e}");
+        assert!(
+            e.contains("`hidden.1.weight` is missing") && e.contains("`hidden.5`") && e.contains("without gaps"),
+            "{e}"
+        );
+        let e = error_of(&file_with(None, Some(("value.bias", vec![1], f32_bytes(&[0.]))), None));
+        assert!(e.contains("both a linear head"), "{e}");
         let e = error_of(&file_with(None, Some(("hiden.1.weight", vec![1], f32_bytes(&[0.]))), None));
         assert!(e.contains("`hiden.1.weight`") && e.contains("is not a tensor of an esrl network"), "{e}");
         for bad in [f32::INFINITY, f32::NAN, f32::NEG_INFINITY] {

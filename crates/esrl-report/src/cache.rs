@@ -1,5 +1,6 @@
 //! Per-run cache of statistical check results (`RUN/compare-cache/KEY.json`), keyed by the
-//! esrl version, the check task and the policy file's bytes, so a comparison re-run as more
+//! esrl version, the check task, the policy file's bytes and the environment (name, noise,
+//! fingerprint), so a comparison re-run as more
 //! seeds arrive checks only the new runs.
 
 use crate::write_atomic;
@@ -19,27 +20,33 @@ struct CachedCheck {
 
 const VERSION: &str = env!("CARGO_PKG_VERSION");
 
-fn key(policy: &[u8], task: &CheckTask) -> (String, PathBuf) {
+fn key(policy: &[u8], task: &CheckTask, env: &str) -> (String, PathBuf) {
     let policy_hash = format!("{:016x}", Fnv::hash(policy));
     let task_json = serde_json::to_string(task).expect("a task serialises");
     let mut h = Fnv::default();
-    for part in [VERSION.as_bytes(), task_json.as_bytes(), policy_hash.as_bytes()] {
+    for part in [VERSION.as_bytes(), task_json.as_bytes(), policy_hash.as_bytes(), env.as_bytes()] {
         h.write(part);
     }
     (policy_hash, PathBuf::from("compare-cache").join(format!("{:016x}.json", h.0)))
 }
 
-/// The cached results of `task` for the policy with bytes `policy` in run `dir`, if any.
-pub fn lookup(dir: &Path, policy: &[u8], task: &CheckTask) -> Option<Vec<RegionResult>> {
-    let (policy_hash, file) = key(policy, task);
-    let text = std::fs::read_to_string(dir.join(file)).ok()?;
+/// A key part naming the environment a check ran on: its name, noise and fingerprint.
+pub fn env_key<E: esrl_env::Environment>(env: &E, noise: Option<f64>) -> String {
+    format!("{}|{noise:?}|{:016x}", env.name(), esrl_env::fingerprint(env))
+}
+
+/// The cached results of `task` on the environment `env` ([`env_key`]) for the policy with
+/// bytes `policy` in run `dir`, if any.
+pub fn lookup(dir: &Path, policy: &[u8], task: &CheckTask, env: &str) -> Option<Vec<RegionResult>> {
+    let (policy_hash, file) = key(policy, task, env);
+    let text = esrl_env::files::read_text_limited(&dir.join(file), 1 << 30, "cache file").ok()?;
     let c: CachedCheck = serde_json::from_str(&text).ok()?;
     (c.esrl_version == VERSION && c.policy_hash == policy_hash && &c.task == task).then_some(c.results)
 }
 
 /// Stores results for [`lookup`].
-pub fn store(dir: &Path, policy: &[u8], task: &CheckTask, results: &[RegionResult]) -> std::io::Result<()> {
-    let (policy_hash, file) = key(policy, task);
+pub fn store(dir: &Path, policy: &[u8], task: &CheckTask, env: &str, results: &[RegionResult]) -> std::io::Result<()> {
+    let (policy_hash, file) = key(policy, task, env);
     let c = CachedCheck { esrl_version: VERSION.into(), policy_hash, task: task.clone(), results: results.to_vec() };
     let path = dir.join(file);
     std::fs::create_dir_all(path.parent().expect("a parent")).map_err(|e| {

@@ -76,7 +76,8 @@ pub enum ResultsError {
 /// Reads a results.json.
 pub fn read_results(path: &Path) -> Result<ResultsFile, ResultsError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|cause| ResultsError::Io { path: p.clone(), cause })?;
+    let text = esrl_env::files::read_text_limited(path, 1 << 30, "results file")
+        .map_err(|cause| ResultsError::Io { path: p.clone(), cause })?;
     serde_json::from_str(&text).map_err(|cause| ResultsError::Format { path: p, cause })
 }
 
@@ -106,6 +107,17 @@ pub fn results_csv(f: &ResultsFile) -> String {
 /// Writes the CSV, the heat maps and, last, results.json: where results.json exists, the
 /// check's other files do too (a run's final check is redone until it does).
 pub fn write_results<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> std::io::Result<()> {
+    // Heat maps of a property an earlier check in this folder had and this one has not.
+    for p in [Property::Goal, Property::Return] {
+        if !f.task.properties.contains(&p) {
+            for ext in ["png", "svg"] {
+                match std::fs::remove_file(out.join(format!("heatmap-{}.{ext}", p.as_str()))) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+                    _ => {}
+                }
+            }
+        }
+    }
     write_atomic(&out.join("results.csv"), results_csv(f).as_bytes())?;
     write_heatmaps(env, f, out)?;
     let json = serde_json::to_string_pretty(f).map_err(std::io::Error::other)?;

@@ -3,7 +3,9 @@
 //! A process that writes a run directory (training, resuming, replacing) holds an exclusive
 //! lock on `RUN/.lock` (an advisory `flock`, released by the operating system when the
 //! process ends, also on `kill -9`); the file holds the holder's process id for the error
-//! a second writer gets. Readers (`check`, `compare`) only ask whether a writer is there.
+//! a second writer gets. `check` and `compare`, which write into a run directory too
+//! (RUN/check, RUN/compare-cache), take the same lock; `Subject` readers ask whether a writer
+//! is there. Clearing a run removes esrl's own files only.
 
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -81,16 +83,20 @@ pub fn writer(dir: &Path) -> Option<String> {
     }
 }
 
+/// The holder's pid as it wrote it; a holder that has just taken the lock writes it a moment
+/// later, so an empty file is read again for up to 0.2 s.
 fn read_pid(file: &mut File) -> String {
-    let mut s = String::new();
-    let _ = file.seek(SeekFrom::Start(0));
-    let _ = file.read_to_string(&mut s);
-    let pid = s.trim();
-    if pid.is_empty() {
-        "unknown".into()
-    } else {
-        pid.to_string()
+    for _ in 0..20 {
+        let mut s = String::new();
+        let _ = file.seek(SeekFrom::Start(0));
+        let _ = file.read_to_string(&mut s);
+        let pid = s.trim();
+        if !pid.is_empty() {
+            return pid.to_string();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
     }
+    "unknown".into()
 }
 
 /// Removes temporary files left by writes that were killed (`.NAME.PID.tmp`, see
@@ -116,10 +122,33 @@ pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
     Ok(removed)
 }
 
-/// Empties `dir` except its lock file (for `--force` while holding the lock).
-pub fn clear_except_lock(dir: &Path) -> std::io::Result<()> {
+/// Whether `name` (a direct child of a run directory) is one of the files esrl writes there.
+fn is_run_file(name: &str) -> bool {
+    const FILES: [&str; 4] = ["config.toml", "metrics.csv", "checkpoint.bin", "policy.safetensors"];
+    const DIRS: [&str; 4] = ["checkpoints", "stages", "check", "compare-cache"];
+    FILES.contains(&name)
+        || DIRS.contains(&name)
+        || name.starts_with("check-")
+        || (name.starts_with("intensity") && [".csv", ".png", ".svg"].iter().any(|e| name.ends_with(e)))
+        || (name.starts_with('.') && name.ends_with(".tmp"))
+}
+
+/// Whether `dir` may be used as a run directory: it does not exist, is empty but for a lock
+/// file, or holds a run (a config.toml).
+pub fn is_run_dir_or_new(dir: &Path) -> bool {
+    match std::fs::read_dir(dir) {
+        Err(_) => !dir.exists(),
+        Ok(entries) => dir.join("config.toml").is_file() || entries.flatten().all(|e| e.file_name() == LOCK_FILE),
+    }
+}
+
+/// Removes the files esrl writes in a run directory (config, metrics, checkpoints, policy,
+/// stage, check and intensity files, temporaries), keeping the lock and anything else a user
+/// put there. For `--force` and restarting a run, while holding the lock.
+pub fn clear_run_files(dir: &Path) -> std::io::Result<()> {
     for e in std::fs::read_dir(dir)?.flatten() {
-        if e.file_name() == LOCK_FILE {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !is_run_file(&name) {
             continue;
         }
         if e.file_type()?.is_dir() {
@@ -163,9 +192,14 @@ mod tests {
         assert_eq!(remove_stale_temporaries(&dir).unwrap(), 2);
         assert!(dir.join("keep.tmp").exists() && dir.join(".lock").exists() && dir.join("policy.safetensors").exists());
         assert!(!dir.join(".metrics.csv.123.tmp").exists());
-        clear_except_lock(&dir).unwrap();
-        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
-        assert_eq!(left, vec![std::ffi::OsString::from(LOCK_FILE)]);
+        std::fs::create_dir_all(dir.join("checkpoints")).unwrap();
+        std::fs::write(dir.join("intensity-used.png"), b"x").unwrap();
+        std::fs::write(dir.join("notes.txt"), b"mine").unwrap();
+        clear_run_files(&dir).unwrap();
+        let mut left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        left.sort();
+        let want: Vec<std::ffi::OsString> = vec![".lock".into(), "keep.tmp".into(), "notes.txt".into()];
+        assert_eq!(left, want, "only esrl's own files go");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -112,7 +112,7 @@ pub fn write_stage_summary(dir: &Path) -> Result<()> {
     if let Ok(entries) = std::fs::read_dir(&sdir) {
         for e in entries.flatten() {
             let p = e.path().join("stage.json");
-            if let Ok(text) = std::fs::read_to_string(&p) {
+            if let Ok(text) = esrl_env::files::read_text_limited(&p, 1 << 30, "stage file") {
                 let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
                     std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {e}", p.display()))
                 })?;

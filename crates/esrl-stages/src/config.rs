@@ -139,8 +139,11 @@ impl RunConfig {
         if st.kind == StageKind::None {
             return Ok(());
         }
-        if st.count == 0 || st.interval == 0 {
-            return err("stages.count", st.count.to_string(), "stages need count >= 1 and interval >= 1");
+        if st.count == 0 {
+            return err("stages.count", "0".into(), "stages need at least 1 stage (or stages.kind = none)");
+        }
+        if st.interval == 0 {
+            return err("stages.interval", "0".into(), "stages need at least 1 episode between them");
         }
         if self.train.episodes != st.total_episodes() {
             return err(

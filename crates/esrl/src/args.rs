@@ -177,9 +177,10 @@ impl Regions {
             }
             Regions::File(path) => {
                 let file = path.display().to_string();
-                let text = std::fs::read_to_string(path).map_err(|e| {
-                    anyhow::anyhow!("--regions {file}: not all, selected, or a readable overlay file: {e}")
-                })?;
+                let text = esrl_env::files::read_text_limited(path, esrl_env::files::MAX_MAP_BYTES, "overlay file")
+                    .map_err(|e| {
+                        anyhow::anyhow!("--regions {file}: not all, selected, or a readable overlay file: {e}")
+                    })?;
                 let mask = esrl_env::grid::parse_overlay(&file, &text, env.layout(), env.region_cells())?;
                 let v = pick(&mask);
                 if v.is_empty() {

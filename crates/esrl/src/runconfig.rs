@@ -11,8 +11,16 @@ use std::path::Path;
 /// Reads a TOML file into a table (empty when no file is given).
 pub fn read_table(path: Option<&str>) -> Result<toml::Table> {
     let Some(path) = path else { return Ok(toml::Table::new()) };
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config file {path}"))?;
+    let text = read_config_text(Path::new(path)).with_context(|| format!("cannot read config file {path}"))?;
     text.parse::<toml::Table>().map_err(|e| anyhow!("config file {path}: {e}"))
+}
+
+/// Largest configuration file read.
+const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// A configuration file's text (a regular UTF-8 file of at most 1 MiB).
+fn read_config_text(path: &Path) -> std::io::Result<String> {
+    esrl_env::files::read_text_limited(path, MAX_CONFIG_BYTES, "configuration file")
 }
 
 /// Sets `key` (dotted, e.g. `dqn.lr`) to `value`, parsed as a TOML value (a bare word
@@ -106,8 +114,10 @@ pub fn to_config(table: toml::Table, source: &str) -> Result<RunConfig> {
 /// A run directory's `config.toml`, validated, and its text.
 pub fn read_run_config(dir: &Path) -> Result<(RunConfig, String)> {
     let path = dir.join("config.toml");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("{} is not a run directory (no readable config.toml)", dir.display()))?;
+    if !path.exists() {
+        bail!("{} is not a run directory (it has no config.toml)", dir.display());
+    }
+    let text = read_config_text(&path).with_context(|| format!("cannot read {}", path.display()))?;
     let table = text.parse::<toml::Table>().map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok((to_config(table, &path.display().to_string())?, text))
 }

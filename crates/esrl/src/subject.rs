@@ -4,13 +4,16 @@
 
 use crate::runconfig::read_run_config;
 use anyhow::{bail, Context, Result};
-use esrl_env::{AnyEnv, EnvKind};
+use esrl_env::{with_env, AnyEnv, EnvKind};
 use esrl_learn::MAX_HORIZON;
 use esrl_nn::{ActionRule, Policy};
 use esrl_stages::RunConfig;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
+
+/// Largest policy file read.
+pub const MAX_POLICY_BYTES: u64 = 1 << 30;
 
 /// A policy with the environment and task settings it is checked on.
 pub struct Subject {
@@ -57,6 +60,7 @@ impl Subject {
     /// Loads a policy file or a run directory's final policy. `map` and `noise` override
     /// the run's; `greedy` evaluates a stochastic (actor) policy by its most likely action.
     pub fn load(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: bool) -> Result<Subject> {
+        let map_flag = map;
         let p = Path::new(arg);
         let (path, run_dir) = if p.is_dir() {
             let f = p.join("policy.safetensors");
@@ -78,7 +82,8 @@ impl Subject {
             (p.to_path_buf(), None)
         };
         let file = path.display().to_string();
-        let bytes = std::fs::read(&path).with_context(|| format!("cannot read policy file {file}"))?;
+        let bytes = esrl_env::files::read_limited(&path, MAX_POLICY_BYTES, "policy file")
+            .with_context(|| format!("cannot read policy file {file}"))?;
         let (net, meta) = esrl_nn::from_safetensors(&bytes).with_context(|| format!("policy file {file}"))?;
         let rule = match meta.get("action_rule").map(String::as_str) {
             Some("sample") if !greedy => ActionRule::Sample,
@@ -124,7 +129,23 @@ impl Subject {
             .or(meta_map)
             .with_context(|| format!("{file}: the policy does not say which map it was trained on; give --map"))?;
         let noise = noise.or(run_noise);
-        let env = AnyEnv::load(kind, &map, noise, obstacles)?;
+        let from = if map_flag.is_some() {
+            "--map"
+        } else if run_dir.is_some() {
+            "the run's config.toml"
+        } else {
+            "the policy file's metadata"
+        };
+        let env =
+            AnyEnv::load(kind, &map, noise, obstacles).with_context(|| format!("the map `{map}` named by {from}"))?;
+        if let (Some(d), None) = (&run_dir, map_flag) {
+            check_trained_environment(d, &env, &map, meta.get("map"))?;
+        }
+        if let Some(n) = meta.get("n_actions") {
+            if n.trim().parse::<usize>().ok() != Some(net.n_out()) {
+                bail!("policy file {file}: metadata field `n_actions` = `{n}` but the network has {} outputs; fix or remove it", net.n_out());
+            }
+        }
         let noise = match &env {
             AnyEnv::Racetrack(e) => Some(e.noise()),
             AnyEnv::MiniGrid(_) => None,
@@ -141,6 +162,32 @@ impl Subject {
             gamma,
         })
     }
+}
+
+/// Refuses to check a run on another environment than it was trained on: its checkpoint
+/// records the environment's fingerprint (a map file edited since, or a relative map path
+/// found from another folder, gives another), and the policy's metadata names the map.
+fn check_trained_environment(dir: &Path, env: &AnyEnv, map: &str, meta_map: Option<&String>) -> Result<()> {
+    if let Some(m) = meta_map.filter(|m| m.as_str() != map) {
+        bail!(
+            "{}: config.toml names the map `{map}` but policy.safetensors was trained on `{m}`; fix config.toml or give --map",
+            dir.display()
+        );
+    }
+    let mut prefix = Vec::with_capacity(1 << 16);
+    if let Ok(f) = std::fs::File::open(dir.join("checkpoint.bin")) {
+        use std::io::Read;
+        let _ = f.take(1 << 16).read_to_end(&mut prefix);
+    }
+    let trained = esrl_learn::checkpoint_environment(&prefix);
+    let now = with_env!(env, e => esrl_env::fingerprint(e));
+    if trained.is_some_and(|t| t != now) {
+        bail!(
+            "{}: the map `{map}` (from config.toml) is not the one this run was trained on: the file was edited since, or a relative path now finds another file from this folder; give --map with the original map (run from the folder the run was trained in)",
+            dir.display()
+        );
+    }
+    Ok(())
 }
 
 /// Splits an environment name written by esrl (`racetrack:maze`, `minigrid:zigzag:6`) into

@@ -425,7 +425,7 @@ fn errors_name_the_file_once_and_small_inputs_are_checked() {
     let (ok, err) = esrl(&["map", "show", s(&bad)]);
     assert!(!ok && err.matches("unknown cell character").count() == 1, "{err}");
     let (ok, err) = esrl(&["map", "show", s(&d)]);
-    assert!(!ok && err.matches("Is a directory").count() == 1, "{err}");
+    assert!(!ok && err.matches("not a regular file").count() == 1, "{err}");
     std::fs::write(&bad, "dimension: 2 3\n.sg\n...\n").unwrap();
     let (ok, err) = esrl(&["map", "show", s(&bad)]);
     assert!(!ok && err.contains("bad.track:1:1") && err.contains("dim: HEIGHT WIDTH"), "{err}");
@@ -467,4 +467,212 @@ fn time_based_checkpoints_resume_to_the_same_policy() {
     // Time-based checkpoints write no policy snapshots: checkpoints/ holds the final one only.
     let snapshots: Vec<_> = std::fs::read_dir(timed.join("checkpoints")).unwrap().collect();
     assert_eq!(snapshots.len(), 1);
+}
+
+#[test]
+fn force_and_restart_touch_only_run_directories_and_esrls_own_files() {
+    let d = dir("not-a-run");
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    std::fs::write(d.join("thesis.tex"), b"important").unwrap();
+    let (ok, err) = run(&train_args(&d, 10, &["--force"]));
+    assert!(!ok && err.contains("neither empty nor a run directory"), "{err}");
+    assert!(d.join("thesis.tex").exists() && d.join("sub").exists());
+    // A run directory with a user's notes: restarting it keeps them.
+    let r = dir("notes-run");
+    let (ok, err) = run(&train_args(&r, 60, &["--no-check"]));
+    assert!(ok, "{err}");
+    std::fs::write(r.join("notes.txt"), b"mine").unwrap();
+    std::fs::remove_file(r.join("checkpoint.bin")).unwrap();
+    let (ok, err) = esrl(&["train", "--resume", s(&r), "--quiet", "--no-check"]);
+    assert!(ok, "{err}");
+    let (ok, err) = run(&train_args(&r, 60, &["--no-check", "--force"]));
+    assert!(ok, "{err}");
+    assert_eq!(std::fs::read(r.join("notes.txt")).unwrap(), b"mine");
+}
+
+#[test]
+fn every_method_and_command_bounds_its_work_and_memory() {
+    let d = finished_run("bounds");
+    for m in ["wilson", "chow-robbins", "clopper-pearson", "bernstein"] {
+        let t0 = Instant::now();
+        let (ok, err) = esrl(&["check", s(&d), "--method", m, "--eps", "1e-7", "--eps-return", "1e-5", "--quiet"]);
+        assert!(!ok && err.contains("--max-steps"), "{m}: {err}");
+        assert!(t0.elapsed() < Duration::from_secs(10), "{m} took {:?}", t0.elapsed());
+    }
+    let e = dir("bounds-stages");
+    let small = ["--set", "stages.pretrain=50", "--set", "stages.interval=25", "--set", "stages.count=2"];
+    let (ok, err) = run(&train_args(
+        &e,
+        100,
+        &[&small[..], &["--stages", "eid", "--set", "stages.method=wilson", "--set", "stages.eps=1e-6"]].concat(),
+    ));
+    assert!(!ok && err.contains("stages"), "{err}");
+    // Exact analysis: the chain's size and its backward induction are bounded too.
+    let (ok, err) = esrl(&["check", s(&d), "--max-steps", "100", "--quiet"]);
+    assert!(!ok && err.contains("state updates") && err.contains("--max-steps"), "{err}");
+    let (ok, err) = esrl(&["export-chain", s(&d), "--max-states", "10", "--out", s(&d.join("chain"))]);
+    assert!(!ok && err.contains("more than 10 reachable states"), "{err}");
+    // Networks of absurd size are refused before anything is allocated.
+    for hidden in ["[100000000]", "[10000,10000]"] {
+        let (ok, err) = run(&train_args(&dir("huge-net"), 10, &["--set", &format!("hidden={hidden}")]));
+        assert!(!ok && err.contains("`hidden`"), "{hidden}: {err}");
+    }
+    let (_, err, ok) = {
+        let out = Command::new(env!("CARGO_BIN_EXE_esrl"))
+            .args(["env", "transitions", "--env", "minigrid", "--samples", "4294967295"])
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        ((), String::from_utf8_lossy(&out.stderr).into_owned(), out.status.success())
+    };
+    assert!(!ok && err.contains("--samples"), "{err}");
+}
+
+#[test]
+fn devices_and_pipes_are_refused_as_input_files() {
+    let d = finished_run("devices");
+    let (ok, err) = esrl(&["check", "/dev/zero", "--map", "tiny", "--quiet"]);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    let (ok, err) = esrl(&["map", "show", "/dev/zero"]);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    let (ok, err) = esrl(&["train", "/dev/zero", "--quiet", "--out", s(&dir("dev-cfg"))]);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    let (ok, err) = esrl(&["check", s(&d), "--regions", "/dev/zero", "--quiet"]);
+    assert!(!ok && err.contains("not a regular file"), "{err}");
+    // A map with a byte-order mark reads as without it.
+    let m = d.join("bom.track");
+    std::fs::write(&m, b"\xef\xbb\xbfdim: 1 3\ns.g\n").unwrap();
+    let (ok, err) = esrl(&["map", "show", s(&m)]);
+    assert!(ok, "{err}");
+}
+
+#[test]
+fn a_check_is_refused_on_another_map_than_the_run_was_trained_on() {
+    let d = dir("moved-map");
+    std::fs::create_dir_all(&d).unwrap();
+    let map = d.join("m.track");
+    let text = "dim: 5 5\n.....\n..xx.\ns.xg.\n..xx.\n.....\n";
+    std::fs::write(&map, text).unwrap();
+    let r = d.join("run");
+    let (ok, err) = esrl(&["train", "--map", s(&map), "--episodes", "60", "--no-check", "--out", s(&r), "--quiet"]);
+    assert!(ok, "{err}");
+    std::fs::write(&map, text.replacen(".....\n", "....x\n", 1)).unwrap();
+    let (ok, err) = esrl(&["check", s(&r), "--quiet"]);
+    assert!(!ok && err.contains("not the one this run was trained on"), "{err}");
+    // Checking on another map on purpose is still possible.
+    let (ok, err) = esrl(&["check", s(&r), "--map", "tiny", "--quiet"]);
+    assert!(ok, "{err}");
+    assert!(r.join("check-tiny").join("results.json").exists());
+}
+
+#[test]
+fn compare_pools_only_seeds_of_one_experiment_and_its_cache_knows_the_noise() {
+    let a = finished_run("pool-a");
+    let copy = dir("pool-copy");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in ["config.toml", "policy.safetensors", "checkpoint.bin"] {
+        std::fs::copy(a.join(f), copy.join(f)).unwrap();
+    }
+    let out = dir("pool-out");
+    let stat = ["--method", "okamoto", "--eps", "0.2", "--eps-return", "40", "--quiet"];
+    let (ok, err) = esrl(&[&["compare", s(&a), s(&copy), "--out", s(&out)][..], &stat[..]].concat());
+    assert!(!ok && err.contains("same experiment twice"), "{err}");
+    let b = dir("pool-b");
+    let (ok, err) = run(&train_args(&b, 150, &["--no-check", "--seed", "2", "--noise", "0.5"]));
+    assert!(ok, "{err}");
+    let (ok, err) = esrl(&[&["compare", s(&a), s(&b), "--out", s(&out)][..], &stat[..]].concat());
+    assert!(!ok && err.contains("differ in noise"), "{err}");
+    // The cache is keyed by the environment too: a changed noise is checked afresh.
+    let (ok, err) = esrl(&[&["compare", s(&a), "--out", s(&out)][..], &stat[..]].concat());
+    assert!(ok, "{err}");
+    let cached = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    let text = std::fs::read_to_string(a.join("config.toml")).unwrap();
+    std::fs::write(a.join("config.toml"), text.replacen("seed = 1", "seed = 1\nnoise = 0.9", 1)).unwrap();
+    let (ok, err) = esrl(&[&["compare", s(&a), "--out", s(&out)][..], &stat[..]].concat());
+    assert!(ok, "{err}");
+    let again = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    let (ok, err) = esrl(&[&["compare", s(&a), "--out", s(&out), "--no-cache"][..], &stat[..]].concat());
+    assert!(ok, "{err}");
+    let fresh = std::fs::read_to_string(out.join("table.csv")).unwrap();
+    assert_eq!(again, fresh, "the cache gave results of another noise");
+    assert_ne!(cached, fresh);
+}
+
+#[test]
+fn a_check_running_on_a_run_holds_its_lock() {
+    let d = dir("check-lock");
+    let (ok, err) =
+        esrl(&["train", "--map", "barto-small", "--episodes", "50", "--no-check", "--out", s(&d), "--quiet"]);
+    assert!(ok, "{err}");
+    let mut check = Command::new(env!("CARGO_BIN_EXE_esrl"))
+        .args([
+            "check",
+            s(&d),
+            "--method",
+            "okamoto",
+            "--eps",
+            "0.002",
+            "--property",
+            "goal",
+            "--quiet",
+            "--threads",
+            "1",
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let waited = Instant::now();
+    while esrl_report::rundir::writer(&d) != Some(check.id().to_string()) {
+        assert!(waited.elapsed() < Duration::from_secs(20), "the check never took the lock");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (ok, err) = run(&train_args(&d, 60, &["--force"]));
+    assert!(!ok && err.contains(&format!("in use by esrl process {}", check.id())), "{err}");
+    check.kill().unwrap();
+    check.wait().unwrap();
+}
+
+#[test]
+fn smaller_inputs_get_precise_messages() {
+    let d = finished_run("precise");
+    let (ok, err) = esrl(&["check", s(&d), "--method", "okamoto", "--eps-return", "0", "--quiet"]);
+    assert!(!ok && err.contains("eps_return = 0"), "{err}");
+    let small = ["--set", "stages.pretrain=50", "--set", "stages.interval=0", "--set", "stages.count=2"];
+    let (ok, err) = run(&train_args(&dir("interval"), 50, &[&small[..], &["--stages", "eid"]].concat()));
+    assert!(!ok && err.contains("stages.interval"), "{err}");
+    let (ok, err) = run(&train_args(&dir("episodes"), 1, &["--episodes", "18446744073709551615"]));
+    assert!(!ok && err.contains("--episodes"), "{err}");
+    // A return-only check leaves no goal heat map of an earlier check behind.
+    let (ok, err) = esrl(&["check", s(&d), "--quiet"]);
+    assert!(ok && d.join("check/heatmap-goal.png").exists(), "{err}");
+    let (ok, err) = esrl(&["check", s(&d), "--property", "return", "--quiet"]);
+    assert!(ok, "{err}");
+    assert!(!d.join("check/heatmap-goal.png").exists() && d.join("check/heatmap-return.png").exists());
+    // Metadata that contradicts the network.
+    let f = d.join("n-actions.safetensors");
+    edit_metadata(&d.join("policy.safetensors"), &f, |m| {
+        m.insert("n_actions".into(), "4".into());
+    });
+    let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
+    assert!(!ok && err.contains("`n_actions`"), "{err}");
+}
+
+#[test]
+fn minigrid_sample_streams_follow_the_line_number() {
+    let q = r#"{"state":{"agent":[1,1],"dir":0,"obstacles":[[3,1],[1,3],[3,3],[5,5],[5,1],[1,5]]},"action":2}"#;
+    let reply = |input: String| -> String {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_esrl"))
+            .args(["env", "transitions", "--env", "minigrid", "--samples", "3"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        String::from_utf8(out.stdout).unwrap().lines().last().unwrap().to_string()
+    };
+    let after_garbage = reply(format!("not json\n{q}\n"));
+    let after_query = reply(format!("{q}\n{q}\n"));
+    assert!(after_query.starts_with("{\"samples\""), "{after_query}");
+    assert_eq!(after_garbage, after_query, "line 2's stream must not depend on line 1");
 }

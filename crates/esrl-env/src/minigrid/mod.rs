@@ -227,7 +227,7 @@ impl MiniGrid {
                 Ok(env)
             }
             Some(path) => {
-                let text = std::fs::read_to_string(path)
+                let text = crate::files::read_text_limited(Path::new(path), crate::files::MAX_MAP_BYTES, "layout file")
                     .map_err(|cause| MiniGridError::Io { path: path.to_string(), cause })?;
                 let l = parse_track(path, &text)?;
                 let stem = Path::new(path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();

@@ -195,8 +195,8 @@ impl Racetrack {
         if !path.exists() {
             return Err(MapError::Unknown(name_or_path.to_string()));
         }
-        let text =
-            std::fs::read_to_string(path).map_err(|cause| MapError::Io { path: name_or_path.to_string(), cause })?;
+        let text = crate::files::read_text_limited(path, crate::files::MAX_MAP_BYTES, "map file")
+            .map_err(|cause| MapError::Io { path: name_or_path.to_string(), cause })?;
         let layout = parse_track(name_or_path, &text)?;
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         Racetrack::new(&stem, layout, noise.unwrap_or(0.1))

@@ -86,6 +86,9 @@ pub struct ExportArgs {
     /// Output directory (chain.drn for Storm; chain.tra/.lab/.sta/.srew for PRISM).
     #[arg(long)]
     out: PathBuf,
+    /// Give up once the chain reaches more states than this (memory stays bounded).
+    #[arg(long, default_value_t = esrl_check::DEFAULT_MAX_STATES, value_name = "STATES")]
+    max_states: usize,
 }
 
 /// A check, resolved and validated: nothing about it can fail for a bad setting any more.
@@ -98,6 +101,10 @@ pub struct CheckPlan {
     pub threads: usize,
     /// Most states of an exact analysis.
     pub max_states: usize,
+    /// Most simulated steps (statistical) or state updates (exact).
+    pub max_steps: f64,
+    /// Take the run directory's lock while writing (not when `train` already holds it).
+    pub lock: bool,
     /// Output directory.
     pub out: PathBuf,
     /// No progress bar.
@@ -179,7 +186,10 @@ impl CheckArgs {
             Some(d) => d.join("check"),
             None => subject.policy_file.with_extension("check"),
         });
-        Ok(CheckPlan { subject, task, threads, max_states: self.method.max_states, out, quiet: self.quiet })
+        // Writing into a run directory: one writer at a time (see esrl_report::rundir).
+        let lock = subject.run_dir.as_ref().is_some_and(|d| out.starts_with(d));
+        let (max_states, max_steps) = (self.method.max_states, self.method.max_steps);
+        Ok(CheckPlan { subject, task, threads, max_states, max_steps, lock, out, quiet: self.quiet })
     }
 }
 
@@ -209,13 +219,20 @@ pub fn check_finished_run(subject: Subject) -> Result<()> {
         task,
         threads: resolve_threads(None)?,
         max_states: m.max_states,
+        max_steps: m.max_steps,
+        lock: false,
         out: dir.join("check"),
         quiet: true,
     };
     match execute(plan) {
-        Err(e) if matches!(e.downcast_ref::<TaskError>(), Some(TaskError::ChainTooLarge(_))) => {
+        Err(e)
+            if matches!(
+                e.downcast_ref::<TaskError>(),
+                Some(TaskError::ChainTooLarge(_) | TaskError::ExactTooLong { .. })
+            ) =>
+        {
             eprintln!(
-                "skipped the check after training: {e:#}\n  check the run statistically with: esrl check {} --method clopper-pearson",
+                "skipped the check after training: {e:#}\n  check the run statistically with: esrl check {} --method clopper-pearson --property goal",
                 dir.display()
             );
             Ok(())
@@ -226,10 +243,14 @@ pub fn check_finished_run(subject: Subject) -> Result<()> {
 
 /// Runs a planned check and writes its files.
 pub fn execute(p: CheckPlan) -> Result<()> {
-    let CheckPlan { subject, task, threads, max_states, out, quiet } = p;
+    let CheckPlan { subject, task, threads, max_states, max_steps, lock, out, quiet } = p;
+    let _lock = match (&subject.run_dir, lock) {
+        (Some(d), true) => Some(esrl_report::rundir::RunLock::acquire(d)?),
+        _ => None,
+    };
     let started = std::time::Instant::now();
     let (results, chain) = if task.method == Method::Exact {
-        let (r, c) = with_finite_env!(&subject.env, e => check_exact_within(e, &subject.policy, &task, max_states)?,
+        let (r, c) = with_finite_env!(&subject.env, e => check_exact_within(e, &subject.policy, &task, max_states, max_steps)?,
             _ => return Err(TaskError::NotFinite.into()));
         (r, Some(c))
     } else {
@@ -317,9 +338,8 @@ pub fn export(a: ExportArgs) -> Result<()> {
     };
     let task = CheckTask::exact(vec![Property::Goal], (0..env.n_regions()).collect(), subject.horizon, subject.gamma);
     task.validate(env, &subject.policy)?;
-    let chain =
-        esrl_check::exact::build_chain_within(env, &subject.policy, subject.horizon, esrl_check::DEFAULT_MAX_STATES)
-            .map_err(|e| TaskError::ChainTooLarge(e.limit))?;
+    let chain = esrl_check::exact::build_chain_within(env, &subject.policy, subject.horizon, a.max_states)
+        .map_err(|e| TaskError::ChainTooLarge(e.limit))?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let header = format!(
         "Exported by esrl {} from {} on {} (noise {}); T = {}.\nCheck e.g. P=? [F<={} \"goal\"] per initial state.",

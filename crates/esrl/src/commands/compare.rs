@@ -66,31 +66,98 @@ impl CompareArgs {
                 .with_context(|| dir.display().to_string())?;
             planned.push(PlannedRun { dir: dir.clone(), cfg, subject, task });
         }
+        same_experiment(&planned)?;
+        std::fs::create_dir_all(&self.out).with_context(|| format!("cannot create {}", self.out.display()))?;
         Ok(planned)
     }
+}
+
+/// The runs pooled as one variant must be seeds of one experiment: the same configuration
+/// but for the seed, and different seeds (a copied run would count twice).
+fn same_experiment(planned: &[PlannedRun]) -> Result<()> {
+    let mut first: BTreeMap<(String, String), &PlannedRun> = BTreeMap::new();
+    for p in planned {
+        let key = (p.subject.map.clone(), p.cfg.variant_name());
+        let Some(q) = first.get(&key) else {
+            first.insert(key, p);
+            continue;
+        };
+        if q.cfg.train.seed == p.cfg.train.seed {
+            bail!(
+                "runs {} and {} are both {} on {} with seed {}: the same experiment twice would count as two seeds; give one of them",
+                q.dir.display(),
+                p.dir.display(),
+                key.1,
+                key.0,
+                p.cfg.train.seed
+            );
+        }
+        let differ = differing_fields(&q.cfg, &p.cfg);
+        if !differ.is_empty() {
+            bail!(
+                "runs {} and {} are both {} on {} but differ in {}; compare runs that differ only in the seed (one configuration per variant)",
+                q.dir.display(),
+                p.dir.display(),
+                key.1,
+                key.0,
+                differ.join(", ")
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The dotted fields in which two configurations differ, the seed and checkpoint frequency
+/// aside.
+fn differing_fields(a: &RunConfig, b: &RunConfig) -> Vec<String> {
+    fn flat(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    flat(&format!("{prefix}{k}."), v, out);
+                }
+            }
+            other => {
+                out.insert(prefix.trim_end_matches('.').to_string(), other.to_string());
+            }
+        }
+    }
+    let (mut fa, mut fb) = (BTreeMap::new(), BTreeMap::new());
+    flat("", &toml::Value::try_from(a).unwrap_or(toml::Value::Table(Default::default())), &mut fa);
+    flat("", &toml::Value::try_from(b).unwrap_or(toml::Value::Table(Default::default())), &mut fb);
+    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
+    keys.into_iter()
+        .filter(|k| !matches!(k.as_str(), "seed" | "checkpoint_every" | "checkpoint_minutes"))
+        .filter(|k| fa.get(*k) != fb.get(*k))
+        .cloned()
+        .collect()
 }
 
 /// Checks one run: exact, or statistical through the run's cache.
 fn check_run(p: &PlannedRun, a: &CompareArgs) -> Result<Vec<esrl_check::RegionResult>> {
     let PlannedRun { dir, subject, task, .. } = p;
     if task.method == Method::Exact {
-        return Ok(
-            with_finite_env!(&subject.env, e => check_exact_within(e, &subject.policy, task, a.method.max_states)?.0,
-            _ => bail!("{}: exact analysis needs a finite environment", dir.display())),
-        );
+        let (states, steps) = (a.method.max_states, a.method.max_steps);
+        return Ok(with_finite_env!(&subject.env, e => check_exact_within(e, &subject.policy, task, states, steps)?.0,
+            _ => bail!("{}: exact analysis needs a finite environment", dir.display())));
     }
-    let policy = std::fs::read(&subject.policy_file)
+    let policy = esrl_env::files::read_limited(&subject.policy_file, crate::subject::MAX_POLICY_BYTES, "policy file")
         .with_context(|| format!("cannot read {}", subject.policy_file.display()))?;
+    let env_key = with_env!(&subject.env, e => esrl_report::cache::env_key(e, subject.noise));
     if !a.no_cache {
-        if let Some(r) = esrl_report::cache::lookup(dir, &policy, task) {
+        if let Some(r) = esrl_report::cache::lookup(dir, &policy, task, &env_key) {
             return Ok(r);
         }
     }
     let label = dir.display().to_string();
     let r = with_env!(&subject.env, e => check_with_bar(e, &subject.policy, task, &label, a.quiet)?);
     if !a.no_cache {
-        // A run directory we may not write (read-only, full) still compares, uncached.
-        if let Err(e) = esrl_report::cache::store(dir, &policy, task, &r) {
+        // One writer per run directory; one we may not write (read-only, full, in use) still
+        // compares, uncached.
+        let stored = esrl_report::rundir::RunLock::acquire(dir)
+            .map_err(|e| e.to_string())
+            .and_then(|_lock| esrl_report::cache::store(dir, &policy, task, &env_key, &r).map_err(|e| e.to_string()));
+        if let Err(e) = stored {
             eprintln!("note: results of {} not cached ({e}); the comparison goes on", dir.display());
         }
     }
@@ -128,7 +195,6 @@ pub fn run(a: CompareArgs) -> Result<()> {
         });
     }
     methods_used.dedup();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let md = write_comparison(&runs, &methods_used, a.method.eps, a.method.kappa, &a.out)?;
     print!("{md}");
     eprintln!("wrote {}/table.md, table.csv and bar charts", Path::new(&a.out).display());

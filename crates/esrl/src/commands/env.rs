@@ -117,9 +117,10 @@ pub fn run(c: EnvCommand) -> Result<()> {
         EnvCommand::Transitions(a) => match a.env.load()? {
             AnyEnv::MiniGrid(env) => {
                 let (samples, seed) = (a.samples, a.seed);
-                let mut line = 0u64;
-                serve(|q: MgQuery, out| {
-                    line += 1;
+                if samples == 0 || samples > MAX_SAMPLES {
+                    anyhow::bail!("--samples {samples}: give 1 to {MAX_SAMPLES} sampled successors per query");
+                }
+                serve(|line, q: MgQuery, out| {
                     let s = mg_state(&env, &q.state)?;
                     let a = q.action.ok_or("missing \"action\" (0 left, 1 right, 2 forward)")?;
                     if !(0..3).contains(&a) {
@@ -140,19 +141,19 @@ pub fn run(c: EnvCommand) -> Result<()> {
                     Ok(())
                 })
             }
-            AnyEnv::Racetrack(t) => serve(|q, out| transitions_line(&t, q, out)),
+            AnyEnv::Racetrack(t) => serve(|_, q, out| transitions_line(&t, q, out)),
         },
         EnvCommand::Observe(a) => match a.env.load()? {
             AnyEnv::MiniGrid(env) => {
                 let mut obs = vec![0f32; env.obs_len()];
-                serve(|q: MgQuery, out| {
+                serve(|_, q: MgQuery, out| {
                     let s = mg_state(&env, &q.state)?;
                     env.observe(&s, &mut obs);
                     write_obs(&obs, out);
                     Ok(())
                 })
             }
-            AnyEnv::Racetrack(t) => serve(|q, out| observe_line(&t, q, out)),
+            AnyEnv::Racetrack(t) => serve(|_, q, out| observe_line(&t, q, out)),
         },
     }
 }
@@ -168,8 +169,14 @@ fn write_obs(obs: &[f32], out: &mut String) {
     out.push_str("]}");
 }
 
-/// Reads queries line by line, answers each with `answer`, writes errors as error lines.
-fn serve<Q: serde::de::DeserializeOwned>(mut answer: impl FnMut(Q, &mut String) -> Result<(), String>) -> Result<()> {
+/// Most sampled successors per MiniGrid query.
+const MAX_SAMPLES: u32 = 100_000;
+
+/// Reads queries line by line, answers each with `answer` (given the 1-based line number,
+/// blank lines counted), writes errors as error lines.
+fn serve<Q: serde::de::DeserializeOwned>(
+    mut answer: impl FnMut(u64, Q, &mut String) -> Result<(), String>,
+) -> Result<()> {
     let stdin = std::io::stdin();
     let mut input = std::io::BufReader::with_capacity(1 << 16, stdin.lock());
     let stdout = std::io::stdout();
@@ -201,9 +208,9 @@ fn serve<Q: serde::de::DeserializeOwned>(mut answer: impl FnMut(Q, &mut String) 
         reply.clear();
         let result = match std::str::from_utf8(&line) {
             Ok(text) if text.trim().is_empty() => continue,
-            Ok(text) => {
-                serde_json::from_str::<Q>(text.trim()).map_err(|e| e.to_string()).and_then(|q| answer(q, &mut reply))
-            }
+            Ok(text) => serde_json::from_str::<Q>(text.trim())
+                .map_err(|e| e.to_string())
+                .and_then(|q| answer(line_no as u64, q, &mut reply)),
             Err(e) => Err(format!("not UTF-8 text ({e}); send one JSON object per line")),
         };
         if let Err(msg) = result {

@@ -6,7 +6,7 @@ use esrl_env::racetrack::BUILTIN_MAPS;
 use esrl_env::{Environment, Racetrack};
 use esrl_report::mapview::{map_text, MapPicture};
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `esrl maps`.
 #[derive(Args, Debug)]
@@ -80,8 +80,8 @@ pub fn run(c: MapCommand) -> Result<()> {
 fn load_racetrack(map: &str, overlay: Option<&str>) -> Result<Racetrack> {
     let mut t = Racetrack::load(map, None)?;
     if let Some(path) = overlay {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("cannot read selected-region overlay {path}"))?;
+        let text = esrl_env::files::read_text_limited(Path::new(path), esrl_env::files::MAX_MAP_BYTES, "overlay file")
+            .with_context(|| format!("cannot read selected-region overlay {path}"))?;
         t.set_selected_overlay(path, &text)?;
     }
     Ok(t)

@@ -38,7 +38,7 @@ pub struct TrainArgs {
     algo: Option<Algo>,
     /// Training episodes M [config: episodes; default M = P + N·L of the stage schedule:
     /// 110,000 for Racetrack, 40,000 for MiniGrid, as in the paper; baselines included].
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=i64::MAX as u64))]
     episodes: Option<u64>,
     /// Master seed [config: seed; default 1; at most 2^63 − 1, TOML's largest integer].
     #[arg(long, value_parser = clap::value_parser!(u64).range(..=i64::MAX as u64))]
@@ -75,6 +75,9 @@ pub struct TrainArgs {
     #[arg(long)]
     no_check: bool,
 }
+
+/// Largest checkpoint read (a replay buffer of 10^8 MiniGrid transitions is about 6 GB).
+const MAX_CHECKPOINT_BYTES: u64 = 64 << 30;
 
 /// A training run, resolved and validated.
 struct TrainPlan {
@@ -153,6 +156,12 @@ impl TrainArgs {
             }
         };
         let resuming = self.resume.is_some();
+        if !esrl_report::rundir::is_run_dir_or_new(&dir) {
+            bail!(
+                "{} is neither empty nor a run directory (it has no config.toml); esrl writes runs only into new or empty directories and its own run directories: choose another --out",
+                dir.display()
+            );
+        }
         if !resuming && dir.join("config.toml").exists() && !self.force {
             bail!(
                 "run directory {} already exists; continue it with --resume {}, replace it with --force, or choose --out",
@@ -215,7 +224,8 @@ fn start<'e, E: Environment>(env: &'e E, p: &TrainPlan) -> Result<Trainer<'e, E>
     // Temporary files of writes that a kill interrupted (this process holds the lock).
     esrl_report::rundir::remove_stale_temporaries(dir).with_context(|| format!("cleaning {}", dir.display()))?;
     if p.resuming && ckpt_path.exists() {
-        let bytes = std::fs::read(&ckpt_path).with_context(|| format!("cannot read {}", ckpt_path.display()))?;
+        let bytes = esrl_env::files::read_limited(&ckpt_path, MAX_CHECKPOINT_BYTES, "checkpoint")
+            .with_context(|| format!("cannot read {}", ckpt_path.display()))?;
         return Trainer::resume(env, &p.cfg.train, &|stored| same_values(&p.cfg, stored), &bytes).with_context(|| {
             format!(
                 "{} (replace the run with: esrl train --force --out {} [same settings])",
@@ -230,7 +240,7 @@ fn start<'e, E: Environment>(env: &'e E, p: &TrainPlan) -> Result<Trainer<'e, E>
         eprintln!("{}: no checkpoint yet, starting the run from its first episode", dir.display());
     }
     if p.force || p.resuming {
-        esrl_report::rundir::clear_except_lock(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
+        esrl_report::rundir::clear_run_files(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
     }
     std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
     write_atomic(&dir.join("config.toml"), p.text.as_bytes())?;
