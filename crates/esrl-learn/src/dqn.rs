@@ -40,6 +40,11 @@ pub struct Dqn<S> {
     env_steps: u64,
     /// Per grid cell: how many sampled learning transitions started on it.
     pub used_per_cell: Vec<u64>,
+    /// Per start region: replay draws of its transitions so far (all learning steps).
+    pub replay_draws: Vec<u64>,
+    /// Per start region: the draws EPR's priorities made expected so far (count × priority
+    /// over the total, at the moment of each draw); stays 0 before the first stage.
+    pub replay_expected: Vec<f64>,
     ws_online: Workspace,
     ws_target: Workspace,
     scratch: Scratch,
@@ -82,6 +87,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
             learn_steps: 0,
             env_steps: 0,
             used_per_cell: vec![0; env.layout().cells.len()],
+            replay_draws: vec![0; env.n_regions()],
+            replay_expected: vec![0.0; env.n_regions()],
             ws_online: Workspace::default(),
             ws_target: Workspace::default(),
             scratch: Scratch::default(),
@@ -170,6 +177,9 @@ impl<S: Copy + StateCodec> Dqn<S> {
             };
             self.slots.push(slot);
         }
+        if self.per.is_none() {
+            self.regions.add_expected(b, &mut self.replay_expected);
+        }
         match &self.per {
             Some(p) => p.weights(&self.slots, self.buffer.len(), self.beta, &mut self.weights),
             None => {
@@ -182,6 +192,7 @@ impl<S: Copy + StateCodec> Dqn<S> {
         for (k, &slot) in self.slots.iter().enumerate() {
             let t = self.buffer.get(slot);
             self.used_per_cell[env.cell_index(&t.s)] += 1;
+            self.replay_draws[t.region as usize] += 1;
             env.observe(&t.s, &mut self.obs_s[k * n_in..(k + 1) * n_in]);
             // A terminal successor is never bootstrapped from (and may lie off the grid).
             let s2 = if t.terminal() { &t.s } else { &t.s2 };
@@ -245,6 +256,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
         w.u64(self.learn_steps);
         w.u64(self.env_steps);
         w.u64s(&self.used_per_cell);
+        w.u64s(&self.replay_draws);
+        w.f64s(&self.replay_expected);
     }
 
     /// Restores the state written by [`Dqn::write`] into an agent built from the same
@@ -274,6 +287,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
         self.learn_steps = r.u64("learning steps")?;
         self.env_steps = r.u64("environment steps")?;
         self.used_per_cell = r.u64s("cell use counts")?;
+        self.replay_draws = r.u64s("replay draws per region")?;
+        self.replay_expected = r.f64s("expected replay draws per region")?;
         Ok(())
     }
 
@@ -287,6 +302,12 @@ impl<S: Copy + StateCodec> Dqn<S> {
         self.regions.validate(&self.buffer, env.n_regions())?;
         if self.used_per_cell.len() != env.layout().cells.len() {
             return Err(CheckpointError::Corrupt("cell use counts do not match the grid".into()));
+        }
+        if self.replay_draws.len() != env.n_regions()
+            || self.replay_expected.len() != env.n_regions()
+            || self.replay_expected.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+        {
+            return Err(CheckpointError::Corrupt("replay draw counts do not match the regions".into()));
         }
         if !(0.0..=1.0).contains(&self.epsilon) || !self.beta.is_finite() {
             return Err(CheckpointError::Corrupt(format!("ε = {} or β = {} out of range", self.epsilon, self.beta)));
@@ -319,6 +340,9 @@ impl<E: Environment> Learner<E> for Dqn<E::State> {
     }
     fn replay_region_counts(&self) -> Option<Vec<u64>> {
         Some(self.buffer.region_counts().to_vec())
+    }
+    fn replay_draws(&self) -> Option<(Vec<u64>, Vec<f64>)> {
+        Some((self.replay_draws.clone(), self.replay_expected.clone()))
     }
     fn used_per_cell(&self) -> &[u64] {
         &self.used_per_cell

@@ -54,6 +54,11 @@ pub trait Learner<E: Environment>: Send {
     fn replay_region_counts(&self) -> Option<Vec<u64>> {
         None
     }
+    /// Per start region: replay draws so far and the draws EPR's priorities made expected
+    /// (None without a replay buffer).
+    fn replay_draws(&self) -> Option<(Vec<u64>, Vec<f64>)> {
+        None
+    }
     /// Per grid cell: how many states on it were used for learning.
     fn used_per_cell(&self) -> &[u64];
     /// The byte that names this learner in checkpoints.

@@ -332,6 +332,21 @@ impl RegionPriorities {
         self.rebuild();
     }
 
+    /// Adds each region's expected number of draws for `draws` draws at the current
+    /// priorities (count × priority over the total) to `expected`; nothing before the first
+    /// stage.
+    pub fn add_expected(&self, draws: usize, expected: &mut [f64]) {
+        if self.weights.is_none() {
+            return;
+        }
+        let total = self.mass.total();
+        if total > 0.0 {
+            for (r, e) in expected.iter_mut().enumerate() {
+                *e += draws as f64 * self.mass.get(r) / total;
+            }
+        }
+    }
+
     /// Draws a slot: uniform over the buffer before the first stage, else region ∝
     /// count × priority, then uniform within the region.
     pub fn sample<S: Copy + StateCodec>(&self, buffer: &ReplayBuffer<S>, rng: &mut Rng) -> usize {

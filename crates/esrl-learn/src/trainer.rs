@@ -124,6 +124,12 @@ impl<'e, E: Environment> Trainer<'e, E> {
         self.learner.replay_region_counts()
     }
 
+    /// Per start region: replay draws so far and the draws EPR's priorities made expected
+    /// (None without a replay buffer).
+    pub fn replay_draws(&self) -> Option<(Vec<u64>, Vec<f64>)> {
+        self.learner.replay_draws()
+    }
+
     /// Per grid cell: how many states on it were used for learning.
     pub fn used_per_cell(&self) -> &[u64] {
         self.learner.used_per_cell()

@@ -1,6 +1,13 @@
 //! The files of a comparison: `table.md` and `table.csv` (per map and variant: mean ± 95%
-//! interval over seeds and the best seed, for each of the paper's measures; then every run),
-//! and one bar chart per measure (PNG and SVG).
+//! interval over seeds and the per-measure maximum, for each of the paper's measures), the
+//! paper's "best training" reading (`best.csv` and a section of `table.md`: per variant the
+//! one training that is best by a criterion fixed in advance, with all its measures), every
+//! run, and one bar chart per measure (PNG and SVG).
+//!
+//! Two best-of readings, labelled: the paper performs several trainings and reports "the
+//! best result achieved". The per-measure maximum takes each measure's best seed on its own
+//! (it can mix trainings in one row); the best training is one run, chosen by its variant's
+//! objective, with all its measures.
 
 use crate::barchart::{Bar, BarChart};
 use crate::write_atomic;
@@ -23,6 +30,10 @@ pub struct RunMeasures {
     pub seed: u64,
     /// The measures.
     pub values: [f64; 5],
+    /// The measure (index into [`MEASURES`]) that picks this variant's best training: what its
+    /// objective optimises (goal probability for ^G variants, average return for ^R variants
+    /// and the baselines), fixed before any result is seen.
+    pub criterion: usize,
 }
 
 /// The paper's measures: file name, title, and whether higher is better.
@@ -60,7 +71,7 @@ pub fn write_comparison(
     let method = methods[0];
     let mut csv = String::from("map,variant,seeds,measure,mean,ci95_low,ci95_high,best,best_seed\n");
     let mut md = format!(
-        "# esrl compare\n\nFinal policies checked with `{}`{}. Each cell: mean ± 95% interval over seeds (Student t), then the best seed in brackets (the paper reports the best).\n\n",
+        "# esrl compare\n\nFinal policies checked with `{}`{}. Each cell: mean ± 95% interval over seeds (Student t), then in brackets the per-measure maximum over seeds (each measure's best seed on its own, so one row can mix trainings; see the best training per variant below for the paper's best-of reading).\n\n",
         methods.iter().map(|m| m.as_str()).collect::<Vec<_>>().join("`, `"),
         if method == Method::Exact { String::new() } else { format!(" (ε = {eps}, κ = {kappa})") }
     );
@@ -104,6 +115,7 @@ pub fn write_comparison(
         }
         let _ = writeln!(md, "| {} | {} | {} | {} |", key.0, key.1, g.len(), cells.join(" | "));
     }
+    let best_csv = best_training(&order, &groups, &mut md);
     let _ = writeln!(
         md,
         "\n## Runs\n\n| run | variant | seed | {} |\n|---|---|---|{}",
@@ -116,6 +128,7 @@ pub fn write_comparison(
     }
     write_atomic(&out.join("table.csv"), csv.as_bytes())?;
     write_atomic(&out.join("table.md"), md.as_bytes())?;
+    write_atomic(&out.join("best.csv"), best_csv.as_bytes())?;
     for (m, (name, title, _)) in MEASURES.iter().enumerate() {
         let bars: Vec<Bar> = order
             .iter()
@@ -134,10 +147,94 @@ pub fn write_comparison(
             title: title.to_string(),
             ylabel: format!("{name} (method {})", method.as_str()),
             bars,
-            note: "bar: mean over seeds; whiskers: 95% interval; red square: best seed".into(),
+            note: "bar: mean over seeds; whiskers: 95% interval; red square: per-measure maximum over seeds".into(),
         };
         write_atomic(&out.join(format!("{name}.png")), &chart.to_png())?;
         write_atomic(&out.join(format!("{name}.svg")), chart.to_svg().as_bytes())?;
     }
     Ok(md)
+}
+
+/// The paper's best-of reading, with the rule stated: per group, the one run that is best by
+/// its criterion (ties: the first given), with all its measures. Appends a section to `md`;
+/// returns `best.csv`.
+fn best_training(
+    order: &[(String, String)],
+    groups: &BTreeMap<(String, String), Vec<&RunMeasures>>,
+    md: &mut String,
+) -> String {
+    let mut csv = String::from("map,variant,seeds,criterion,run,seed");
+    for m in MEASURES {
+        let _ = write!(csv, ",{}", m.0);
+    }
+    csv.push('\n');
+    let _ = writeln!(
+        md,
+        "\n## Best training per variant\n\nThe paper reports the best of several trainings. Rule, fixed in advance: per variant, the one training with the highest value of what its objective optimises (goal probability for ^G variants, average return for ^R variants and the baselines); all its measures in one row.\n\n| map | variant | seeds | chosen by | run | seed | {} |\n|---|---|---|---|---|---|{}",
+        MEASURES.iter().map(|m| m.1).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(MEASURES.len())
+    );
+    for key in order {
+        let g = &groups[key];
+        let c = g[0].criterion;
+        let Some(best) = g.iter().filter(|r| !r.values[c].is_nan()).fold(None::<&&RunMeasures>, |b, r| match b {
+            Some(b) if b.values[c] >= r.values[c] => Some(b),
+            _ => Some(r),
+        }) else {
+            continue;
+        };
+        let values = best.values.iter().map(|v| format!("{v:.4}")).collect::<Vec<_>>();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            key.0,
+            key.1,
+            g.len(),
+            MEASURES[c].0,
+            best.dir,
+            best.seed,
+            values.join(" | ")
+        );
+        let _ = write!(csv, "{},{},{},{},{},{}", key.0, key.1, g.len(), MEASURES[c].0, best.dir, best.seed);
+        for v in best.values {
+            let _ = write!(csv, ",{v}");
+        }
+        csv.push('\n');
+    }
+    csv
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(dir: &str, variant: &str, seed: u64, values: [f64; 5], criterion: usize) -> RunMeasures {
+        RunMeasures { dir: dir.into(), variant: variant.into(), map: "maze".into(), seed, values, criterion }
+    }
+
+    #[test]
+    fn best_training_is_one_run_chosen_by_the_objective_and_the_maximum_is_per_measure() {
+        let out = std::env::temp_dir().join(format!("esrl-compare-test-{}", std::process::id()));
+        std::fs::create_dir_all(&out).unwrap();
+        // Seed 1 has the higher goal probability, seed 2 the higher return.
+        let runs = vec![
+            run("a1", "EID^G_DQN", 1, [10.0, 5.0, 1.0, 0.9, 0.5], 3),
+            run("a2", "EID^G_DQN", 2, [20.0, 4.0, 2.0, 0.7, 0.6], 3),
+            run("b1", "DQN", 1, [10.0, 5.0, 1.0, 0.9, 0.5], 0),
+            run("b2", "DQN", 2, [20.0, 4.0, 2.0, 0.7, 0.6], 0),
+        ];
+        let md = write_comparison(&runs, &[Method::Exact], 0.01, 0.05, &out).unwrap();
+        let best = std::fs::read_to_string(out.join("best.csv")).unwrap();
+        let lines: Vec<&str> = best.lines().collect();
+        // ^G picks seed 1 by goal probability, with seed 1's return (10), not the maximum 20.
+        assert_eq!(lines[1], "maze,EID^G_DQN,2,goal_mean,a1,1,10,5,1,0.9,0.5");
+        // The baseline picks by average return: seed 2, with its goal probability 0.7.
+        assert_eq!(lines[2], "maze,DQN,2,return_mean,b2,2,20,4,2,0.7,0.6");
+        // The per-measure maximum mixes seeds: return 20 (seed 2) beside goal 0.9 (seed 1).
+        let table = std::fs::read_to_string(out.join("table.csv")).unwrap();
+        assert!(table.contains("maze,EID^G_DQN,2,return_mean,15,") && table.contains(",20,2\n"), "{table}");
+        assert!(table.contains("maze,EID^G_DQN,2,goal_mean,") && table.contains(",0.9,1\n"), "{table}");
+        assert!(md.contains("per-measure maximum") && md.contains("Rule, fixed in advance"));
+        std::fs::remove_dir_all(&out).unwrap();
+    }
 }

@@ -59,6 +59,8 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &Sta
         "objective": cfg.stages.objective.as_str(),
         "method": cfg.stages.method.as_str(),
         "eps": cfg.stages.eps,
+        "return_range": cfg.stages.return_range.as_str(),
+        "return_interval": cfg.stages.return_range.interval(env.rewards(), cfg.train.gamma, cfg.train.horizon),
         "kappa": cfg.stages.kappa,
         "mean_E": mean,
         "mean_E_selected": if mean_sel.is_nan() { serde_json::Value::Null } else { mean_sel.into() },
@@ -178,6 +180,97 @@ pub fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Pa
         };
         write_atomic(&dir.join(format!("{stem}.png")), &pic.to_png())?;
         write_atomic(&dir.join(format!("{stem}.svg")), pic.to_svg().as_bytes())?;
+    }
+    Ok(())
+}
+
+/// The replay counters of a run at a stage, as `stage-NN/replay-counters.csv` (region, draws so
+/// far, draws expected so far): the start of the interval whose replay shares are written at
+/// the next stage or at the end of training.
+pub fn write_replay_counters(dir: &Path, stage: usize, draws: &[u64], expected: &[f64]) -> Result<()> {
+    let sdir = dir.join("stages").join(format!("stage-{stage:02}"));
+    create_dir(&sdir)?;
+    let mut csv = String::from("region,draws,expected\n");
+    for (r, (d, e)) in draws.iter().zip(expected).enumerate() {
+        let _ = writeln!(csv, "{r},{d},{e:?}");
+    }
+    write_atomic(&sdir.join("replay-counters.csv"), csv.as_bytes())
+}
+
+fn read_replay_counters(path: &Path, n: usize) -> Result<(Vec<u64>, Vec<f64>)> {
+    let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+    let text = esrl_env::files::read_text_limited(path, 1 << 30, "replay counters file")?;
+    let (mut draws, mut expected) = (vec![0u64; n], vec![0f64; n]);
+    for (i, line) in text.lines().skip(1).enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let parsed = (f.len() == 3).then(|| (f[0].parse::<usize>(), f[1].parse::<u64>(), f[2].parse::<f64>()));
+        match parsed {
+            Some((Ok(r), Ok(d), Ok(e))) if r < n => {
+                draws[r] = d;
+                expected[r] = e;
+            }
+            _ => return Err(bad(format!("line {} is not `region,draws,expected` of a region", i + 2))),
+        }
+    }
+    Ok((draws, expected))
+}
+
+/// EPR's mechanism made visible (eq. 16): for the interval from stage `stage` to now, per start
+/// region, the share of replay draws the priorities intended (count × priority over the
+/// total, summed over the interval's draws) and the share measured, as
+/// `stage-NN/replay-shares.csv` and heat maps of both (`replay-shares-intended.*`,
+/// `replay-shares-measured.*`, one colour scale).
+pub fn write_replay_shares<E: Environment>(
+    env: &E,
+    cfg: &RunConfig,
+    dir: &Path,
+    stage: usize,
+    now: &(Vec<u64>, Vec<f64>),
+) -> Result<()> {
+    let sdir = dir.join("stages").join(format!("stage-{stage:02}"));
+    let (d0, e0) = read_replay_counters(&sdir.join("replay-counters.csv"), env.n_regions())?;
+    let draws: Vec<f64> = now.0.iter().zip(&d0).map(|(a, b)| a.saturating_sub(*b) as f64).collect();
+    let expected: Vec<f64> = now.1.iter().zip(&e0).map(|(a, b)| (a - b).max(0.0)).collect();
+    let (dt, et) = (draws.iter().sum::<f64>(), expected.iter().sum::<f64>());
+    let share = |v: f64, t: f64| if t > 0.0 { v / t } else { f64::NAN };
+    let intended: Vec<f64> = expected.iter().map(|&e| share(e, et)).collect();
+    let measured: Vec<f64> = draws.iter().map(|&d| share(d, dt)).collect();
+    let mut csv = String::from("region,row,col,selected,intended_share,measured_share,draws,expected_draws\n");
+    for (r, &(row, col)) in env.region_cells().iter().enumerate() {
+        let _ = writeln!(
+            csv,
+            "{r},{row},{col},{},{},{},{},{}",
+            env.selected()[r] as u8,
+            intended[r],
+            measured[r],
+            draws[r],
+            expected[r]
+        );
+    }
+    write_atomic(&sdir.join("replay-shares.csv"), csv.as_bytes())?;
+    let hi = intended.iter().chain(&measured).copied().filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-12);
+    for (stem, values, what) in
+        [("intended", &intended, "intended (count x priority)"), ("measured", &measured, "measured")]
+    {
+        let pic = MapPicture {
+            layout: env.layout(),
+            region_cells: env.region_cells(),
+            selected: Some(env.selected()),
+            heat: Some(HeatValues {
+                values: values.clone(),
+                lo: 0.0,
+                hi,
+                label: format!("{what} share of replay draws"),
+            }),
+            title: vec![format!(
+                "{}: replay share per start region, {what}, stage {stage} to {} ({} draws)",
+                cfg.variant_name(),
+                if dir.join("stages").join(format!("stage-{:02}", stage + 1)).exists() { "next stage" } else { "end" },
+                dt
+            )],
+        };
+        write_atomic(&sdir.join(format!("replay-shares-{stem}.png")), &pic.to_png())?;
+        write_atomic(&sdir.join(format!("replay-shares-{stem}.svg")), pic.to_svg().as_bytes())?;
     }
     Ok(())
 }

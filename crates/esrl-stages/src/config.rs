@@ -21,6 +21,36 @@ pub enum StageKind {
     Epr,
 }
 
+/// Which interval the return objective R is normalised over: E(r_min) = 0, E(r_max) = 1,
+/// linear between, clamped to [0, 1] (the paper's section 3; see docs/decisions.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReturnRange {
+    /// The environment's negative and positive terminal rewards (Racetrack −50 and +100,
+    /// MiniGrid −1 and +1), as in the paper's authors' own evaluation-stage code.
+    Rewards,
+    /// The bounds of the T-step discounted return (Racetrack about −333.6 and 100).
+    Bounds,
+}
+
+impl ReturnRange {
+    /// The interval `[r_min, r_max]` for an environment's rewards, T and γ.
+    pub fn interval(self, rewards: esrl_env::RewardStructure, gamma: f64, horizon: usize) -> (f64, f64) {
+        match self {
+            ReturnRange::Rewards => (rewards.terminal_min, rewards.terminal_max),
+            ReturnRange::Bounds => rewards.return_bounds(gamma, horizon),
+        }
+    }
+
+    /// The name in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ReturnRange::Rewards => "rewards",
+            ReturnRange::Bounds => "bounds",
+        }
+    }
+}
+
 /// Evaluation stages: schedule, objective, and the checker settings of each stage.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -40,6 +70,9 @@ pub struct StagesConfig {
     pub method: Method,
     /// Half-width ε of a stage's estimates (0.05; for returns in normalised units).
     pub eps: f64,
+    /// The interval the return objective is normalised over: `rewards` (the terminal
+    /// rewards, default) or `bounds` (the T-step discounted return's bounds).
+    pub return_range: ReturnRange,
     /// Error probability κ of a stage (0.05).
     pub kappa: f64,
     /// Minimal priority ε_p of eq. 15 and 16 (0.2).
@@ -58,6 +91,7 @@ impl Default for StagesConfig {
             count: 10,
             method: Method::Okamoto,
             eps: 0.05,
+            return_range: ReturnRange::Rewards,
             kappa: 0.05,
             eps_p: 0.2,
             alpha: 1.0,

@@ -12,7 +12,7 @@
 
 pub mod config;
 
-pub use config::{env_defaults, RunConfig, StageKind, StagesConfig};
+pub use config::{env_defaults, ReturnRange, RunConfig, StageKind, StagesConfig};
 use esrl_check::{check_exact, check_statistical, CheckTask, Property, RegionResult, TaskError};
 use esrl_env::{Environment, FiniteEnvironment, Purpose, Rng};
 use esrl_learn::{EpisodeRecord, Trainer};
@@ -94,7 +94,7 @@ pub fn stage_task<E: Environment>(
     gamma: f64,
     index: usize,
 ) -> CheckTask {
-    let (lo, hi) = env.rewards().return_bounds(gamma, horizon);
+    let (lo, hi) = cfg.return_range.interval(env.rewards(), gamma, horizon);
     CheckTask {
         properties: vec![cfg.objective],
         regions: (0..env.n_regions()).collect(),
@@ -110,8 +110,10 @@ pub fn stage_task<E: Environment>(
     }
 }
 
-/// E per region from a check: the goal probability, or the return normalised by the bounds.
-pub fn evaluation_values(results: &[RegionResult], objective: Property, bounds: (f64, f64)) -> Vec<f64> {
+/// E per region from a check: the goal probability, or the return normalised linearly over
+/// `range` (r_min ↦ 0, r_max ↦ 1) and clamped to [0, 1].
+pub fn evaluation_values(results: &[RegionResult], objective: Property, range: (f64, f64)) -> Vec<f64> {
+    let bounds = range;
     results
         .iter()
         .map(|r| match objective {
@@ -147,8 +149,8 @@ pub fn run_stage<E: Environment, V: Evaluator<E>>(
     let started = std::time::Instant::now();
     let results = evaluator.evaluate(env, &trainer.policy(), &task)?;
     let seconds = started.elapsed().as_secs_f64();
-    let bounds = env.rewards().return_bounds(cfg.gamma, cfg.horizon);
-    let values = evaluation_values(&results, st.objective, bounds);
+    let range = st.return_range.interval(env.rewards(), cfg.gamma, cfg.horizon);
+    let values = evaluation_values(&results, st.objective, range);
     let distribution = match st.kind {
         StageKind::Eid => {
             let w = eid_weights(&values, st.eps_p);

@@ -149,3 +149,71 @@ fn statistical_and_exact_stages_both_run_and_resume_is_bit_identical_across_a_st
     assert_eq!(rows(&resumed, 140), rows(&full, 140));
     assert!(env.n_regions() > 0);
 }
+
+#[test]
+fn the_return_objective_is_normalised_over_the_terminal_rewards_by_default() {
+    use esrl_check::{Estimate, RegionResult};
+    use esrl_stages::{evaluation_values, ReturnRange};
+    let env = Racetrack::load("tiny", None).unwrap();
+    let result = |ret: f64| RegionResult {
+        region: 0,
+        cell: (0, 0),
+        selected: false,
+        goal: None,
+        ret: Some(Estimate { value: ret, lo: ret, hi: ret, runs: 1 }),
+    };
+    let results: Vec<RegionResult> = [-50.0, 100.0, 25.0, -200.0, 0.0].into_iter().map(result).collect();
+    // Racetrack's terminal rewards: crash −50 ↦ 0, goal +100 ↦ 1, linear between, clamped.
+    let rewards = ReturnRange::Rewards.interval(env.rewards(), 0.99, 100);
+    assert_eq!(rewards, (-50.0, 100.0));
+    let e = evaluation_values(&results, Property::Return, rewards);
+    assert_eq!(e, vec![0.0, 1.0, 0.5, 0.0, 50.0 / 150.0]);
+    // The T-step bounds: −5·(1−0.99^99)/0.01 − 50·0.99^99 ≈ −333.6 and 100.
+    let (lo, hi) = ReturnRange::Bounds.interval(env.rewards(), 0.99, 100);
+    let g: f64 = 0.99;
+    assert!((lo - (-5.0 * (1.0 - g.powi(99)) / (1.0 - g) - 50.0 * g.powi(99))).abs() < 1e-9 && hi == 100.0);
+    let e = evaluation_values(&results, Property::Return, (lo, hi));
+    for (v, r) in e.iter().zip([-50.0, 100.0, 25.0, -200.0, 0.0]) {
+        assert!((v - ((r - lo) / (hi - lo)).clamp(0.0, 1.0)).abs() < 1e-12);
+    }
+    // The squeeze the default avoids: a crash-prone region (−50) gets E ≈ 0.65, not 0.
+    assert!((e[0] - 0.654).abs() < 0.001, "{}", e[0]);
+    // The default, and its record in the configuration.
+    assert_eq!(RunConfig::default().stages.return_range, ReturnRange::Rewards);
+}
+
+#[test]
+fn epr_replays_each_region_in_the_share_its_priorities_intend() {
+    // Priorities 1, 2, 3, ... by region, as a stage would install them; then the replay draws
+    // of the next 200 episodes are compared with count × priority at the time of each draw.
+    let env = Racetrack::load("tiny", None).unwrap();
+    let cfg = config(Algo::Dqn, StageKind::None, 4);
+    let mut t = Trainer::new(&env, &cfg.train);
+    while t.episode < 40 {
+        t.run_episode();
+    }
+    let n = env.n_regions();
+    t.set_region_priorities((0..n).map(|i| 1.0 + i as f64).collect()).unwrap();
+    let (d0, e0) = t.replay_draws().unwrap();
+    assert!(e0.iter().all(|&e| e == 0.0), "nothing is expected before the first stage");
+    while t.episode < 240 {
+        t.run_episode();
+    }
+    let (d1, e1) = t.replay_draws().unwrap();
+    let draws: Vec<f64> = d1.iter().zip(&d0).map(|(a, b)| (a - b) as f64).collect();
+    let total: f64 = draws.iter().sum();
+    assert!(total > 10_000.0, "{total} draws");
+    assert!((e1.iter().sum::<f64>() - total).abs() < 1e-6 * total, "every draw is expected once");
+    let mut worst: f64 = 0.0;
+    for r in 0..n {
+        // Draws are independent given the priorities: Poisson-like spread around the expectation.
+        let z = (draws[r] - e1[r]) / e1[r].max(1.0).sqrt();
+        worst = worst.max(z.abs());
+        assert!(z.abs() < 5.0, "region {r}: {} draws, {:.1} expected", draws[r], e1[r]);
+    }
+    // And the priorities matter: the last region gets more than the first per stored transition.
+    let counts = t.replay_region_counts().unwrap();
+    let per = |r: usize| draws[r] / counts[r].max(1) as f64;
+    assert!(per(n - 1) > 2.0 * per(0), "priority {} vs 1: {} vs {}", n, per(n - 1), per(0));
+    eprintln!("largest |z| over {n} regions: {worst:.2}");
+}

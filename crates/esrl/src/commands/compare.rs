@@ -10,7 +10,7 @@ use clap::Args;
 use esrl_check::{check_exact_within, summarize, CheckTask, Method, Property};
 use esrl_env::{with_env, with_finite_env, AnyEnv};
 use esrl_report::compare::{write_comparison, RunMeasures};
-use esrl_stages::RunConfig;
+use esrl_stages::{RunConfig, StageKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -192,6 +192,12 @@ pub fn run(a: CompareArgs) -> Result<()> {
             map,
             seed,
             values: [r.mean, r.variance, r.mean_selected, g.mean, g.mean_selected],
+            // What the variant's objective optimises: goal probability for ^G, else the return.
+            criterion: if p.cfg.stages.kind != StageKind::None && p.cfg.stages.objective == Property::Goal {
+                3
+            } else {
+                0
+            },
         });
     }
     methods_used.dedup();

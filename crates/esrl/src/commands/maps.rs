@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::BUILTIN_MAPS;
-use esrl_env::{Environment, Racetrack};
+use esrl_env::{with_env, AnyEnv, EnvKind, Environment, Racetrack};
 use esrl_report::mapview::{map_text, MapPicture};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -19,17 +19,21 @@ pub struct MapsArgs {
 /// `esrl map ...`
 #[derive(Subcommand, Debug)]
 pub enum MapCommand {
-    /// Draw a map in the terminal (# wall, . free, S start, G goal, i drivable non-initial,
-    /// * selected) and optionally as PNG/SVG pictures.
+    /// Draw a map (or, with --env minigrid, a MiniGrid layout as in the paper's Fig. 4) in the
+    /// terminal (# wall, . free, S start, G goal, i drivable non-initial, * selected) and
+    /// optionally as PNG/SVG pictures.
     Show(ShowArgs),
 }
 
 /// Arguments of `esrl map show`.
 #[derive(Args, Debug)]
 pub struct ShowArgs {
-    /// A shipped map name (see `esrl maps`) or the path of a .track file.
-    #[arg(default_value = "maze")]
-    map: String,
+    /// A shipped map name (see `esrl maps`) or the path of a .track file [default: maze;
+    /// MiniGrid: zigzag].
+    map: Option<String>,
+    /// The environment whose map or layout to draw.
+    #[arg(long, value_enum, default_value_t = EnvKind::Racetrack)]
+    env: EnvKind,
     /// Mark the selected regions (dead ends with backtrack depth >= 2, or --overlay).
     #[arg(long)]
     selected: bool,
@@ -76,49 +80,61 @@ pub fn run(c: MapCommand) -> Result<()> {
     }
 }
 
-/// Loads a shipped map or a `.track` file, with an optional selected-region overlay file.
-fn load_racetrack(map: &str, overlay: Option<&str>) -> Result<Racetrack> {
-    let mut t = Racetrack::load(map, None)?;
+/// Loads a map or layout, with an optional selected-region overlay file.
+fn load_with_overlay(kind: EnvKind, map: &str, overlay: Option<&str>) -> Result<AnyEnv> {
+    let mut env = AnyEnv::load(kind, map, None, 6)?;
     if let Some(path) = overlay {
         let text = esrl_env::files::read_text_limited(Path::new(path), esrl_env::files::MAX_MAP_BYTES, "overlay file")
             .with_context(|| format!("cannot read selected-region overlay {path}"))?;
-        t.set_selected_overlay(path, &text)?;
+        match &mut env {
+            AnyEnv::Racetrack(t) => t.set_selected_overlay(path, &text)?,
+            AnyEnv::MiniGrid(g) => g.set_selected_overlay(path, &text)?,
+        }
     }
-    Ok(t)
+    Ok(env)
 }
 
 /// Grids with more cells than this are not written as SVG (one element per cell).
 const MAX_SVG_CELLS: usize = 1 << 20;
 
 fn show(a: ShowArgs) -> Result<()> {
-    let t = load_racetrack(&a.map, a.overlay.as_deref())?;
-    let cells = t.layout().cells.len();
+    let map = a.map.clone().unwrap_or_else(|| a.env.default_map().to_string());
+    let env = load_with_overlay(a.env, &map, a.overlay.as_deref())?;
+    let (name, detail) = match &env {
+        AnyEnv::Racetrack(t) => (format!("Racetrack {}", t.map_name()), format!("noise {}", t.noise())),
+        AnyEnv::MiniGrid(g) => {
+            (format!("MiniGrid {}", g.layout_name()), format!("{} moving obstacles", g.n_obstacles()))
+        }
+    };
+    with_env!(&env, e => show_on(e, &a, &name, &detail))
+}
+
+fn show_on<E: Environment>(e: &E, a: &ShowArgs, name: &str, detail: &str) -> Result<()> {
+    let l = e.layout();
+    let cells = l.cells.len();
     if a.svg.is_some() && cells > MAX_SVG_CELLS {
         anyhow::bail!(
-            "--svg: {} has {cells} cells, too many for an SVG (at most {MAX_SVG_CELLS}, one element each); use --png",
-            a.map
+            "--svg: {name} has {cells} cells, too many for an SVG (at most {MAX_SVG_CELLS}, one element each); use --png"
         );
     }
     let mark = a.selected || a.overlay.is_some();
-    let selected = mark.then(|| t.selected());
-    let l = t.layout();
+    let selected = mark.then(|| e.selected());
     let ansi = std::io::stdout().is_terminal() && std::env::var_os("NO_COLOR").is_none();
+    let n_selected = e.selected().iter().filter(|&&s| s).count();
     println!(
-        "{} ({}x{}, {} initial cells{}, noise {})",
-        t.map_name(),
+        "{name} ({}x{}, {} initial cells{}, {detail})",
         l.height,
         l.width,
-        t.n_regions(),
-        if mark { format!(", {} selected", t.selected().iter().filter(|&&s| s).count()) } else { String::new() },
-        t.noise()
+        e.n_regions(),
+        if mark { format!(", {n_selected} selected") } else { String::new() },
     );
-    print!("{}", map_text(l, t.region_cells(), selected, ansi));
+    print!("{}", map_text(l, e.region_cells(), selected, ansi));
     let pic = MapPicture {
         layout: l,
-        region_cells: t.region_cells(),
+        region_cells: e.region_cells(),
         selected,
         heat: None,
-        title: vec![format!("Racetrack {} ({}x{})", t.map_name(), l.height, l.width)],
+        title: vec![format!("{name} ({}x{})", l.height, l.width)],
     };
     if let Some(p) = &a.png {
         esrl_report::write_atomic(p, &pic.to_png())?;

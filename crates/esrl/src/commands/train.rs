@@ -308,7 +308,8 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
                     )
                 });
             }
-            esrl_report::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))
+            esrl_report::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))?;
+            replay_shares(t, cfg, dir, outcome.index).map_err(|e| format!("{e:#}"))
         },
     );
     result?;
@@ -340,6 +341,23 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
     );
     eprintln!("run directory: {}", dir.display());
     Ok(complete.then(|| trainer.policy()))
+}
+
+/// EPR: the replay shares of the interval that ends now (after stage `index − 1`), and the
+/// counters that start the next interval (at stage `index`; at the end, `index` is past the
+/// last stage and only the last interval is written).
+fn replay_shares<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, index: usize) -> Result<()> {
+    if cfg.stages.kind != StageKind::Epr {
+        return Ok(());
+    }
+    let Some(now) = t.replay_draws() else { return Ok(()) };
+    if index > 1 {
+        esrl_report::stagefiles::write_replay_shares(t.env(), cfg, dir, index - 1, &now)?;
+    }
+    if index as u64 <= cfg.stages.count {
+        esrl_report::stagefiles::write_replay_counters(dir, index, &now.0, &now.1)?;
+    }
+    Ok(())
 }
 
 /// The training progress bar (hidden when `quiet`).
@@ -413,6 +431,7 @@ fn finish<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &st
     esrl_report::stagefiles::write_intensity(t, cfg, dir)?;
     if !cfg.stages.stage_points().is_empty() {
         esrl_report::stagefiles::write_stage_summary(dir)?;
+        replay_shares(t, cfg, dir, cfg.stages.count as usize + 1)?;
     }
     Ok(())
 }
