@@ -52,6 +52,16 @@ pub enum ReplayKind {
     Prioritized,
 }
 
+/// How a dueling network computes V and A.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DuelingStreams {
+    /// Two separate networks V_β and A_α (the paper's eq. 13).
+    Separate,
+    /// One hidden trunk shared by V and A (Wang et al.'s usual architecture).
+    Shared,
+}
+
 /// Hyperparameters of the DQN family.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -86,6 +96,9 @@ pub struct DqnConfig {
     pub dueling: bool,
     /// Dueling: subtract the mean advantage (true; false = the paper's printed Q = V + A).
     pub dueling_mean: bool,
+    /// Dueling: `separate` streams V and A, each with all hidden layers (the paper's eq. 13,
+    /// the default), or one `shared` trunk with a two-part head.
+    pub dueling_streams: DuelingStreams,
 }
 
 impl Default for DqnConfig {
@@ -106,6 +119,7 @@ impl Default for DqnConfig {
             per_beta0: 0.0,
             dueling: false,
             dueling_mean: true,
+            dueling_streams: DuelingStreams::Separate,
         }
     }
 }

@@ -2,11 +2,14 @@
 //! Algorithm 1 and sections 2.2 and 2.4). EID and EPR plug in through the start distribution
 //! (the trainer) and [`Dqn::set_region_priorities`].
 //!
-//! Differences from the printed paper (see `paper-notes.md`): the soft update is
-//! θ' ← τ·θ + (1−τ)·θ'; the DQNPR priority is Schaul's (|δ| + ε_p)^α with the target network
-//! on the bootstrap side; the dueling head subtracts the mean advantage by default.
-//! Choices where the paper is silent: Adam, batch 64, one learning step per environment
-//! step once the buffer holds a batch, ε decayed once per episode.
+//! Differences from the printed paper (see `docs/decisions.md`): the soft update is
+//! θ' ← τ·θ + (1−τ)·θ' (#soft-target-update); the DQNPR priority is Schaul's (|δ| + ε_p)^α
+//! with the target network on the bootstrap side (#dqnpr-priority); dueling DQN has two
+//! separate streams V and A as in eq. 13 (#dueling-streams) and subtracts the mean advantage
+//! by default (#dueling-aggregation). Choices where the paper is silent: Adam
+//! (#optimiser-and-loss), batch 64 and one learning step per environment step once the buffer
+//! holds a batch (#batch-size-and-learning-start), ε decayed once per episode
+//! (#exploration-schedule).
 
 use crate::codec::{CheckpointError, Reader, Writer};
 use crate::config::{DqnConfig, ReplayKind};
@@ -69,7 +72,14 @@ impl<S: Copy + StateCodec> Dqn<S> {
         gamma: f64,
         init: &mut Rng,
     ) -> Self {
-        let head = if cfg.dueling { Head::Dueling { mean_subtract: cfg.dueling_mean } } else { Head::Linear };
+        let head = if cfg.dueling {
+            Head::Dueling {
+                mean_subtract: cfg.dueling_mean,
+                separate: cfg.dueling_streams == crate::config::DuelingStreams::Separate,
+            }
+        } else {
+            Head::Linear
+        };
         let spec = MlpSpec { input: env.obs_len(), hidden: hidden.to_vec(), output: env.n_actions(), head };
         let online = Mlp::new(spec, init);
         let n = online.params.len();

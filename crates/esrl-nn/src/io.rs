@@ -6,7 +6,10 @@
 //! * linear head: `out.weight`, `out.bias`;
 //! * dueling head: `advantage.weight` `[n_actions, h]`, `advantage.bias`, `value.weight`
 //!   `[1, h]`, `value.bias`; Q = V + A − mean(A) (metadata `head = dueling-mean`) or
-//!   Q = V + A (`head = dueling-sum`).
+//!   Q = V + A (`head = dueling-sum`);
+//! * dueling with two separate streams (the paper's eq. 13, metadata `streams = separate`):
+//!   each stream is a network of its own, `advantage.hidden.{i}.*`, `advantage.out.*`
+//!   (`[n_actions, h]`) and `value.hidden.{i}.*`, `value.out.*` (`[1, h]`), no `hidden.*`.
 //!
 //! Metadata (`__metadata__`, string values): `format = esrl-mlp/1`, `layers` (e.g.
 //! `15,64,64,9`), `head` (`linear`, `dueling-mean`, `dueling-sum`), `activation = relu`, and
@@ -59,8 +62,8 @@ pub enum NnFileError {
 fn head_name(h: Head) -> &'static str {
     match h {
         Head::Linear => "linear",
-        Head::Dueling { mean_subtract: true } => "dueling-mean",
-        Head::Dueling { mean_subtract: false } => "dueling-sum",
+        Head::Dueling { mean_subtract: true, .. } => "dueling-mean",
+        Head::Dueling { mean_subtract: false, .. } => "dueling-sum",
     }
 }
 
@@ -74,6 +77,10 @@ pub fn to_safetensors(net: &Mlp, extra: &BTreeMap<String, String>) -> Vec<u8> {
     layers.push(spec.output);
     meta.insert("layers".into(), layers.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","));
     meta.insert("head".into(), head_name(spec.head).into());
+    if spec.head.separate_streams() {
+        meta.insert("streams".into(), "separate".into());
+        return serialize_sorted(two_stream_tensors(net), meta);
+    }
     meta.insert("activation".into(), "relu".into());
     let bytes_of =
         |r: std::ops::Range<usize>| -> Vec<u8> { net.params[r].iter().flat_map(|v| v.to_le_bytes()).collect() };
@@ -100,6 +107,147 @@ pub fn to_safetensors(net: &Mlp, extra: &BTreeMap<String, String>) -> Vec<u8> {
         }
     }
     serialize_sorted(tensors, meta)
+}
+
+/// The tensors of a two-stream dueling network: each stream's blocks as a network of its own.
+fn two_stream_tensors(net: &Mlp) -> Vec<(String, Vec<usize>, Vec<u8>)> {
+    let slots = net.slots();
+    let n_layers = slots.len();
+    let n = net.spec().output;
+    let mut tensors = Vec::new();
+    for (stream, value) in [("advantage", false), ("value", true)] {
+        for (l, s) in slots.iter().enumerate() {
+            let w = net.weight(l);
+            let last = l + 1 == n_layers;
+            let rows: Vec<usize> = match (last, value) {
+                (true, true) => vec![n],
+                (true, false) => (0..n).collect(),
+                (false, true) => (s.n_out / 2..s.n_out).collect(),
+                (false, false) => (0..s.n_out / 2).collect(),
+            };
+            let cols: Vec<usize> = match (l == 0, value) {
+                (true, _) => (0..s.n_in).collect(),
+                (false, true) => (s.n_in / 2..s.n_in).collect(),
+                (false, false) => (0..s.n_in / 2).collect(),
+            };
+            let w = &w;
+            let block: Vec<u8> =
+                rows.iter().flat_map(|&o| cols.iter().flat_map(move |&i| w[o * s.n_in + i].to_le_bytes())).collect();
+            let bias: Vec<u8> = rows.iter().flat_map(|&o| net.params[s.b + o].to_le_bytes()).collect();
+            let name = if last { format!("{stream}.out") } else { format!("{stream}.hidden.{l}") };
+            tensors.push((format!("{name}.weight"), vec![rows.len(), cols.len()], block));
+            tensors.push((format!("{name}.bias"), vec![rows.len()], bias));
+        }
+    }
+    tensors
+}
+
+/// Reads a two-stream dueling network (`advantage.hidden.*`, `advantage.out.*`,
+/// `value.hidden.*`, `value.out.*`): both streams must have the same hidden widths.
+fn read_two_streams(
+    names: &[String],
+    head: Head,
+    get: &dyn Fn(&str) -> Result<Tensor, NnFileError>,
+) -> Result<Mlp, NnFileError> {
+    let mut ids: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+    for name in names {
+        let (stem, part) = name.rsplit_once('.').unwrap_or((name.as_str(), ""));
+        let ok_part = part == "weight" || part == "bias";
+        let parsed = ["advantage", "value"].into_iter().find_map(|s| {
+            let rest = stem.strip_prefix(s)?.strip_prefix('.')?;
+            Some((s, rest))
+        });
+        match parsed {
+            Some((s, "out")) if ok_part => {
+                ids.entry(s).or_default();
+            }
+            Some((s, rest)) if ok_part && rest.strip_prefix("hidden.").and_then(|i| i.parse::<usize>().ok()).is_some() => {
+                let i = rest.strip_prefix("hidden.").and_then(|i| i.parse::<usize>().ok()).expect("checked");
+                ids.entry(s).or_default().push(i);
+            }
+            _ => {
+                return Err(NnFileError::Tensor {
+                    name: name.clone(),
+                    problem: "is not a tensor of a two-stream dueling network (advantage.hidden.N.*, advantage.out.*, value.hidden.N.*, value.out.*)".into(),
+                })
+            }
+        }
+    }
+    let mut widths: Vec<Vec<usize>> = Vec::new();
+    let mut input = 0;
+    for stream in ["advantage", "value"] {
+        let mut layer_ids = ids.get(stream).cloned().unwrap_or_default();
+        layer_ids.sort_unstable();
+        layer_ids.dedup();
+        if let Some((k, &i)) = layer_ids.iter().enumerate().find(|(k, &i)| i != *k) {
+            return Err(NnFileError::Gap { missing: k, found: i });
+        }
+        let mut w = Vec::new();
+        for i in 0..layer_ids.len() {
+            let (shape, _) = get(&format!("{stream}.hidden.{i}.weight"))?;
+            if i == 0 {
+                input = shape[1];
+            }
+            w.push(shape[0]);
+        }
+        widths.push(w);
+    }
+    if widths[0] != widths[1] || widths[0].is_empty() {
+        return Err(NnFileError::Metadata {
+            field: "streams".into(),
+            problem: format!(
+                "the advantage stream's hidden layers {:?} and the value stream's {:?} must have the same, non-empty widths",
+                widths[0], widths[1]
+            ),
+        });
+    }
+    let (a_out, _) = get("advantage.out.weight")?;
+    let spec = MlpSpec { input, hidden: widths[0].clone(), output: a_out[0], head };
+    let check = |name: &str, shape: &[usize], want: &[usize]| -> Result<(), NnFileError> {
+        if shape != want {
+            return Err(NnFileError::Tensor {
+                name: name.into(),
+                problem: format!("shape {shape:?}, expected {want:?} to chain with the other layers"),
+            });
+        }
+        Ok(())
+    };
+    let mut net = Mlp::zeros(spec.clone());
+    let slots = net.slots().to_vec();
+    let n_layers = slots.len();
+    let n = spec.output;
+    for (stream, value) in [("advantage", false), ("value", true)] {
+        let mut full: Vec<Vec<f32>> = (0..n_layers).map(|l| net.weight(l)).collect();
+        for (l, s) in slots.iter().enumerate() {
+            let last = l + 1 == n_layers;
+            let name = if last { format!("{stream}.out") } else { format!("{stream}.hidden.{l}") };
+            let rows: Vec<usize> = match (last, value) {
+                (true, true) => vec![n],
+                (true, false) => (0..n).collect(),
+                (false, true) => (s.n_out / 2..s.n_out).collect(),
+                (false, false) => (0..s.n_out / 2).collect(),
+            };
+            let cols: Vec<usize> = match (l == 0, value) {
+                (true, _) => (0..s.n_in).collect(),
+                (false, true) => (s.n_in / 2..s.n_in).collect(),
+                (false, false) => (0..s.n_in / 2).collect(),
+            };
+            let (ws, wd) = get(&format!("{name}.weight"))?;
+            let (bs, bd) = get(&format!("{name}.bias"))?;
+            check(&format!("{name}.weight"), &ws, &[rows.len(), cols.len()])?;
+            check(&format!("{name}.bias"), &bs, &[rows.len()])?;
+            for (k, &o) in rows.iter().enumerate() {
+                for (j, &i) in cols.iter().enumerate() {
+                    full[l][o * s.n_in + i] = wd[k * cols.len() + j];
+                }
+                net.params[s.b + o] = bd[k];
+            }
+        }
+        for (l, w) in full.iter().enumerate() {
+            net.set_weight(l, w);
+        }
+    }
+    Ok(net)
 }
 
 /// Writes the safetensors layout (8-byte little-endian header length, JSON header, data)
@@ -170,6 +318,30 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
         Ok((shape, data))
     };
     let names: Vec<String> = st.names().into_iter().map(|s| s.to_string()).collect();
+    let two = names.iter().any(|n| {
+        ["advantage.hidden.", "value.hidden.", "advantage.out.", "value.out."].iter().any(|p| n.starts_with(p))
+    });
+    if two {
+        if meta.get("streams").is_some_and(|v| v != "separate") {
+            return Err(NnFileError::Metadata {
+                field: "streams".into(),
+                problem: "the tensors are two separate streams; the value must be `separate`".into(),
+            });
+        }
+        let head = match meta.get("head").map(String::as_str) {
+            None | Some("dueling-mean") => Head::Dueling { mean_subtract: true, separate: true },
+            Some("dueling-sum") => Head::Dueling { mean_subtract: false, separate: true },
+            Some(other) => {
+                return Err(NnFileError::Metadata {
+                    field: "head".into(),
+                    problem: format!("`{other}` with two dueling streams (dueling-mean, dueling-sum)"),
+                })
+            }
+        };
+        let net = read_two_streams(&names, head, &get)?;
+        check_layers_metadata(&meta, net.spec())?;
+        return Ok((net, meta));
+    }
     let mut layer_ids = Vec::new();
     for name in &names {
         let (stem, part) = name.rsplit_once('.').unwrap_or((name.as_str(), ""));
@@ -198,10 +370,10 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
         return Err(NnFileError::TwoHeads);
     }
     let head = match meta.get("head").map(String::as_str) {
-        None if dueling => Head::Dueling { mean_subtract: true },
+        None if dueling => Head::Dueling { mean_subtract: true, separate: two },
         None | Some("linear") => Head::Linear,
-        Some("dueling-mean") => Head::Dueling { mean_subtract: true },
-        Some("dueling-sum") => Head::Dueling { mean_subtract: false },
+        Some("dueling-mean") => Head::Dueling { mean_subtract: true, separate: two },
+        Some("dueling-sum") => Head::Dueling { mean_subtract: false, separate: two },
         Some(other) => {
             return Err(NnFileError::Metadata {
                 field: "head".into(),
@@ -263,6 +435,12 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
         net.params[h.b + row..h.b + row + rows].copy_from_slice(bd);
         row += rows;
     }
+    check_layers_metadata(&meta, &spec)?;
+    Ok((net, meta))
+}
+
+/// The metadata's `layers`, if present, must be the network's.
+fn check_layers_metadata(meta: &BTreeMap<String, String>, spec: &MlpSpec) -> Result<(), NnFileError> {
     if let Some(layers) = meta.get("layers") {
         let mut want = vec![spec.input];
         want.extend(&spec.hidden);
@@ -275,7 +453,7 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
             });
         }
     }
-    Ok((net, meta))
+    Ok(())
 }
 
 #[cfg(test)]
@@ -286,7 +464,13 @@ mod tests {
 
     #[test]
     fn round_trip_keeps_every_parameter_and_metadata() {
-        for head in [Head::Linear, Head::Dueling { mean_subtract: true }, Head::Dueling { mean_subtract: false }] {
+        for head in [
+            Head::Linear,
+            Head::Dueling { mean_subtract: true, separate: false },
+            Head::Dueling { mean_subtract: false, separate: false },
+            Head::Dueling { mean_subtract: true, separate: true },
+            Head::Dueling { mean_subtract: false, separate: true },
+        ] {
             let net =
                 Mlp::new(MlpSpec { input: 15, hidden: vec![64, 64], output: 9, head }, &mut Rng::seed_from_u64(3));
             let mut meta = BTreeMap::new();

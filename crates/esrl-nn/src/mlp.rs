@@ -9,6 +9,14 @@
 //! product ([`Mlp::forward`] picks that path by itself). [`Mlp::weight`] and
 //! [`Mlp::set_weight`] always speak PyTorch's layout. The dueling head is stored as one output
 //! layer of `n_actions + 1` rows: the advantage rows, then the value row.
+//!
+//! A dueling network with two separate streams (the paper's eq. 13: V_β and A_α are two
+//! networks, each with the configured hidden layers) is stored as one network of twice the
+//! width whose weights between the streams are fixed at zero: hidden units `0..h` of every
+//! layer belong to the advantage stream, `h..2h` to the value stream; both streams read the
+//! whole input; the advantage rows of the head read the advantage half, the value row the
+//! value half. [`Mlp::backward`] gives those cross weights zero gradient, so Adam and soft
+//! updates keep them zero, and the function is exactly that of two separate networks.
 
 use crate::gemm::{dot, gemm, Mat};
 use crate::kernels;
@@ -24,7 +32,17 @@ pub enum Head {
     Dueling {
         /// Subtract the mean advantage (identifiable form, the default).
         mean_subtract: bool,
+        /// Two separate streams V and A, each with all hidden layers (the paper's eq. 13),
+        /// rather than one shared trunk with a two-part head.
+        separate: bool,
     },
+}
+
+impl Head {
+    /// Whether the network has two separate dueling streams.
+    pub fn separate_streams(self) -> bool {
+        matches!(self, Head::Dueling { separate: true, .. })
+    }
 }
 
 /// The shape of a network.
@@ -41,13 +59,15 @@ pub struct MlpSpec {
 }
 
 impl MlpSpec {
-    /// `(in, out)` of every dense layer, the head last (dueling: `output + 1` rows).
+    /// `(in, out)` of every dense layer, the head last (dueling: `output + 1` rows; two
+    /// separate streams: every hidden layer twice as wide, see the module notes).
     pub fn layer_dims(&self) -> Vec<(usize, usize)> {
         let mut dims = Vec::new();
         let mut prev = self.input;
+        let k = if self.head.separate_streams() { 2 } else { 1 };
         for &h in &self.hidden {
-            dims.push((prev, h));
-            prev = h;
+            dims.push((prev, k * h));
+            prev = k * h;
         }
         let head_out = match self.head {
             Head::Linear => self.output,
@@ -57,7 +77,7 @@ impl MlpSpec {
         dims
     }
 
-    /// Number of parameters.
+    /// Number of stored parameters (with two streams, the zero cross weights included).
     pub fn n_params(&self) -> usize {
         self.layer_dims().iter().map(|&(i, o)| i * o + o).sum()
     }
@@ -68,8 +88,10 @@ impl MlpSpec {
         parts.extend(self.hidden.iter().map(|h| h.to_string()));
         parts.push(self.output.to_string());
         let mut s = parts.join("-");
-        if let Head::Dueling { mean_subtract } = self.head {
-            s.push_str(if mean_subtract { " (dueling, mean-subtracted)" } else { " (dueling, plain sum)" });
+        if let Head::Dueling { mean_subtract, separate } = self.head {
+            let streams = if separate { "two streams" } else { "shared trunk" };
+            let agg = if mean_subtract { "mean-subtracted" } else { "plain sum" };
+            s.push_str(&format!(" (dueling, {streams}, {agg})"));
         }
         s
     }
@@ -122,6 +144,8 @@ pub struct Mlp {
     slots: Vec<LayerSlot>,
     /// All parameters, flat.
     pub params: Vec<f32>,
+    /// Ranges of `params` fixed at zero (the weights between two dueling streams).
+    fixed_zero: Vec<(usize, usize)>,
 }
 
 /// Buffers for one batched forward and backward pass (reused between calls).
@@ -172,17 +196,34 @@ const SPARSE_RATIO: usize = 8;
 impl Mlp {
     /// A network with PyTorch's default `nn.Linear` initialisation (Kaiming-uniform with
     /// a = √5): weights and biases uniform in ±1/√fan_in, from the given stream.
+    /// With two dueling streams, each stream's layer is initialised as a layer of its own
+    /// (fan-in of one stream) and the cross weights are zero.
     pub fn new(spec: MlpSpec, rng: &mut Rng) -> Self {
         let mut m = Mlp::zeros(spec);
+        let k = if m.spec.head.separate_streams() { 2 } else { 1 };
         for (l, s) in m.slots.clone().into_iter().enumerate() {
-            let bound = 1.0 / (s.n_in as f64).sqrt();
+            let fan_in = if l == 0 { s.n_in } else { s.n_in / k };
+            let bound = 1.0 / (fan_in as f64).sqrt();
             let w: Vec<f32> = (0..s.n_in * s.n_out).map(|_| ((rng.uniform() * 2.0 - 1.0) * bound) as f32).collect();
             m.set_weight(l, &w);
             for p in &mut m.params[s.b..s.b + s.n_out] {
                 *p = ((rng.uniform() * 2.0 - 1.0) * bound) as f32;
             }
         }
+        m.zero_fixed();
         m
+    }
+
+    /// Sets the weights between two dueling streams to zero.
+    fn zero_fixed(&mut self) {
+        for &(a, b) in &self.fixed_zero {
+            self.params[a..b].fill(0.0);
+        }
+    }
+
+    /// The ranges of `params` that are fixed at zero (weights between two dueling streams).
+    pub fn fixed_zero(&self) -> &[(usize, usize)] {
+        &self.fixed_zero
     }
 
     /// A network with all parameters zero.
@@ -195,7 +236,22 @@ impl Mlp {
             slots.push(LayerSlot { n_in, n_out, w: off, b: off + n_in * n_out, input_major });
             off += n_in * n_out + n_out;
         }
-        Mlp { spec, slots, params: vec![0.0; off] }
+        // Two streams: every layer after the first is [out × in] row-major; each row reads its
+        // own stream's half of the inputs (advantage 0..h, value h..2h; the head's value row is
+        // its last), the other half is fixed at zero.
+        let mut fixed_zero = Vec::new();
+        if spec.head.separate_streams() && has_hidden {
+            let n_layers = slots.len();
+            for (l, s) in slots.iter().enumerate().skip(1) {
+                let half_in = s.n_in / 2;
+                for o in 0..s.n_out {
+                    let value_row = if l + 1 == n_layers { o == s.n_out - 1 } else { o >= s.n_out / 2 };
+                    let row = s.w + o * s.n_in;
+                    fixed_zero.push(if value_row { (row, row + half_in) } else { (row + half_in, row + s.n_in) });
+                }
+            }
+        }
+        Mlp { spec, slots, params: vec![0.0; off], fixed_zero }
     }
 
     /// The shape.
@@ -351,6 +407,9 @@ impl Mlp {
             kernels::relu_backward(&mut ws.d_next, input);
             std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
         }
+        for &(a, b) in &self.fixed_zero {
+            grads[a..b].fill(0.0);
+        }
     }
 
     /// Forward pass for a single input, without GEMM packing (fast for batch 1). `scratch`
@@ -421,7 +480,7 @@ pub fn argmax(v: &[f32]) -> usize {
 fn combine_head(head: Head, n: usize, raw: &[f32], out: &mut [f32]) {
     match head {
         Head::Linear => out.copy_from_slice(raw),
-        Head::Dueling { mean_subtract } => {
+        Head::Dueling { mean_subtract, .. } => {
             for (r, o) in raw.chunks_exact(n + 1).zip(out.chunks_exact_mut(n)) {
                 let (adv, v) = (&r[..n], r[n]);
                 let mean = if mean_subtract { adv.iter().sum::<f32>() / n as f32 } else { 0.0 };
@@ -437,7 +496,7 @@ fn combine_head(head: Head, n: usize, raw: &[f32], out: &mut [f32]) {
 fn head_backward(head: Head, n: usize, d_out: &[f32], d_raw: &mut [f32]) {
     match head {
         Head::Linear => d_raw.copy_from_slice(d_out),
-        Head::Dueling { mean_subtract } => {
+        Head::Dueling { mean_subtract, .. } => {
             for (dq, dr) in d_out.chunks_exact(n).zip(d_raw.chunks_exact_mut(n + 1)) {
                 let sum: f32 = dq.iter().sum();
                 let shift = if mean_subtract { sum / n as f32 } else { 0.0 };
@@ -471,7 +530,7 @@ mod tests {
         }
         match m.spec.head {
             Head::Linear => a,
-            Head::Dueling { mean_subtract } => {
+            Head::Dueling { mean_subtract, .. } => {
                 let n = m.spec.output;
                 let mean = if mean_subtract { a[..n].iter().sum::<f64>() / n as f64 } else { 0.0 };
                 (0..n).map(|j| a[n] + a[j] - mean).collect()
@@ -527,7 +586,14 @@ mod tests {
         };
         let h = 1e-6;
         let mut worst: f64 = 0.0;
+        let fixed: Vec<bool> =
+            (0..p64.len()).map(|i| m.fixed_zero().iter().any(|&(a, b)| (a..b).contains(&i))).collect();
         for i in 0..p64.len() {
+            if fixed[i] {
+                // Not a parameter of the model: the weights between two streams stay zero.
+                assert_eq!((m.params[i], grads[i]), (0.0, 0.0), "cross-stream weight {i}");
+                continue;
+            }
             let mut p = p64.clone();
             p[i] += h;
             let up = loss(&p);
@@ -548,7 +614,7 @@ mod tests {
     #[test]
     fn gradients_match_finite_differences_on_the_sparse_path() {
         check_gradients(Head::Linear, Some(3));
-        check_gradients(Head::Dueling { mean_subtract: true }, Some(2));
+        check_gradients(Head::Dueling { mean_subtract: true, separate: false }, Some(2));
     }
 
     #[test]
@@ -655,14 +721,87 @@ mod tests {
     }
 
     #[test]
+    fn two_stream_gradients_match_finite_differences_and_cross_weights_stay_zero() {
+        for mean_subtract in [true, false] {
+            check_gradients(Head::Dueling { mean_subtract, separate: true }, None);
+        }
+        check_gradients(Head::Dueling { mean_subtract: true, separate: true }, Some(2));
+    }
+
+    #[test]
+    fn two_streams_compute_what_two_separate_networks_compute() {
+        // The paper's eq. 13: V_β and A_α are two networks. Build both as plain networks from
+        // the two-stream network's blocks and compare Q = V + A − mean(A).
+        let (n_in, h, n) = (6, vec![5, 4], 3);
+        let spec = MlpSpec {
+            input: n_in,
+            hidden: h.clone(),
+            output: n,
+            head: Head::Dueling { mean_subtract: true, separate: true },
+        };
+        let m = Mlp::new(spec, &mut Rng::seed_from_u64(8));
+        assert_eq!(m.spec().describe(), "6-5-4-3 (dueling, two streams, mean-subtracted)");
+        let stream = |value: bool| {
+            let out = if value { 1 } else { n };
+            let mut net = Mlp::zeros(MlpSpec { input: n_in, hidden: h.clone(), output: out, head: Head::Linear });
+            let n_layers = m.slots().len();
+            for l in 0..n_layers {
+                let (s, t) = (m.slots()[l], net.slots()[l]);
+                let w = m.weight(l);
+                let rows: Vec<usize> = if l + 1 == n_layers {
+                    if value {
+                        vec![n]
+                    } else {
+                        (0..n).collect()
+                    }
+                } else if value {
+                    (s.n_out / 2..s.n_out).collect()
+                } else {
+                    (0..s.n_out / 2).collect()
+                };
+                let cols: Vec<usize> = if l == 0 {
+                    (0..s.n_in).collect()
+                } else if value {
+                    (s.n_in / 2..s.n_in).collect()
+                } else {
+                    (0..s.n_in / 2).collect()
+                };
+                let block: Vec<f32> = rows
+                    .iter()
+                    .flat_map(|&o| cols.iter().map(move |&i| (o, i)))
+                    .map(|(o, i)| w[o * s.n_in + i])
+                    .collect();
+                net.set_weight(l, &block);
+                for (k, &o) in rows.iter().enumerate() {
+                    net.params[t.b + k] = m.params[s.b + o];
+                }
+            }
+            net
+        };
+        let (v, a) = (stream(true), stream(false));
+        let mut rng = Rng::seed_from_u64(2);
+        let mut sc = Scratch::default();
+        for _ in 0..20 {
+            let x: Vec<f32> = (0..n_in).map(|_| (rng.uniform() * 4.0 - 2.0) as f32).collect();
+            let vv = v.forward_one(&x, &mut sc)[0];
+            let aa = a.forward_one(&x, &mut sc).to_vec();
+            let mean = aa.iter().sum::<f32>() / n as f32;
+            let q = m.forward_one(&x, &mut sc).to_vec();
+            for j in 0..n {
+                assert!((q[j] - (vv + aa[j] - mean)).abs() < 1e-5, "{q:?} vs V {vv} + A {aa:?}");
+            }
+        }
+    }
+
+    #[test]
     fn gradients_match_finite_differences_dueling_heads() {
-        check_gradients(Head::Dueling { mean_subtract: true }, None);
-        check_gradients(Head::Dueling { mean_subtract: false }, None);
+        check_gradients(Head::Dueling { mean_subtract: true, separate: false }, None);
+        check_gradients(Head::Dueling { mean_subtract: false, separate: false }, None);
     }
 
     #[test]
     fn batched_and_single_forward_agree_with_reference() {
-        for head in [Head::Linear, Head::Dueling { mean_subtract: true }] {
+        for head in [Head::Linear, Head::Dueling { mean_subtract: true, separate: false }] {
             let spec = MlpSpec { input: 15, hidden: vec![64, 64], output: 9, head };
             let mut rng = Rng::seed_from_u64(9);
             let m = Mlp::new(spec, &mut rng);
@@ -708,7 +847,12 @@ mod tests {
 
     #[test]
     fn dueling_mean_subtracted_q_has_value_as_mean() {
-        let spec = MlpSpec { input: 1, hidden: vec![], output: 3, head: Head::Dueling { mean_subtract: true } };
+        let spec = MlpSpec {
+            input: 1,
+            hidden: vec![],
+            output: 3,
+            head: Head::Dueling { mean_subtract: true, separate: false },
+        };
         let mut m = Mlp::zeros(spec);
         // head rows: A0, A1, A2, V; weights on the single input, biases zero.
         m.params[..4].copy_from_slice(&[1.0, 2.0, 6.0, 10.0]);

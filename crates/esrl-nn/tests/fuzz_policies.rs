@@ -12,9 +12,10 @@ fn seed_files() -> Vec<Vec<u8>> {
     let mut out = Vec::new();
     for (hidden, head) in [
         (vec![4, 3], Head::Linear),
-        (vec![5], Head::Dueling { mean_subtract: true }),
+        (vec![5], Head::Dueling { mean_subtract: true, separate: false }),
+        (vec![4, 3], Head::Dueling { mean_subtract: true, separate: true }),
         (vec![], Head::Linear),
-        (vec![3, 2, 2], Head::Dueling { mean_subtract: false }),
+        (vec![3, 2, 2], Head::Dueling { mean_subtract: false, separate: false }),
     ] {
         let net = Mlp::new(MlpSpec { input: 6, hidden, output: 3, head }, &mut Rng::seed_from_u64(1));
         let meta = BTreeMap::from([("horizon".to_string(), "100".to_string())]);

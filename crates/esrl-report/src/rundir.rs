@@ -133,12 +133,19 @@ fn is_run_file(name: &str) -> bool {
         || (name.starts_with('.') && name.ends_with(".tmp"))
 }
 
-/// Whether `dir` may be used as a run directory: it does not exist, is empty but for a lock
-/// file, or holds a run (a config.toml).
+/// Whether `dir` may be used as a run directory: it does not exist, holds a run (a
+/// config.toml), or holds nothing but files esrl writes there (a run killed before its
+/// config was written leaves its lock, perhaps `checkpoints/` and a temporary file).
 pub fn is_run_dir_or_new(dir: &Path) -> bool {
     match std::fs::read_dir(dir) {
         Err(_) => !dir.exists(),
-        Ok(entries) => dir.join("config.toml").is_file() || entries.flatten().all(|e| e.file_name() == LOCK_FILE),
+        Ok(entries) => {
+            dir.join("config.toml").is_file()
+                || entries.flatten().all(|e| {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    name == LOCK_FILE || is_run_file(&name)
+                })
+        }
     }
 }
 

@@ -22,7 +22,7 @@ pub enum StageKind {
 }
 
 /// Which interval the return objective R is normalised over: E(r_min) = 0, E(r_max) = 1,
-/// linear between, clamped to [0, 1] (the paper's section 3; see docs/decisions.md).
+/// linear between, clamped to [0, 1] (the paper's §3.1; see docs/decisions.md#return-normalisation).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ReturnRange {

@@ -190,3 +190,47 @@ fn storm_confirms_the_exact_goal_probabilities() {
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("19 regions"), "{text}");
 }
+
+#[test]
+fn a_two_stream_dueling_network_from_pytorch_computes_what_numpy_computes() {
+    if !common::python_has("numpy, safetensors") {
+        return;
+    }
+    let d = dir("dueling");
+    std::fs::create_dir_all(&d).unwrap();
+    let src = d.join("dueling.safetensors");
+    let want = d.join("q.json");
+    // Two nn.Sequential streams `value` (15-8-8-1) and `advantage` (15-8-8-9), as a PyTorch
+    // state_dict names them; numpy computes Q = V + A - mean(A) for 20 observations.
+    let script = format!(
+        "import json, numpy as np\nfrom safetensors.numpy import save_file\nr = np.random.default_rng(4)\nt = {{}}\nfor s, out in [('value', 1), ('advantage', 9)]:\n    for i, (a, b) in zip([0, 2, 4], [(15, 8), (8, 8), (8, out)]):\n        t[f'{{s}}.{{i}}.weight'] = (r.standard_normal((b, a)) * 0.3).astype('float32')\n        t[f'{{s}}.{{i}}.bias'] = (r.standard_normal(b) * 0.1).astype('float32')\nsave_file(t, '{src}')\nX = (r.standard_normal((20, 15)) * 3).astype('float32')\ndef run(s, x):\n    for i in [0, 2, 4]:\n        x = t[f'{{s}}.{{i}}.weight'].astype('float64') @ x + t[f'{{s}}.{{i}}.bias']\n        x = np.maximum(x, 0) if i < 4 else x\n    return x\nQ = [(run('value', x) + run('advantage', x) - run('advantage', x).mean()).tolist() for x in X.astype('float64')]\njson.dump({{'x': X.tolist(), 'q': Q}}, open('{want}', 'w'))\n",
+        src = src.display(),
+        want = want.display()
+    );
+    assert!(Command::new("python3").args(["-c", &script]).status().unwrap().success());
+    let conv = d.join("policy.safetensors");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/from_sequential.py");
+    let st = Command::new("python3")
+        .args([s(&repo), s(&src), s(&conv), "--env", "racetrack:tiny", "--map", "tiny"])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let (net, meta) = esrl_nn::from_safetensors(&std::fs::read(&conv).unwrap()).unwrap();
+    assert_eq!(meta["streams"], "separate");
+    assert_eq!(net.spec().describe(), "15-8-8-9 (dueling, two streams, mean-subtracted)");
+    let j = results(&want);
+    let mut sc = esrl_nn::Scratch::default();
+    for (x, q) in j["x"].as_array().unwrap().iter().zip(j["q"].as_array().unwrap()) {
+        let x: Vec<f32> = x.as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+        let got = net.forward_one(&x, &mut sc).to_vec();
+        for (g, w) in got.iter().zip(q.as_array().unwrap()) {
+            let w = w.as_f64().unwrap();
+            assert!((*g as f64 - w).abs() < 1e-4 * (1.0 + w.abs()), "{got:?} vs {q:?}");
+        }
+    }
+    // esrl writes the same names back, and reads its own file to the same network.
+    let again = esrl_nn::to_safetensors(&net, &Default::default());
+    assert_eq!(esrl_nn::from_safetensors(&again).unwrap().0, net);
+    let (ok, err) = esrl(&["check", s(&conv), "--quiet", "--out", s(&d.join("check"))]);
+    assert!(ok, "{err}");
+}

@@ -1,5 +1,5 @@
 //! MiniGrid with randomly moving obstacles (the paper's second benchmark), following the
-//! Farama MiniGrid `DynamicObstacles` rules (see `shared/reference/minigrid.md`):
+//! Farama MiniGrid `DynamicObstacles` rules (see `docs/decisions.md#minigrid-rules`):
 //!
 //! 1. `blocked_ahead` = the cell in front of the agent holds a wall or an obstacle, looked at
 //!    before anything moves;

@@ -1,5 +1,5 @@
-//! Hand-built situations for each rule of `minigrid.md`, the distribution of an obstacle's
-//! move, and the observation layout.
+//! Hand-built situations for each rule in `docs/decisions.md#minigrid-rules`, the distribution
+//! of an obstacle's move, and the observation layout (`docs/decisions.md#minigrid-observation`).
 
 use super::*;
 

@@ -1,5 +1,7 @@
-//! Racetrack (Barto et al.), exactly as the paper's authors' simulator: see
-//! `shared/reference/racetrack.md` in the project history, summarised in each function's doc.
+//! Racetrack (Barto et al.), exactly as the paper's authors' simulator; the choices are in
+//! `docs/decisions.md` (#racetrack-dynamics, #racetrack-noise, #racetrack-rewards,
+//! #racetrack-observation, #racetrack-initial-states-and-regions, #selected-regions),
+//! summarised in each function's doc.
 //!
 //! Coordinates: `x` = row, `y` = column (the authors' convention), in states, files and CLI.
 

@@ -1,5 +1,6 @@
 //! Hand-computed Racetrack cases (expected values worked out on paper from the rules in
-//! `racetrack.md`), property tests, and the selected-region counts of the paper maps.
+//! `docs/decisions.md#racetrack-dynamics`), property tests, and the selected-region counts of
+//! the paper maps (`docs/decisions.md#selected-regions`).
 
 use super::*;
 use crate::rng::Rng;

@@ -128,7 +128,7 @@ fn show_on<E: Environment>(e: &E, a: &ShowArgs, name: &str, detail: &str) -> Res
         e.n_regions(),
         if mark { format!(", {n_selected} selected") } else { String::new() },
     );
-    print!("{}", map_text(l, e.region_cells(), selected, ansi));
+    println!("{}", map_text(l, e.region_cells(), selected, ansi).trim_end());
     let pic = MapPicture {
         layout: l,
         region_cells: e.region_cells(),
