@@ -147,8 +147,10 @@ mod tests {
             for (i, &c) in counts.iter().enumerate() {
                 let p = prios[i] / total;
                 let sd = (n as f64 * p * (1.0 - p)).sqrt();
-                // 5 standard deviations (plus one count of slack); zero priority: never drawn.
-                prop_assert!((c as f64 - n as f64 * p).abs() <= 5.0 * sd + 1.0, "leaf {} p {} count {}", i, p, c);
+                // 6 standard deviations (plus one count of slack): with 256 random cases of up to
+                // 20 leaves a correct tree fails about once in 10^5 runs (5σ failed about once
+                // in 600, and did in CI); zero priority: never drawn.
+                prop_assert!((c as f64 - n as f64 * p).abs() <= 6.0 * sd + 1.0, "leaf {} p {} count {}", i, p, c);
                 if prios[i] == 0.0 {
                     prop_assert_eq!(c, 0);
                 }
@@ -156,3 +158,4 @@ mod tests {
         }
     }
 }
+
