@@ -61,9 +61,13 @@ pub const DEFAULT_MAX_STATES: usize = 5_000_000;
 /// (about 3.5 hours on two cores at 4 M steps/s each).
 pub const DEFAULT_MAX_STEPS: f64 = 1e11;
 
-/// Runs simulated per call of the sampler: bounds the memory of one look however many runs
-/// a rule asks for (every realistic look is smaller, so results do not depend on it).
-const RUNS_PER_CHUNK: u64 = 1 << 20;
+/// Runs simulated per call of the sampler: bounds the memory of one look (256 MiB of
+/// outcomes a thread) however many runs a rule asks for. A look of more runs is simulated in
+/// chunks, whose lockstep batches differ from one long call; on MiniGrid, where the first
+/// layer rounds relative to each batch's first row, such a look (ε below about 4e-4) may
+/// then differ in the last bits from what an unchunked simulation would give. Every look of
+/// at most 2^24 runs is simulated in one call, as always.
+const RUNS_PER_CHUNK: u64 = 1 << 24;
 
 /// Why a task cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -81,12 +81,21 @@ impl Writer {
 #[derive(Debug)]
 pub struct Reader<'a> {
     buf: &'a [u8],
+    version: u32,
 }
 
 impl<'a> Reader<'a> {
     /// Reads from `buf`.
     pub fn new(buf: &'a [u8]) -> Self {
-        Reader { buf }
+        Reader { buf, version: u32::MAX }
+    }
+    /// A reader of a file of format `version` (older formats lack later fields).
+    pub fn with_version(buf: &'a [u8], version: u32) -> Self {
+        Reader { buf, version }
+    }
+    /// The format version being read (`u32::MAX`: the current one).
+    pub fn version(&self) -> u32 {
+        self.version
     }
     /// `n` raw bytes.
     pub fn take(&mut self, n: usize, what: &'static str) -> Result<&'a [u8], CheckpointError> {

@@ -272,7 +272,13 @@ impl TrainConfig {
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             return err("hidden", format!("{:?}", self.hidden), "give one or more positive layer sizes, e.g. [64, 64]");
         }
-        let between: usize = self.hidden.windows(2).map(|w| w[0].saturating_mul(w[1])).fold(0, usize::saturating_add);
+        // Two dueling streams store their layers side by side: four times the weights.
+        let streams = if self.dqn.dueling && self.dqn.dueling_streams == DuelingStreams::Separate { 4 } else { 1 };
+        let between: usize = self
+            .hidden
+            .windows(2)
+            .map(|w| w[0].saturating_mul(w[1]).saturating_mul(streams))
+            .fold(0, usize::saturating_add);
         if self.hidden.iter().any(|&h| h > MAX_LAYER) || between > MAX_HIDDEN_WEIGHTS {
             return err(
                 "hidden",

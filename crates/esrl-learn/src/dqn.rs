@@ -287,9 +287,10 @@ impl<S: Copy + StateCodec> Dqn<S> {
         self.adam.m = params("adam first moments", r, n)?;
         self.adam.v = params("adam second moments", r, n)?;
         self.buffer = ReplayBuffer::read(r)?;
-        self.per = match r.u8("prioritized flag")? {
-            1 => Some(Prioritized::read(r, self.cfg.per_alpha, self.cfg.per_eps)?),
-            _ => None,
+        self.per = match (r.u8("prioritized flag")?, self.cfg.replay) {
+            (1, ReplayKind::Prioritized) => Some(Prioritized::read(r, self.cfg.per_alpha, self.cfg.per_eps)?),
+            (0, ReplayKind::Uniform) => None,
+            _ => return Err(CheckpointError::Mismatch("the checkpoint's replay sampling is not the run's".into())),
         };
         self.regions = RegionPriorities::read(r)?;
         self.epsilon = r.f64("epsilon")?;
@@ -297,8 +298,10 @@ impl<S: Copy + StateCodec> Dqn<S> {
         self.learn_steps = r.u64("learning steps")?;
         self.env_steps = r.u64("environment steps")?;
         self.used_per_cell = r.u64s("cell use counts")?;
-        self.replay_draws = r.u64s("replay draws per region")?;
-        self.replay_expected = r.f64s("expected replay draws per region")?;
+        if r.version() >= 3 {
+            self.replay_draws = r.u64s("replay draws per region")?;
+            self.replay_expected = r.f64s("expected replay draws per region")?;
+        }
         Ok(())
     }
 
@@ -329,6 +332,18 @@ impl<S: Copy + StateCodec> Dqn<S> {
             || !finite(&self.adam.v)
         {
             return Err(CheckpointError::Corrupt("a network or optimiser value is not finite".into()));
+        }
+        if self.adam.v.iter().any(|&v| v < 0.0) || self.adam.t != self.learn_steps {
+            return Err(CheckpointError::Corrupt("the optimiser state does not fit the learning steps".into()));
+        }
+        // Two dueling streams: the weights between them, and their optimiser moments, are zero.
+        let crossed = |v: &[f32]| self.online.fixed_zero().iter().any(|&(a, b)| v[a..b].iter().any(|&x| x != 0.0));
+        if crossed(&self.online.params)
+            || crossed(&self.target.params)
+            || crossed(&self.adam.m)
+            || crossed(&self.adam.v)
+        {
+            return Err(CheckpointError::Corrupt("a weight between the two dueling streams is not zero".into()));
         }
         Ok(())
     }

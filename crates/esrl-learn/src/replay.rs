@@ -249,7 +249,9 @@ impl Prioritized {
             let p = self.tree.get(i);
             p.is_finite() && p >= 0.0
         });
-        if self.tree.len() != len || !leaves_ok || !(self.max_priority.is_finite() && self.max_priority > 0.0) {
+        let total_ok = len == 0 || self.tree.total() > 0.0;
+        let max_ok = self.max_priority.is_finite() && self.max_priority > 0.0;
+        if !(self.tree.len() == len && leaves_ok && total_ok && max_ok) {
             return Err(CheckpointError::Corrupt(format!(
                 "{} replay priorities for {len} transitions, or a priority that is negative or not finite",
                 self.tree.len()

@@ -14,12 +14,24 @@ use esrl_env::{Environment, Purpose, Rng};
 use esrl_nn::Policy;
 use std::fmt::Write as _;
 
+/// The checkpoint's CRC-32: of the version and the payload from format 3 on (so a changed
+/// version is noticed too), of the payload alone in format 2.
+fn checksum(version: u32, payload: &[u8]) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    if version >= 3 {
+        h.update(&version.to_le_bytes());
+    }
+    h.update(payload);
+    h.finalize()
+}
+
 /// The environment fingerprint ([`esrl_env::fingerprint`]) a version-2 checkpoint records,
 /// read from the first bytes of the file (`prefix`; its first 64 KiB are plenty); None for
 /// older or unreadable checkpoints.
 pub fn checkpoint_environment(prefix: &[u8]) -> Option<u64> {
     let mut r = Reader::new(prefix);
-    if r.take(8, "magic").ok()? != MAGIC || r.u32("version").ok()? != 2 {
+    let v = if r.take(8, "magic").ok()? == MAGIC { r.u32("version").ok()? } else { 0 };
+    if !(2..=VERSION).contains(&v) {
         return None;
     }
     r.take(12, "header").ok()?;
@@ -64,12 +76,13 @@ pub struct Trainer<'e, E: Environment> {
     clock: std::time::Instant,
 }
 
-/// Checkpoint file layout (version 2): `ESRLCKPT`, version (u32), payload length (u64),
-/// CRC-32 of the payload (u32), payload. The payload starts with the resolved configuration
-/// and the environment's [`esrl_env::fingerprint`]. Version 1 files (no length, checksum or
-/// environment fingerprint) are still read.
+/// Checkpoint file layout (versions 2 and 3): `ESRLCKPT`, version (u32), payload length
+/// (u64), CRC-32 of the payload (u32), payload. The payload starts with the resolved
+/// configuration and the environment's [`esrl_env::fingerprint`]. Version 3 adds the DQN
+/// family's replay draw counters; version 1 files (no length, checksum or environment
+/// fingerprint) and version 2 files are still read (their counters start at zero).
 const MAGIC: &[u8; 8] = b"ESRLCKPT";
-const VERSION: u32 = 2;
+const VERSION: u32 = 3;
 
 impl<'e, E: Environment> Trainer<'e, E> {
     /// A fresh run of `cfg` (which must be validated, with [`TrainConfig::apply_algo`] applied).
@@ -244,7 +257,7 @@ impl<'e, E: Environment> Trainer<'e, E> {
         out.extend_from_slice(MAGIC);
         out.extend_from_slice(&VERSION.to_le_bytes());
         out.extend_from_slice(&(w.buf.len() as u64).to_le_bytes());
-        out.extend_from_slice(&crc32fast::hash(&w.buf).to_le_bytes());
+        out.extend_from_slice(&checksum(VERSION, &w.buf).to_le_bytes());
         out.extend_from_slice(&w.buf);
         out
     }
@@ -265,21 +278,23 @@ impl<'e, E: Environment> Trainer<'e, E> {
             return Err(CheckpointError::Format("the file does not start with ESRLCKPT".into()));
         }
         let v = r.u32("version")?;
-        if v == 2 {
+        if (2..=VERSION).contains(&v) {
             let len = r.u64("payload length")?;
             let crc = r.u32("checksum")?;
             let payload = r.take(r.remaining(), "payload")?;
             if payload.len() as u64 != len {
                 return Err(CheckpointError::Truncated("payload"));
             }
-            if crc32fast::hash(payload) != crc {
+            if checksum(v, payload) != crc {
                 return Err(CheckpointError::Corrupt(
                     "its checksum does not match (the file was changed or damaged after writing)".into(),
                 ));
             }
-            r = Reader::new(payload);
-        } else if v != 1 {
-            return Err(CheckpointError::Format(format!("checkpoint version {v}, this esrl reads 1 and {VERSION}")));
+            r = Reader::with_version(payload, v);
+        } else if v == 1 {
+            r = Reader::with_version(r.take(r.remaining(), "payload")?, 1);
+        } else {
+            return Err(CheckpointError::Format(format!("checkpoint version {v}, this esrl reads 1 to {VERSION}")));
         }
         if !same_config(&r.str("config")?) {
             return Err(CheckpointError::Mismatch(
@@ -304,7 +319,8 @@ impl<'e, E: Environment> Trainer<'e, E> {
         t.start_counts = r.u64s("start counts")?;
         t.elapsed_before = r.f64("elapsed")?;
         let n = r.u64("records")? as usize;
-        t.records = Vec::with_capacity(n.min(1 << 26));
+        // 57 bytes a record: the count cannot reserve more than the file holds.
+        t.records = Vec::with_capacity(n.min(r.remaining() / 57));
         for _ in 0..n {
             let episode = r.u64("record")?;
             let region = r.u32("record")?;

@@ -40,9 +40,13 @@ fn same(s: &str) -> bool {
     s == "cfg"
 }
 
-/// Recomputes the checksum after the payload was edited.
+/// Recomputes the checksum after the payload was edited (format 3: over the version and
+/// the payload; format 2: the payload alone).
 fn reframe(bytes: &mut [u8]) {
-    let crc = crc32(&bytes[HEADER..]);
+    let version = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+    let mut covered = if version >= 3 { bytes[8..12].to_vec() } else { Vec::new() };
+    covered.extend_from_slice(&bytes[HEADER..]);
+    let crc = crc32(&covered);
     bytes[20..24].copy_from_slice(&crc.to_le_bytes());
 }
 
@@ -63,9 +67,12 @@ fn the_checksum_is_crc32_of_the_payload() {
     let env = Racetrack::load("tiny", None).unwrap();
     let bytes = checkpoint(&env, &config(Algo::Dqn));
     assert_eq!(&bytes[..8], b"ESRLCKPT");
-    assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 2);
+    assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 3);
     assert_eq!(u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize, bytes.len() - HEADER);
-    assert_eq!(u32::from_le_bytes(bytes[20..24].try_into().unwrap()), crc32(&bytes[HEADER..]));
+    // Format 3: CRC-32 of the version (4 bytes) and the payload.
+    let mut covered = bytes[8..12].to_vec();
+    covered.extend_from_slice(&bytes[HEADER..]);
+    assert_eq!(u32::from_le_bytes(bytes[20..24].try_into().unwrap()), crc32(&covered));
 }
 
 #[test]
@@ -195,4 +202,42 @@ fn fuzzed_checkpoints_never_panic() {
     }
     eprintln!("fuzzed {tried} checkpoints in {seconds} s, {accepted} accepted (changes to values no check can see)");
     assert!(tried > 0);
+}
+
+#[test]
+fn checkpoints_of_formats_1_and_2_still_resume_to_the_same_run() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let cfg = config(Algo::Dqn);
+    let full = {
+        let mut t = Trainer::new(&env, &cfg);
+        while t.episode < cfg.episodes {
+            t.run_episode();
+        }
+        t.policy().net.params
+    };
+    let mut part = Trainer::new(&env, &cfg);
+    while part.episode < 30 {
+        part.run_episode();
+    }
+    let v3 = part.checkpoint("cfg");
+    // Format 3 ends with the replay draw counters (two length-prefixed vectors, 8 bytes a value).
+    let n = esrl_env::Environment::n_regions(&env);
+    let payload_v2 = &v3[HEADER..v3.len() - 2 * (8 + 8 * n)];
+    let mut v2 = v3[..HEADER].to_vec();
+    v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+    v2[12..20].copy_from_slice(&(payload_v2.len() as u64).to_le_bytes());
+    v2.extend_from_slice(payload_v2);
+    reframe(&mut v2);
+    // Format 1: no length, checksum or environment fingerprint (after the config "cfg").
+    let mut v1 = b"ESRLCKPT".to_vec();
+    v1.extend_from_slice(&1u32.to_le_bytes());
+    v1.extend_from_slice(&payload_v2[..8 + 3]);
+    v1.extend_from_slice(&payload_v2[8 + 3 + 8..]);
+    for (version, bytes) in [(1, v1), (2, v2)] {
+        let mut t = Trainer::resume(&env, &cfg, &same, &bytes).unwrap_or_else(|e| panic!("format {version}: {e}"));
+        while t.episode < cfg.episodes {
+            t.run_episode();
+        }
+        assert_eq!(t.policy().net.params, full, "format {version}");
+    }
 }

@@ -212,10 +212,24 @@ fn read_two_streams(
         }
         Ok(())
     };
+    // Every stream tensor's shape against the chain, before allocating the network (its
+    // cross-stream blocks make it about four times the file's numbers).
+    let n = spec.output;
+    for stream in ["advantage", "value"] {
+        let mut prev = spec.input;
+        for (i, &h) in spec.hidden.iter().enumerate() {
+            let name = format!("{stream}.hidden.{i}");
+            check(&format!("{name}.weight"), &get(&format!("{name}.weight"))?.0, &[h, prev])?;
+            check(&format!("{name}.bias"), &get(&format!("{name}.bias"))?.0, &[h])?;
+            prev = h;
+        }
+        let rows = if stream == "value" { 1 } else { n };
+        check(&format!("{stream}.out.weight"), &get(&format!("{stream}.out.weight"))?.0, &[rows, prev])?;
+        check(&format!("{stream}.out.bias"), &get(&format!("{stream}.out.bias"))?.0, &[rows])?;
+    }
     let mut net = Mlp::zeros(spec.clone());
     let slots = net.slots().to_vec();
     let n_layers = slots.len();
-    let n = spec.output;
     for (stream, value) in [("advantage", false), ("value", true)] {
         let mut full: Vec<Vec<f32>> = (0..n_layers).map(|l| net.weight(l)).collect();
         for (l, s) in slots.iter().enumerate() {

@@ -152,10 +152,13 @@ pub fn is_run_dir_or_new(dir: &Path) -> bool {
 /// Removes the files esrl writes in a run directory (config, metrics, checkpoints, policy,
 /// stage, check and intensity files, temporaries), keeping the lock and anything else a user
 /// put there. For `--force` and restarting a run, while holding the lock.
+///
+/// `config.toml` is kept (the caller replaces it atomically), so a kill while clearing leaves
+/// a run directory that `--resume` restarts.
 pub fn clear_run_files(dir: &Path) -> std::io::Result<()> {
     for e in std::fs::read_dir(dir)?.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        if !is_run_file(&name) {
+        if !is_run_file(&name) || name == "config.toml" {
             continue;
         }
         if e.file_type()?.is_dir() {

@@ -102,7 +102,7 @@ impl Default for StagesConfig {
 impl StagesConfig {
     /// Total episodes M = P + N·L.
     pub fn total_episodes(&self) -> u64 {
-        self.pretrain + self.count * self.interval
+        self.pretrain.saturating_add(self.count.saturating_mul(self.interval))
     }
 
     /// Episode counts after which the stages run: P, P + L, ..., P + (N−1)·L.
@@ -179,6 +179,9 @@ impl RunConfig {
         if st.interval == 0 {
             return err("stages.interval", "0".into(), "stages need at least 1 episode between them");
         }
+        if st.count.checked_mul(st.interval).and_then(|n| n.checked_add(st.pretrain)).is_none() {
+            return err("stages.count", st.count.to_string(), "P + N·L is larger than any episode count");
+        }
         if self.train.episodes != st.total_episodes() {
             return err(
                 "episodes",
@@ -198,8 +201,12 @@ impl RunConfig {
         if !(st.eps > 0.0 && st.eps < 1.0) {
             return err("stages.eps", st.eps.to_string(), "the half-width must lie in (0, 1), e.g. 0.05");
         }
-        if !(st.eps_p >= 0.0 && st.eps_p.is_finite()) {
-            return err("stages.eps_p", st.eps_p.to_string(), "the minimal priority must be >= 0 (paper: 0.2)");
+        if !(st.eps_p > 0.0 && st.eps_p.is_finite()) {
+            return err(
+                "stages.eps_p",
+                st.eps_p.to_string(),
+                "the minimal priority must be > 0, so no region's weight is zero (paper: 0.2)",
+            );
         }
         if !(st.alpha >= 0.0 && st.alpha.is_finite()) {
             return err("stages.alpha", st.alpha.to_string(), "α must be >= 0 (paper: 1)");

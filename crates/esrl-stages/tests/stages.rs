@@ -53,6 +53,13 @@ fn schedule_has_n_stages_every_l_episodes_after_p() {
     let mut bad = c.clone();
     bad.train.episodes = 150;
     assert!(bad.validate().unwrap_err().to_string().contains("M = P + N·L"));
+    // ε_p = 0 would give solved regions zero weight, which no checkpoint could restore.
+    let mut zero = c.clone();
+    zero.stages.eps_p = 0.0;
+    assert!(zero.validate().unwrap_err().to_string().contains("stages.eps_p"));
+    let mut huge = c.clone();
+    huge.stages.count = u64::MAX;
+    assert!(huge.validate().is_err());
 }
 
 #[test]

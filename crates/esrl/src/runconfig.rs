@@ -111,6 +111,23 @@ pub fn to_config(table: toml::Table, source: &str) -> Result<RunConfig> {
     Ok(cfg)
 }
 
+/// Fields added after runs existed, with the value that runs written before them used. A
+/// configuration esrl wrote (a run's config.toml, a checkpoint's copy) that lacks one meant
+/// that value, not today's default.
+const LEGACY_VALUES: [(&str, &str); 2] = [("stages.return_range", "\"bounds\""), ("dqn.dueling_streams", "\"shared\"")];
+
+/// Gives a configuration esrl wrote before [`LEGACY_VALUES`] existed the values it meant.
+fn apply_legacy_values(table: &mut toml::Table) -> Result<()> {
+    for (k, v) in LEGACY_VALUES {
+        let (section, key) = k.split_once('.').expect("dotted");
+        let present = table.get(section).and_then(|t| t.as_table()).is_some_and(|t| t.contains_key(key));
+        if !present {
+            set_dotted(table, k, v)?;
+        }
+    }
+    Ok(())
+}
+
 /// A run directory's `config.toml`, validated, and its text.
 pub fn read_run_config(dir: &Path) -> Result<(RunConfig, String)> {
     let path = dir.join("config.toml");
@@ -118,14 +135,18 @@ pub fn read_run_config(dir: &Path) -> Result<(RunConfig, String)> {
         bail!("{} is not a run directory (it has no config.toml)", dir.display());
     }
     let text = read_config_text(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    let table = text.parse::<toml::Table>().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let mut table = text.parse::<toml::Table>().map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    apply_legacy_values(&mut table)?;
     Ok((to_config(table, &path.display().to_string())?, text))
 }
 
 /// Whether the configuration text stored in a checkpoint is `cfg`: compared by value, so
 /// edits to comments or layout of config.toml, or to the checkpoint frequency, do not matter.
 pub fn same_values(cfg: &RunConfig, stored: &str) -> bool {
-    let Ok(table) = stored.parse::<toml::Table>() else { return false };
+    let Ok(mut table) = stored.parse::<toml::Table>() else { return false };
+    if apply_legacy_values(&mut table).is_err() {
+        return false;
+    }
     let Ok(mut old) = to_config_unchecked(table, "checkpoint") else { return false };
     old.apply_algo();
     let mut new = cfg.clone();
@@ -188,5 +209,29 @@ mod tests {
         let back = to_config(text.parse().unwrap(), "x").unwrap();
         assert_eq!(back, cfg);
         assert!(same_values(&cfg, &text.replace("# esrl", "# edited comment, esrl")));
+    }
+
+    #[test]
+    fn a_config_written_before_a_field_existed_keeps_the_value_it_meant() {
+        // A run of an earlier esrl: no stages.return_range, no dqn.dueling_streams.
+        let mut old = RunConfig::default();
+        old.stages.return_range = esrl_stages::ReturnRange::Bounds;
+        old.train.dqn.dueling_streams = esrl_learn::DuelingStreams::Shared;
+        let text = to_toml(&old).unwrap();
+        let stripped: String = text
+            .lines()
+            .filter(|l| !l.starts_with("return_range") && !l.starts_with("dueling_streams"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert!(same_values(&old, &stripped), "legacy values apply to configs esrl wrote");
+        assert!(!same_values(&RunConfig::default(), &stripped));
+        let dir = std::env::temp_dir().join(format!("esrl-legacy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.toml"), &stripped).unwrap();
+        assert_eq!(read_run_config(&dir).unwrap().0, old);
+        std::fs::remove_dir_all(&dir).unwrap();
+        // A user's own config file gets today's defaults.
+        let cfg = to_config(toml::Table::new(), "x").unwrap();
+        assert_eq!(cfg.stages.return_range, esrl_stages::ReturnRange::Rewards);
     }
 }

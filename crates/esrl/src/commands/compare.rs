@@ -77,7 +77,8 @@ impl CompareArgs {
 fn same_experiment(planned: &[PlannedRun]) -> Result<()> {
     let mut first: BTreeMap<(String, String), &PlannedRun> = BTreeMap::new();
     for p in planned {
-        let key = (p.subject.map.clone(), p.cfg.variant_name());
+        // The same key `write_comparison` groups by: the map's name and the variant.
+        let key = (map_name(&p.subject.env), p.cfg.variant_name());
         let Some(q) = first.get(&key) else {
             first.insert(key, p);
             continue;
@@ -105,6 +106,14 @@ fn same_experiment(planned: &[PlannedRun]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The name a comparison groups a run's map under (a file's stem, or the shipped name).
+fn map_name(env: &AnyEnv) -> String {
+    match env {
+        AnyEnv::Racetrack(e) => e.map_name().to_string(),
+        AnyEnv::MiniGrid(e) => e.layout_name().to_string(),
+    }
 }
 
 /// The dotted fields in which two configurations differ, the seed and checkpoint frequency
@@ -182,10 +191,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
             g.mean_selected,
             r.mean
         );
-        let map = match &p.subject.env {
-            AnyEnv::Racetrack(e) => e.map_name().to_string(),
-            AnyEnv::MiniGrid(e) => e.layout_name().to_string(),
-        };
+        let map = map_name(&p.subject.env);
         runs.push(RunMeasures {
             dir: p.dir.display().to_string(),
             variant,

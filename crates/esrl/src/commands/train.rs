@@ -87,7 +87,6 @@ struct TrainPlan {
     dir: PathBuf,
     env: AnyEnv,
     resuming: bool,
-    force: bool,
     quiet: bool,
     stop_after: Option<u64>,
     no_check: bool,
@@ -184,7 +183,6 @@ impl TrainArgs {
             dir,
             env,
             resuming,
-            force: self.force,
             quiet: self.quiet,
             stop_after: self.stop_after,
             no_check: self.no_check,
@@ -239,11 +237,11 @@ fn start<'e, E: Environment>(env: &'e E, p: &TrainPlan) -> Result<Trainer<'e, E>
         // gives the same run as if it had never stopped.
         eprintln!("{}: no checkpoint yet, starting the run from its first episode", dir.display());
     }
-    if p.force || p.resuming {
-        esrl_report::rundir::clear_run_files(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
-    }
-    std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
+    // A fresh start: whatever esrl files a killed or replaced run left go (config.toml is
+    // replaced, never removed, so the directory stays a run directory throughout).
+    esrl_report::rundir::clear_run_files(dir).with_context(|| format!("cannot clear {}", dir.display()))?;
     write_atomic(&dir.join("config.toml"), p.text.as_bytes())?;
+    std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
     Ok(Trainer::new(env, &p.cfg.train))
 }
 
@@ -399,13 +397,8 @@ pub fn policy_metadata<E: Environment>(env: &E, cfg: &RunConfig, rule: &str, epi
 /// A checkpoint at a fixed episode count: the policy snapshot, then the trainer state; with
 /// `last`, the final policy.safetensors before the state that marks the run complete.
 fn save<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str, last: bool) -> Result<()> {
+    check_finite(t)?;
     let policy = t.policy();
-    if policy.net.params.iter().any(|v| !v.is_finite()) {
-        bail!(
-            "training diverged: the network has non-finite weights after {} episodes; lower the learning rate (dqn.lr, or a2c.actor_lr and a2c.critic_lr) and train again with --force",
-            t.episode
-        );
-    }
     let meta = policy_metadata(t.env(), cfg, policy.rule.as_str(), t.episode);
     let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
     write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
@@ -415,8 +408,20 @@ fn save<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str,
     save_state(t, dir, text)
 }
 
+/// Refuses to save a diverged network (it would replace the last good checkpoint).
+fn check_finite<E: Environment>(t: &Trainer<E>) -> Result<()> {
+    if t.policy().net.params.iter().any(|v| !v.is_finite()) {
+        bail!(
+            "training diverged: the network has non-finite weights after {} episodes; lower the learning rate (dqn.lr, or a2c.actor_lr and a2c.critic_lr) and train again with --force",
+            t.episode
+        );
+    }
+    Ok(())
+}
+
 /// The trainer state and the metrics so far.
 fn save_state<E: Environment>(t: &Trainer<E>, dir: &Path, text: &str) -> Result<()> {
+    check_finite(t)?;
     write_atomic(&dir.join("metrics.csv"), t.metrics_csv().as_bytes())?;
     write_atomic(&dir.join("checkpoint.bin"), &t.checkpoint(text))?;
     Ok(())
