@@ -17,7 +17,7 @@
 //! file without metadata (e.g. written from PyTorch) is read from its tensor names and shapes,
 //! with a linear head unless `advantage.*` tensors are present (then `dueling-mean`).
 
-use crate::mlp::{Head, Mlp, MlpSpec};
+use crate::mlp::{Head, LayerSlot, Mlp, MlpSpec};
 use safetensors::tensor::{Dtype, SafeTensors};
 use std::collections::{BTreeMap, HashMap};
 
@@ -109,6 +109,25 @@ pub fn to_safetensors(net: &Mlp, extra: &BTreeMap<String, String>) -> Vec<u8> {
     serialize_sorted(tensors, meta)
 }
 
+/// The rows and columns of layer `l` (slot `s`, `last` for the head, `n` actions) that belong
+/// to the value stream (`value`) or the advantage stream: hidden units `0..h` are the
+/// advantage's, `h..2h` the value's; the first layer reads the whole input; the head's value
+/// row is its last.
+fn stream_block(s: &LayerSlot, l: usize, last: bool, value: bool, n: usize) -> (Vec<usize>, Vec<usize>) {
+    let rows: Vec<usize> = match (last, value) {
+        (true, true) => vec![n],
+        (true, false) => (0..n).collect(),
+        (false, true) => (s.n_out / 2..s.n_out).collect(),
+        (false, false) => (0..s.n_out / 2).collect(),
+    };
+    let cols: Vec<usize> = match (l == 0, value) {
+        (true, _) => (0..s.n_in).collect(),
+        (false, true) => (s.n_in / 2..s.n_in).collect(),
+        (false, false) => (0..s.n_in / 2).collect(),
+    };
+    (rows, cols)
+}
+
 /// The tensors of a two-stream dueling network: each stream's blocks as a network of its own.
 fn two_stream_tensors(net: &Mlp) -> Vec<(String, Vec<usize>, Vec<u8>)> {
     let slots = net.slots();
@@ -119,17 +138,7 @@ fn two_stream_tensors(net: &Mlp) -> Vec<(String, Vec<usize>, Vec<u8>)> {
         for (l, s) in slots.iter().enumerate() {
             let w = net.weight(l);
             let last = l + 1 == n_layers;
-            let rows: Vec<usize> = match (last, value) {
-                (true, true) => vec![n],
-                (true, false) => (0..n).collect(),
-                (false, true) => (s.n_out / 2..s.n_out).collect(),
-                (false, false) => (0..s.n_out / 2).collect(),
-            };
-            let cols: Vec<usize> = match (l == 0, value) {
-                (true, _) => (0..s.n_in).collect(),
-                (false, true) => (s.n_in / 2..s.n_in).collect(),
-                (false, false) => (0..s.n_in / 2).collect(),
-            };
+            let (rows, cols) = stream_block(s, l, last, value, n);
             let w = &w;
             let block: Vec<u8> =
                 rows.iter().flat_map(|&o| cols.iter().flat_map(move |&i| w[o * s.n_in + i].to_le_bytes())).collect();
@@ -235,17 +244,7 @@ fn read_two_streams(
         for (l, s) in slots.iter().enumerate() {
             let last = l + 1 == n_layers;
             let name = if last { format!("{stream}.out") } else { format!("{stream}.hidden.{l}") };
-            let rows: Vec<usize> = match (last, value) {
-                (true, true) => vec![n],
-                (true, false) => (0..n).collect(),
-                (false, true) => (s.n_out / 2..s.n_out).collect(),
-                (false, false) => (0..s.n_out / 2).collect(),
-            };
-            let cols: Vec<usize> = match (l == 0, value) {
-                (true, _) => (0..s.n_in).collect(),
-                (false, true) => (s.n_in / 2..s.n_in).collect(),
-                (false, false) => (0..s.n_in / 2).collect(),
-            };
+            let (rows, cols) = stream_block(s, l, last, value, n);
             let (ws, wd) = get(&format!("{name}.weight"))?;
             let (bs, bd) = get(&format!("{name}.bias"))?;
             check(&format!("{name}.weight"), &ws, &[rows.len(), cols.len()])?;
