@@ -19,4 +19,4 @@ pub mod trainer;
 pub use config::{A2cConfig, Algo, ConfigError, DqnConfig, DuelingStreams, ReplayKind, TrainConfig, MAX_HORIZON};
 pub use episode::{EpisodeEnd, EpisodeStats};
 pub use learner::Learner;
-pub use trainer::{checkpoint_environment, EpisodeRecord, Trainer};
+pub use trainer::{checkpoint_environment_of, EpisodeRecord, Trainer};

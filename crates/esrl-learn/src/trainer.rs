@@ -25,10 +25,23 @@ fn checksum(version: u32, payload: &[u8]) -> u32 {
     h.finalize()
 }
 
-/// The environment fingerprint ([`esrl_env::fingerprint`]) a version-2 checkpoint records,
-/// read from the first bytes of the file (`prefix`; its first 64 KiB are plenty); None for
-/// older or unreadable checkpoints.
-pub fn checkpoint_environment(prefix: &[u8]) -> Option<u64> {
+/// The environment fingerprint ([`esrl_env::fingerprint`]) a checkpoint file of format 2 or
+/// later records, read from its first bytes only (header, stored config, fingerprint); None
+/// for older or unreadable checkpoints.
+pub fn checkpoint_environment_of(path: &std::path::Path) -> Option<u64> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut head = [0u8; 32];
+    f.read_exact(&mut head).ok()?;
+    // Header (24 bytes), then the config's length, its text (at most 1 MiB), the fingerprint.
+    let config_len = u64::from_le_bytes(head[24..32].try_into().expect("8 bytes")).min(1 << 24);
+    let mut prefix = head.to_vec();
+    f.take(config_len + 8).read_to_end(&mut prefix).ok()?;
+    checkpoint_environment(&prefix)
+}
+
+/// [`checkpoint_environment_of`] from the file's first bytes.
+fn checkpoint_environment(prefix: &[u8]) -> Option<u64> {
     let mut r = Reader::new(prefix);
     let v = if r.take(8, "magic").ok()? == MAGIC { r.u32("version").ok()? } else { 0 };
     if !(2..=VERSION).contains(&v) {

@@ -109,6 +109,17 @@ pub fn to_safetensors(net: &Mlp, extra: &BTreeMap<String, String>) -> Vec<u8> {
     serialize_sorted(tensors, meta)
 }
 
+/// A tensor's shape must be the one that chains with the other layers.
+fn check(name: &str, shape: &[usize], want: &[usize]) -> Result<(), NnFileError> {
+    if shape != want {
+        return Err(NnFileError::Tensor {
+            name: name.into(),
+            problem: format!("shape {shape:?}, expected {want:?} to chain with the other layers"),
+        });
+    }
+    Ok(())
+}
+
 /// The rows and columns of layer `l` (slot `s`, `last` for the head, `n` actions) that belong
 /// to the value stream (`value`) or the advantage stream: hidden units `0..h` are the
 /// advantage's, `h..2h` the value's; the first layer reads the whole input; the head's value
@@ -212,15 +223,6 @@ fn read_two_streams(
     }
     let (a_out, _) = get("advantage.out.weight")?;
     let spec = MlpSpec { input, hidden: widths[0].clone(), output: a_out[0], head };
-    let check = |name: &str, shape: &[usize], want: &[usize]| -> Result<(), NnFileError> {
-        if shape != want {
-            return Err(NnFileError::Tensor {
-                name: name.into(),
-                problem: format!("shape {shape:?}, expected {want:?} to chain with the other layers"),
-            });
-        }
-        Ok(())
-    };
     // Every stream tensor's shape against the chain, before allocating the network (its
     // cross-stream blocks make it about four times the file's numbers).
     let n = spec.output;
@@ -410,15 +412,6 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
     let hidden: Vec<usize> = weights.iter().map(|w| w.1 .0[0]).collect();
     let output = head_parts[0].1 .0[0];
     let spec = MlpSpec { input, hidden, output, head };
-    let check = |name: &str, shape: &[usize], want: &[usize]| -> Result<(), NnFileError> {
-        if shape != want {
-            return Err(NnFileError::Tensor {
-                name: name.into(),
-                problem: format!("shape {shape:?}, expected {want:?} to chain with the other layers"),
-            });
-        }
-        Ok(())
-    };
     // Check shapes layer by layer before allocating anything of the network's size.
     let dims = spec.layer_dims();
     for (l, (name, (ws, _), (bs, _))) in weights.iter().enumerate() {

@@ -174,18 +174,7 @@ fn check_trained_environment(dir: &Path, env: &AnyEnv, map: &str, meta_map: Opti
             dir.display()
         );
     }
-    // The header (24 bytes), the stored config's length and text, then the fingerprint.
-    let mut prefix = Vec::new();
-    if let Ok(mut f) = std::fs::File::open(dir.join("checkpoint.bin")) {
-        use std::io::Read;
-        let mut head = [0u8; 32];
-        if f.read_exact(&mut head).is_ok() {
-            let config_len = u64::from_le_bytes(head[24..32].try_into().expect("8 bytes")).min(1 << 24);
-            prefix.extend_from_slice(&head);
-            let _ = f.take(config_len + 8).read_to_end(&mut prefix);
-        }
-    }
-    let trained = esrl_learn::checkpoint_environment(&prefix);
+    let trained = esrl_learn::checkpoint_environment_of(&dir.join("checkpoint.bin"));
     let now = with_env!(env, e => esrl_env::fingerprint(e));
     if trained.is_some_and(|t| t != now) {
         bail!(
