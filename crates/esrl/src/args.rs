@@ -113,6 +113,9 @@ impl MethodArgs {
         if self.max_steps.is_nan() || self.max_steps <= 0.0 || self.max_states == 0 {
             bail!("--max-steps and --max-states must be positive");
         }
+        if !(self.eps > 0.0 && self.eps < 1.0) {
+            bail!("--eps {}: the half-width of a probability lies strictly between 0 and 1, e.g. 0.01", self.eps);
+        }
         Ok(())
     }
 }

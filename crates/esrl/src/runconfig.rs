@@ -82,8 +82,12 @@ fn part<T: serde::de::DeserializeOwned>(value: toml::Value, prefix: &str, source
         let message = e.into_inner().message().trim().to_string();
         let field = if path == "." { prefix.trim_end_matches('.').to_string() } else { format!("{prefix}{path}") };
         if field.is_empty() || message.contains("unknown field") {
-            let within =
-                if prefix.is_empty() { String::new() } else { format!(" in [{}]", prefix.trim_end_matches('.')) };
+            // The top level also takes the [stages] table, which is read on its own.
+            let within = if prefix.is_empty() {
+                ", or stages".to_string()
+            } else {
+                format!(" in [{}]", prefix.trim_end_matches('.'))
+            };
             anyhow!("{source}: {message}{within}")
         } else {
             anyhow!("{source}: field `{field}`: {message}")

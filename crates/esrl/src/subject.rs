@@ -61,6 +61,9 @@ impl Subject {
     /// the run's; `greedy` evaluates a stochastic (actor) policy by its most likely action.
     pub fn load(arg: &str, map: Option<&str>, noise: Option<f64>, greedy: bool) -> Result<Subject> {
         let map_flag = map;
+        if let Some(n) = noise.filter(|n| !(0.0..=1.0).contains(n)) {
+            bail!("--noise {n}: noise is the probability that an action fails, in [0, 1]");
+        }
         let p = Path::new(arg);
         let (path, run_dir) = if p.is_dir() {
             let f = p.join("policy.safetensors");

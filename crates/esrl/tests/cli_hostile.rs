@@ -676,3 +676,34 @@ fn minigrid_sample_streams_follow_the_line_number() {
     assert!(after_query.starts_with("{\"samples\""), "{after_query}");
     assert_eq!(after_garbage, after_query, "line 2's stream must not depend on line 1");
 }
+
+#[test]
+fn a_third_hostile_pass_found_these() {
+    // A velocity of i64::MIN slipped through the range check (abs() wraps) and read as 0.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_esrl"))
+        .args(["env", "observe", "--map", "tiny"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"{\"state\":[0,0,-9223372036854775808,0]}\n").unwrap();
+    let out = String::from_utf8(child.wait_with_output().unwrap().stdout).unwrap();
+    assert!(out.contains("\"error\"") && out.contains("velocity"), "{out}");
+    let d = finished_run("third");
+    // A bad --noise is named as the flag, not as the run's config.
+    let (ok, err) = esrl(&["check", s(&d), "--noise", "nan", "--quiet"]);
+    assert!(!ok && err.contains("--noise NaN") && !err.contains("config.toml"), "{err}");
+    // export-chain's limit names its own flag only.
+    let (ok, err) = esrl(&["export-chain", s(&d), "--max-states", "1", "--out", s(&d.join("x"))]);
+    assert!(!ok && err.contains("--max-states") && !err.contains("--method"), "{err}");
+    let (ok, err) = esrl(&["export-chain", s(&d), "--max-states", "0", "--out", s(&d.join("x"))]);
+    assert!(!ok && err.contains("must be positive"), "{err}");
+    // An unknown key's error lists the stages table too.
+    let (ok, err) = run(&train_args(&dir("nosuch"), 20, &["--set", "nosuch=1"]));
+    assert!(!ok && err.contains("nosuch") && err.contains("or stages"), "{err}");
+    // Flags that would have no effect are refused.
+    let (ok, err) = run(&train_args(&dir("objective"), 20, &["--objective", "return"]));
+    assert!(!ok && err.contains("--stages"), "{err}");
+    let (ok, err) = esrl(&["check", s(&d), "--method", "okamoto", "--eps", "2", "--quiet"]);
+    assert!(!ok && err.contains("--eps 2"), "{err}");
+}

@@ -241,7 +241,8 @@ impl Racetrack {
             Some(Cell::Goal) => return Err(StateError::Goal { x, y }),
             Some(_) => {}
         }
-        if vx.abs() > MAX_SPEED as i64 || vy.abs() > MAX_SPEED as i64 {
+        // unsigned_abs: i64::MIN has no positive counterpart (its abs() wraps to itself).
+        if vx.unsigned_abs() > MAX_SPEED as u64 || vy.unsigned_abs() > MAX_SPEED as u64 {
             return Err(StateError::Speed { vx, vy });
         }
         Ok(RtState { x: x as i16, y: y as i16, vx: vx as i16, vy: vy as i16 })

@@ -338,8 +338,16 @@ pub fn export(a: ExportArgs) -> Result<()> {
     };
     let task = CheckTask::exact(vec![Property::Goal], (0..env.n_regions()).collect(), subject.horizon, subject.gamma);
     task.validate(env, &subject.policy)?;
-    let chain = esrl_check::exact::build_chain_within(env, &subject.policy, subject.horizon, a.max_states)
-        .map_err(|e| TaskError::ChainTooLarge(e.limit))?;
+    if a.max_states == 0 {
+        bail!("--max-states must be positive");
+    }
+    let chain =
+        esrl_check::exact::build_chain_within(env, &subject.policy, subject.horizon, a.max_states).map_err(|e| {
+            anyhow::anyhow!(
+                "the induced Markov chain has more than {} reachable states; raise --max-states to export it",
+                e.limit
+            )
+        })?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let header = format!(
         "Exported by esrl {} from {} on {} (noise {}); T = {}.\nCheck e.g. P=? [F<={} \"goal\"] per initial state.",

@@ -133,6 +133,9 @@ impl TrainArgs {
             table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
         }
         let cfg = to_config(table, &source)?;
+        if self.objective.is_some() && cfg.stages.kind == StageKind::None {
+            bail!("--objective applies to evaluation stages; give --stages eid or --stages epr with it");
+        }
         let text = to_toml(&cfg)?;
         Ok((cfg, text))
     }
