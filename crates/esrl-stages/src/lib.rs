@@ -17,6 +17,7 @@ use esrl_check::{check_exact, check_statistical, CheckTask, Property, RegionResu
 use esrl_env::{Environment, FiniteEnvironment, Purpose, Rng};
 use esrl_learn::{EpisodeRecord, Trainer};
 use esrl_nn::Policy;
+use std::ops::ControlFlow;
 
 /// Why a stage cannot run.
 #[derive(Debug, thiserror::Error)]
@@ -178,7 +179,10 @@ fn normalise(v: Vec<f64>) -> Vec<f64> {
 }
 
 /// Trains until `stop` episodes (at most the configured M), running every stage due on the
-/// way. `on_episode` sees every episode's record; `on_stage` every stage's outcome.
+/// way. `on_episode` sees every episode's record (after that episode's stage, if one was
+/// due) and may end training early with `ControlFlow::Break` (an interrupt, a deadline): the
+/// trainer is then at an episode boundary, ready for a checkpoint. `on_stage` sees every
+/// stage's outcome.
 pub fn train<E, V, FE, FS>(
     trainer: &mut Trainer<E>,
     stages: &StagesConfig,
@@ -190,7 +194,7 @@ pub fn train<E, V, FE, FS>(
 where
     E: Environment,
     V: Evaluator<E>,
-    FE: FnMut(&Trainer<E>, &EpisodeRecord) -> Result<(), String>,
+    FE: FnMut(&Trainer<E>, &EpisodeRecord) -> Result<ControlFlow<()>, String>,
     FS: FnMut(&Trainer<E>, &StageOutcome) -> Result<(), String>,
 {
     let points = stages.stage_points();
@@ -206,7 +210,9 @@ where
             let outcome = run_stage(trainer, stages, evaluator, k + 1)?;
             on_stage(trainer, &outcome).map_err(StageError::Callback)?;
         }
-        on_episode(trainer, &rec).map_err(StageError::Callback)?;
+        if on_episode(trainer, &rec).map_err(StageError::Callback)?.is_break() {
+            break;
+        }
     }
     Ok(())
 }

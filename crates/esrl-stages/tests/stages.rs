@@ -5,6 +5,7 @@ use esrl_check::Property;
 use esrl_env::{Environment, Racetrack};
 use esrl_learn::{Algo, TrainConfig, Trainer};
 use esrl_stages::{eid_weights, epr_priorities, train, Exact, RunConfig, StageKind, Statistical};
+use std::ops::ControlFlow;
 
 fn config(algo: Algo, kind: StageKind, seed: u64) -> RunConfig {
     let mut c = RunConfig {
@@ -25,7 +26,8 @@ fn config(algo: Algo, kind: StageKind, seed: u64) -> RunConfig {
 
 fn run<'e>(env: &'e Racetrack, cfg: &RunConfig) -> Trainer<'e, Racetrack> {
     let mut t = Trainer::new(env, &cfg.train);
-    train(&mut t, &cfg.stages, &Exact, cfg.train.episodes, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+    train(&mut t, &cfg.stages, &Exact, cfg.train.episodes, |_, _| Ok(ControlFlow::Continue(())), |_, _| Ok(()))
+        .unwrap();
     t
 }
 
@@ -104,7 +106,7 @@ fn eid_draws_start_regions_in_proportion_to_the_weights() {
         &cfg.stages,
         &Exact,
         cfg.train.episodes,
-        |_, _| Ok(()),
+        |_, _| Ok(ControlFlow::Continue(())),
         |t, o| {
             weights = o.distribution.clone();
             before = t.start_counts.clone();
@@ -129,13 +131,21 @@ fn statistical_and_exact_stages_both_run_and_resume_is_bit_identical_across_a_st
     let cfg = config(Algo::Dqn, StageKind::Epr, 9);
     let full = {
         let mut t = Trainer::new(&env, &cfg.train);
-        train(&mut t, &cfg.stages, &Statistical { threads: 2 }, cfg.train.episodes, |_, _| Ok(()), |_, _| Ok(()))
-            .unwrap();
+        train(
+            &mut t,
+            &cfg.stages,
+            &Statistical { threads: 2 },
+            cfg.train.episodes,
+            |_, _| Ok(ControlFlow::Continue(())),
+            |_, _| Ok(()),
+        )
+        .unwrap();
         t
     };
     // Stop right at the first stage point (the stage has run), checkpoint, resume.
     let mut part = Trainer::new(&env, &cfg.train);
-    train(&mut part, &cfg.stages, &Statistical { threads: 1 }, 60, |_, _| Ok(()), |_, _| Ok(())).unwrap();
+    train(&mut part, &cfg.stages, &Statistical { threads: 1 }, 60, |_, _| Ok(ControlFlow::Continue(())), |_, _| Ok(()))
+        .unwrap();
     let bytes = part.checkpoint("c");
     let mut resumed = Trainer::resume(&env, &cfg.train, &|s| s == "c", &bytes).unwrap();
     let mut stages_seen = 0;
@@ -144,7 +154,7 @@ fn statistical_and_exact_stages_both_run_and_resume_is_bit_identical_across_a_st
         &cfg.stages,
         &Statistical { threads: 2 },
         cfg.train.episodes,
-        |_, _| Ok(()),
+        |_, _| Ok(ControlFlow::Continue(())),
         |_, _| {
             stages_seen += 1;
             Ok(())

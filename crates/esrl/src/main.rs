@@ -3,6 +3,7 @@
 
 mod args;
 mod commands;
+mod interrupt;
 mod runconfig;
 mod subject;
 
@@ -38,6 +39,9 @@ enum Command {
     ExportChain(commands::check::ExportArgs),
     /// Compare runs: check each final policy and tabulate the paper's measures per variant.
     Compare(commands::compare::CompareArgs),
+    /// Experiment grids: plan, run on all cores, submit to Slurm, follow, collect.
+    #[command(subcommand)]
+    Sweep(commands::sweep::SweepCommand),
     /// Measure esrl's hot paths on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -62,10 +66,17 @@ fn main() {
         Command::Train(a) => commands::train::run(a),
         Command::Check(a) => commands::check::run(a),
         Command::Compare(a) => commands::compare::run(a),
+        Command::Sweep(c) => commands::sweep::run(c),
         Command::Plot(c) => commands::check::plot(c),
         Command::ExportChain(a) => commands::check::export(a),
     };
     if let Err(e) = result {
+        if let Some(exit) = e.downcast_ref::<interrupt::Exit>() {
+            if !exit.message.is_empty() {
+                eprintln!("{}", exit.message);
+            }
+            std::process::exit(exit.code);
+        }
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }

@@ -201,7 +201,7 @@ pub fn run(a: CheckArgs) -> Result<()> {
 /// The check a finished run gets, into RUN/check: exact where the environment is finite
 /// (both properties, ε 0.01 if it came to that); else the goal probability by sequential
 /// Clopper–Pearson at ε = 0.05. A chain too large to enumerate skips the check with a note.
-pub fn check_finished_run(subject: Subject) -> Result<()> {
+pub fn check_finished_run(subject: Subject, threads: usize) -> Result<()> {
     let finite = subject.env.kind().is_finite();
     let m = MethodArgs {
         method: crate::args::MethodFlag::Auto,
@@ -217,7 +217,7 @@ pub fn check_finished_run(subject: Subject) -> Result<()> {
     let plan = CheckPlan {
         subject,
         task,
-        threads: resolve_threads(None)?,
+        threads,
         max_states: m.max_states,
         max_steps: m.max_steps,
         lock: false,

@@ -44,6 +44,11 @@ struct PlannedRun {
 }
 
 impl CompareArgs {
+    /// The comparison of a sweep's group of runs, into `out`.
+    pub fn for_collect(runs: Vec<PathBuf>, method: MethodArgs, out: PathBuf, quiet: bool) -> CompareArgs {
+        CompareArgs { runs, method, out, no_cache: false, quiet }
+    }
+
     /// Reads every run and validates its check task (work bound included) before any run is
     /// checked, so a bad run directory fails in the first second, not after hours.
     fn plan(&self) -> Result<Vec<PlannedRun>> {

@@ -5,4 +5,5 @@ pub mod check;
 pub mod compare;
 pub mod env;
 pub mod maps;
+pub mod sweep;
 pub mod train;

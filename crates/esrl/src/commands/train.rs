@@ -5,7 +5,7 @@
 //! Then it takes the directory's lock, trains, finishes the run's files and hands the final
 //! policy, in memory, to the check.
 
-use crate::args::EnvArgs;
+use crate::args::{resolve_threads, EnvArgs};
 use crate::runconfig::{
     apply_env_defaults, read_run_config, read_table, same_values, set_dotted, set_value, to_config,
     to_config_unchecked, to_toml,
@@ -74,13 +74,31 @@ pub struct TrainArgs {
     /// Skip the check of the final policy (written to RUN/check).
     #[arg(long)]
     no_check: bool,
+    /// Worker threads of the evaluation stages and the final check [default: all cores];
+    /// results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// How a training command ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrainEnd {
+    /// Every episode trained and the final files written.
+    Complete,
+    /// Stopped at `--stop-after` with a checkpoint.
+    StoppedAfter,
+    /// Stopped by Ctrl-C or SIGTERM with a checkpoint.
+    Interrupted,
+    /// Stopped at its deadline with a checkpoint (a sweep task near its time limit), after
+    /// training this many episodes in this process.
+    Deadline(u64),
 }
 
 /// Largest checkpoint read (a replay buffer of 10^8 MiniGrid transitions is about 6 GB).
 const MAX_CHECKPOINT_BYTES: u64 = 64 << 30;
 
 /// A training run, resolved and validated.
-struct TrainPlan {
+pub struct TrainPlan {
     cfg: RunConfig,
     /// config.toml as written (or as found, when resuming).
     text: String,
@@ -90,6 +108,12 @@ struct TrainPlan {
     quiet: bool,
     stop_after: Option<u64>,
     no_check: bool,
+    /// Worker threads of the stages and the final check.
+    threads: usize,
+    /// Stop with a checkpoint at the first episode boundary after this instant.
+    deadline: Option<std::time::Instant>,
+    /// Print `progress EPISODE TOTAL` lines on stdout (for a sweep's display).
+    progress_lines: bool,
 }
 
 /// The TOML value of a typed flag (its serde name).
@@ -98,6 +122,28 @@ fn value_of<T: serde::Serialize>(v: T) -> Result<toml::Value> {
 }
 
 impl TrainArgs {
+    /// The arguments of a sweep's run: its settings as `--set` values, into `out` (resumed
+    /// when `resume`), quiet, with `threads` worker threads.
+    pub fn for_sweep(set: Vec<String>, out: PathBuf, resume: bool, threads: usize) -> TrainArgs {
+        TrainArgs {
+            config: None,
+            env: EnvArgs::default(),
+            algo: None,
+            episodes: None,
+            seed: None,
+            stages: None,
+            objective: None,
+            set: if resume { Vec::new() } else { set },
+            out: (!resume).then(|| out.clone()),
+            resume: resume.then_some(out),
+            force: false,
+            stop_after: None,
+            quiet: true,
+            no_check: false,
+            threads: Some(threads),
+        }
+    }
+
     /// The configuration: defaults ← environment defaults ← CONFIG ← flags ← --set.
     fn config(&self) -> Result<(RunConfig, String)> {
         let mut table = read_table(self.config.as_deref())?;
@@ -141,7 +187,7 @@ impl TrainArgs {
     }
 
     /// Resolves every setting before any work: a bad value fails here.
-    fn plan(self) -> Result<TrainPlan> {
+    pub fn plan(self) -> Result<TrainPlan> {
         let (cfg, text, dir) = match &self.resume {
             Some(dir) => {
                 let (cfg, text) = read_run_config(dir)?;
@@ -171,15 +217,8 @@ impl TrainArgs {
                 dir.display()
             );
         }
-        let t = &cfg.train;
-        let env = AnyEnv::load(t.env, &t.map, t.noise, t.obstacles)?;
-        // A stage that could need hours of simulation fails before the first episode, not at
-        // the first stage.
-        if !cfg.stages.stage_points().is_empty() {
-            with_env!(&env, e => esrl_stages::stage_task(e, &cfg.stages, t.seed, t.horizon, t.gamma, 1)
-                .check_work(e, esrl_check::DEFAULT_MAX_STEPS)
-                .context("stages: every evaluation stage would take hours; loosen stages.eps or stages.kappa")?);
-        }
+        let env = load_env(&cfg)?;
+        let threads = resolve_threads(self.threads)?;
         Ok(TrainPlan {
             cfg,
             text,
@@ -189,17 +228,68 @@ impl TrainArgs {
             quiet: self.quiet,
             stop_after: self.stop_after,
             no_check: self.no_check,
+            threads,
+            deadline: None,
+            progress_lines: false,
         })
+    }
+
+    /// The configuration these arguments resolve to, validated, without touching any file
+    /// but the config file read (for a sweep's plan).
+    pub fn resolved_config(&self) -> Result<(RunConfig, String)> {
+        let (cfg, text) = self.config()?;
+        load_env(&cfg)?;
+        Ok((cfg, text))
+    }
+}
+
+/// The run's environment; a stage that could need hours of simulation fails here, before
+/// the first episode, not at the first stage.
+fn load_env(cfg: &RunConfig) -> Result<AnyEnv> {
+    let t = &cfg.train;
+    let env = AnyEnv::load(t.env, &t.map, t.noise, t.obstacles)?;
+    if !cfg.stages.stage_points().is_empty() {
+        with_env!(&env, e => esrl_stages::stage_task(e, &cfg.stages, t.seed, t.horizon, t.gamma, 1)
+            .check_work(e, esrl_check::DEFAULT_MAX_STEPS)
+            .context("stages: every evaluation stage would take hours; loosen stages.eps or stages.kappa")?);
+    }
+    Ok(env)
+}
+
+impl TrainPlan {
+    /// Stops training with a checkpoint at the first episode boundary after `deadline`.
+    pub fn with_deadline(mut self, deadline: Option<std::time::Instant>) -> TrainPlan {
+        self.deadline = deadline;
+        self
+    }
+
+    /// Prints `progress EPISODE TOTAL` lines on stdout, at most twice a second.
+    pub fn with_progress_lines(mut self) -> TrainPlan {
+        self.progress_lines = true;
+        self
     }
 }
 
 /// `esrl train`.
 pub fn run(a: TrainArgs) -> Result<()> {
+    crate::interrupt::install();
     let plan = a.plan()?;
+    let dir = plan.dir.clone();
+    match execute(plan)? {
+        TrainEnd::Interrupted => Err(crate::interrupt::Exit::interrupted(format!(
+            "interrupted: the run is saved; continue with: esrl train --resume {}",
+            dir.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Runs a planned training: takes the run directory's lock, trains (with stages), writes
+/// the final files and checks the final policy.
+pub fn execute(plan: TrainPlan) -> Result<TrainEnd> {
     // One writer per run directory, from here until the process ends.
     let _lock = esrl_report::rundir::RunLock::acquire(&plan.dir)?;
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let statistical = esrl_stages::Statistical { threads };
+    let statistical = esrl_stages::Statistical { threads: plan.threads };
     let exact_stages = plan.cfg.stages.method == Method::Exact && plan.cfg.stages.kind != StageKind::None;
     let outcome = if exact_stages {
         with_finite_env!(&plan.env, e => train(e, &plan, &esrl_stages::Exact)?,
@@ -208,13 +298,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         with_env!(&plan.env, e => train(e, &plan, &statistical)?)
     };
     // The final check is part of finishing a run: a resumed finished run without it gets it.
-    if let Some(policy) = outcome {
+    let (end, policy) = outcome;
+    if let Some(policy) = policy {
         if !plan.no_check && !plan.dir.join("check").join("results.json").exists() {
-            let TrainPlan { cfg, env, dir, .. } = plan;
-            crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir))?;
+            let TrainPlan { cfg, env, dir, threads, .. } = plan;
+            crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir), threads)?;
         }
     }
-    Ok(())
+    Ok(end)
 }
 
 /// The run's directory as training starts: a resumed trainer, or a fresh one in a fresh (or
@@ -248,8 +339,8 @@ fn start<'e, E: Environment>(env: &'e E, p: &TrainPlan) -> Result<Trainer<'e, E>
     Ok(Trainer::new(env, &p.cfg.train))
 }
 
-/// Trains; returns the final policy once the run is complete (None when it stopped early).
-fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V) -> Result<Option<Policy>> {
+/// Trains; returns how it ended, with the final policy once the run is complete.
+fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V) -> Result<(TrainEnd, Option<Policy>)> {
     let (cfg, dir, text) = (&p.cfg, p.dir.as_path(), p.text.as_str());
     let mut trainer = start(env, p)?;
     let episodes = cfg.train.episodes;
@@ -257,7 +348,7 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
         // Finishing is idempotent: a run killed while writing its final files gets them now.
         finish(&trainer, cfg, dir, text)?;
         eprintln!("run {} is complete ({} episodes); its final files are in place", dir.display(), trainer.episode);
-        return Ok(Some(trainer.policy()));
+        return Ok((TrainEnd::Complete, Some(trainer.policy())));
     }
     let bar = progress_bar(&format!("{} {}", cfg.variant_name(), env.name()), episodes, trainer.episode, p.quiet);
     let mut recent = std::collections::VecDeque::with_capacity(100);
@@ -270,6 +361,8 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
     let mut steps = 0u64;
     let stop = p.stop_after.unwrap_or(u64::MAX).min(episodes);
     let mut stage_seconds = 0.0;
+    let mut end = TrainEnd::StoppedAfter;
+    let mut last_progress: Option<std::time::Instant> = None;
     let result = esrl_stages::train(
         &mut trainer,
         &cfg.stages,
@@ -296,7 +389,26 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
                 save_state(t, dir, text).map_err(|e| format!("{e:#}"))?;
                 last_checkpoint = std::time::Instant::now();
             }
-            Ok(())
+            if p.progress_lines && last_progress.is_none_or(|l| l.elapsed().as_secs_f64() >= 0.5) {
+                // The executor reads these; when it is gone, stop as if interrupted.
+                use std::io::Write;
+                if writeln!(std::io::stdout(), "progress {} {episodes}", t.episode)
+                    .and_then(|_| std::io::stdout().flush())
+                    .is_err()
+                {
+                    crate::interrupt::request();
+                }
+                last_progress = Some(std::time::Instant::now());
+            }
+            if crate::interrupt::requested() {
+                end = TrainEnd::Interrupted;
+                return Ok(std::ops::ControlFlow::Break(()));
+            }
+            if p.deadline.is_some_and(|d| std::time::Instant::now() >= d) {
+                end = TrainEnd::Deadline(t.episode - first);
+                return Ok(std::ops::ControlFlow::Break(()));
+            }
+            Ok(std::ops::ControlFlow::Continue(()))
         },
         |t, outcome| {
             stage_seconds += outcome.seconds;
@@ -315,6 +427,9 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
     );
     result?;
     let complete = trainer.episode >= episodes;
+    if complete {
+        end = TrainEnd::Complete;
+    }
     if complete {
         finish(&trainer, cfg, dir, text)?;
     } else {
@@ -341,7 +456,7 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
         recent.len()
     );
     eprintln!("run directory: {}", dir.display());
-    Ok(complete.then(|| trainer.policy()))
+    Ok((end, complete.then(|| trainer.policy())))
 }
 
 /// EPR: the replay shares of the interval that ends now (after stage `index − 1`), and the

@@ -1,0 +1,263 @@
+//! Slurm job arrays: the job script a sweep submits, Slurm's time format, array index
+//! lists, and what `squeue` says about the tasks.
+//!
+//! Each array task runs one run (`esrl sweep run-one FILE --index I`), checked against the
+//! plan's fingerprint so that an edited sweep file never makes a task train the wrong run.
+//! A task stops with a checkpoint `stop_before` seconds ahead of its time limit, exits with
+//! [`crate::EXIT_DEADLINE`], and the script requeues it: the next attempt resumes the run.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// Largest array index used (Slurm's default `MaxArraySize` is 1001: indices 0..=1000);
+/// larger sweeps are submitted as several arrays with an offset.
+pub const MAX_ARRAY_INDEX: usize = 1000;
+
+/// Parses a Slurm time limit into seconds: `MM`, `MM:SS`, `HH:MM:SS`, `D-HH`, `D-HH:MM`,
+/// `D-HH:MM:SS`.
+pub fn parse_time(s: &str) -> Result<u64, String> {
+    let bad = || format!("--time {s}: expected HH:MM:SS (or MM, MM:SS, D-HH, D-HH:MM, D-HH:MM:SS), e.g. 04:00:00");
+    let num = |p: &str| -> Result<u64, String> {
+        if p.is_empty() || p.len() > 6 || !p.bytes().all(|b| b.is_ascii_digit()) {
+            return Err(bad());
+        }
+        p.parse().map_err(|_| bad())
+    };
+    let (days, rest) = match s.split_once('-') {
+        Some((d, r)) => (Some(num(d)?), r),
+        None => (None, s),
+    };
+    let parts: Vec<u64> = rest.split(':').map(num).collect::<Result<_, _>>()?;
+    let secs = match (days, parts.as_slice()) {
+        (None, [m]) => m * 60,
+        (None, [m, s]) => m * 60 + s,
+        (None, [h, m, s]) => h * 3600 + m * 60 + s,
+        (Some(d), [h]) => d * 86400 + h * 3600,
+        (Some(d), [h, m]) => d * 86400 + h * 3600 + m * 60,
+        (Some(d), [h, m, s]) => d * 86400 + h * 3600 + m * 60 + s,
+        _ => return Err(bad()),
+    };
+    if secs == 0 {
+        return Err(format!("--time {s}: a task needs more than no time"));
+    }
+    Ok(secs)
+}
+
+/// Formats seconds as Slurm's `D-HH:MM:SS` (or `HH:MM:SS` under a day).
+pub fn format_time(secs: u64) -> String {
+    let (d, h, m, s) = (secs / 86400, secs / 3600 % 24, secs / 60 % 60, secs % 60);
+    if d > 0 {
+        format!("{d}-{h:02}:{m:02}:{s:02}")
+    } else {
+        format!("{h:02}:{m:02}:{s:02}")
+    }
+}
+
+/// An index list in `--array` syntax: sorted, runs of consecutive indices as ranges
+/// (`0-3,5,7-9`).
+pub fn array_spec(indices: &[usize]) -> String {
+    let mut v = indices.to_vec();
+    v.sort_unstable();
+    v.dedup();
+    let mut out = String::new();
+    let mut i = 0;
+    while i < v.len() {
+        let mut j = i;
+        while j + 1 < v.len() && v[j + 1] == v[j] + 1 {
+            j += 1;
+        }
+        if !out.is_empty() {
+            out.push(',');
+        }
+        if j == i {
+            let _ = write!(out, "{}", v[i]);
+        } else {
+            let _ = write!(out, "{}-{}", v[i], v[j]);
+        }
+        i = j + 1;
+    }
+    out
+}
+
+/// The default margin before a task's time limit: a tenth of it, at least 60 s, at most
+/// 15 minutes (what the final check and the last checkpoint need, with room to spare).
+pub fn default_stop_before(limit: u64) -> u64 {
+    (limit / 10).clamp(60, 900)
+}
+
+/// One job array of a sweep.
+#[derive(Debug, Clone)]
+pub struct JobScript {
+    /// Job name.
+    pub name: String,
+    /// The esrl binary (absolute).
+    pub esrl: PathBuf,
+    /// The sweep file (absolute).
+    pub sweep_file: PathBuf,
+    /// The sweep directory (absolute).
+    pub out: PathBuf,
+    /// The working directory of the tasks (where relative map paths resolve).
+    pub workdir: PathBuf,
+    /// The plan's fingerprint.
+    pub fingerprint: String,
+    /// Runs in the plan.
+    pub n_runs: usize,
+    /// Array indices (each plus `offset` is a run index), at most [`MAX_ARRAY_INDEX`].
+    pub indices: Vec<usize>,
+    /// Added to the array index to give the run index.
+    pub offset: usize,
+    /// Partition, if not the cluster's default.
+    pub partition: Option<String>,
+    /// Time limit per task, seconds.
+    pub time: u64,
+    /// Cores per task.
+    pub cpus_per_task: usize,
+    /// At most this many tasks at once (`%K`).
+    pub max_parallel: Option<usize>,
+    /// Seconds before the time limit at which a task checkpoints and requeues.
+    pub stop_before: u64,
+    /// The esrl version writing it.
+    pub version: String,
+}
+
+/// Quotes a string for the shell (single quotes).
+fn quote(s: &str) -> String {
+    format!("'{}'", s.replace('\'', "'\\''"))
+}
+
+impl JobScript {
+    /// The script text.
+    pub fn text(&self) -> String {
+        let p = |p: &PathBuf| quote(&p.display().to_string());
+        let mut s = String::from("#!/bin/bash\n");
+        let _ = writeln!(s, "#SBATCH --job-name={}", self.name);
+        let limit = self.max_parallel.map(|k| format!("%{k}")).unwrap_or_default();
+        let _ = writeln!(s, "#SBATCH --array={}{limit}", array_spec(&self.indices));
+        let _ = writeln!(s, "#SBATCH --cpus-per-task={}", self.cpus_per_task);
+        let _ = writeln!(s, "#SBATCH --ntasks=1");
+        let _ = writeln!(s, "#SBATCH --time={}", format_time(self.time));
+        if let Some(part) = &self.partition {
+            let _ = writeln!(s, "#SBATCH --partition={part}");
+        }
+        let _ = writeln!(s, "#SBATCH --chdir={}", self.workdir.display());
+        let _ = writeln!(s, "#SBATCH --output={}/logs/slurm-%A_%a.out", self.out.display());
+        let _ = writeln!(s, "#SBATCH --open-mode=append");
+        let _ = writeln!(s, "#SBATCH --requeue");
+        let _ = writeln!(
+            s,
+            "#\n# Written by esrl sweep submit (esrl {}) for {} ({} runs, plan {}).\n# Each array task trains one run (run index = array index + {}). A task checkpoints {} s\n# before its time limit, requeues itself and resumes where it stopped.\nset -u\nindex=$((SLURM_ARRAY_TASK_ID + {}))",
+            self.version,
+            self.sweep_file.display(),
+            self.n_runs,
+            self.fingerprint,
+            self.offset,
+            self.stop_before,
+            self.offset,
+        );
+        let _ = writeln!(
+            s,
+            "{} sweep run-one {} --out {} --index \"$index\" --expect {} \\\n    --threads \"${{SLURM_CPUS_PER_TASK:-{}}}\" --deadline-seconds {}",
+            p(&self.esrl),
+            p(&self.sweep_file),
+            p(&self.out),
+            self.fingerprint,
+            self.cpus_per_task,
+            self.time.saturating_sub(self.stop_before),
+        );
+        let _ = writeln!(
+            s,
+            "rc=$?\nif [ \"$rc\" -eq {} ]; then\n    echo \"esrl: run $index stopped before the time limit; requeueing ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\" >&2\n    scontrol requeue \"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n    exit 0\nfi\nexit \"$rc\"",
+            crate::EXIT_DEADLINE
+        );
+        s
+    }
+}
+
+/// A task as `squeue` lists it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct QueuedTask {
+    /// The array job's id.
+    pub job: String,
+    /// The array index.
+    pub index: usize,
+    /// Slurm's state (PENDING, RUNNING, COMPLETED, FAILED, TIMEOUT, ...).
+    pub state: String,
+}
+
+/// Parses `squeue -h -r -o '%A %a %T'` output (one line per array task; lines that are not
+/// array tasks are skipped).
+pub fn parse_squeue(text: &str) -> Vec<QueuedTask> {
+    text.lines()
+        .filter_map(|l| {
+            let mut it = l.split_whitespace();
+            let job = it.next()?.to_string();
+            let index = it.next()?.parse().ok()?;
+            let state = it.next()?.to_string();
+            Some(QueuedTask { job, index, state })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn slurm_time_formats() {
+        assert_eq!(parse_time("30"), Ok(1800));
+        assert_eq!(parse_time("30:15"), Ok(1815));
+        assert_eq!(parse_time("04:00:00"), Ok(14400));
+        assert_eq!(parse_time("1-02"), Ok(93600));
+        assert_eq!(parse_time("1-02:03"), Ok(93780));
+        assert_eq!(parse_time("1-02:03:04"), Ok(93784));
+        for bad in ["", "1:2:3:4", "a", "-1", "1-", "00:00:00", "1:-2", "9999999:00"] {
+            assert!(parse_time(bad).is_err(), "{bad}");
+        }
+        assert_eq!(format_time(93784), "1-02:03:04");
+        assert_eq!(format_time(parse_time("04:00:00").unwrap()), "04:00:00");
+    }
+
+    #[test]
+    fn array_specs_compress_runs() {
+        assert_eq!(array_spec(&[0, 1, 2, 3]), "0-3");
+        assert_eq!(array_spec(&[7, 5, 0, 1, 8, 9]), "0-1,5,7-9");
+        assert_eq!(array_spec(&[4]), "4");
+    }
+
+    #[test]
+    fn squeue_lines() {
+        let q = parse_squeue("12_[3-4] N/A PENDING\n12 3 RUNNING\n12 0 COMPLETED\n");
+        assert_eq!(q.len(), 2);
+        assert_eq!(q[0], QueuedTask { job: "12".into(), index: 3, state: "RUNNING".into() });
+    }
+
+    #[test]
+    fn the_script_runs_the_planned_index_and_requeues_at_the_deadline() {
+        let j = JobScript {
+            name: "esrl-s".into(),
+            esrl: "/opt/esrl's/esrl".into(),
+            sweep_file: "/w/s.toml".into(),
+            out: "/w/sweeps/s".into(),
+            workdir: "/w".into(),
+            fingerprint: "00ff".into(),
+            n_runs: 1200,
+            indices: vec![0, 1, 2, 5],
+            offset: 1000,
+            partition: Some("short".into()),
+            time: 3600,
+            cpus_per_task: 2,
+            max_parallel: Some(4),
+            stop_before: 300,
+            version: "0.1.0".into(),
+        };
+        let t = j.text();
+        assert!(t.contains("#SBATCH --array=0-2,5%4\n"), "{t}");
+        assert!(t.contains("#SBATCH --time=01:00:00\n"));
+        assert!(t.contains("#SBATCH --partition=short\n"));
+        assert!(t.contains("index=$((SLURM_ARRAY_TASK_ID + 1000))"));
+        assert!(t.contains("'/opt/esrl'\\''s/esrl' sweep run-one '/w/s.toml'"), "{t}");
+        assert!(t.contains("--expect 00ff"));
+        assert!(t.contains("--deadline-seconds 3300"));
+        assert!(t.contains("if [ \"$rc\" -eq 75 ]"));
+    }
+}

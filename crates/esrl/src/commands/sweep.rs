@@ -1,0 +1,889 @@
+//! `esrl sweep`: experiment grids from a sweep file (see `esrl_sweep` for the format).
+//!
+//! Every subcommand first resolves the whole sweep into a [`SweepPlan`]: each run's
+//! configuration validated exactly as `esrl train` validates it, each run named, so a bad
+//! value fails in the first second, naming the sweep file's line. `run` then executes runs
+//! as child processes (`esrl sweep run-one`), `submit` writes and submits a Slurm job array
+//! whose tasks run the same command, `status` reads the run directories (and `squeue`),
+//! `collect` compares the finished runs.
+
+use crate::args::MethodArgs;
+use crate::commands::compare::CompareArgs;
+use crate::commands::train::{self, TrainArgs, TrainEnd};
+use crate::interrupt::{self, Exit};
+use crate::runconfig::{read_run_config, same_values};
+use anyhow::{anyhow, bail, Context, Result};
+use clap::{Args, Subcommand};
+use esrl_stages::{RunConfig, StageKind};
+use esrl_sweep::local::{self, Ended, Event, Task};
+use esrl_sweep::slurm::{self, JobScript};
+use esrl_sweep::state::{unix_now, Record, RunStatus, SweepDir};
+use esrl_sweep::{run_name, NamedRun, Plan, SweepFile};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// `esrl sweep` subcommands.
+#[derive(Subcommand, Debug)]
+pub enum SweepCommand {
+    /// List the runs a sweep file expands to, with their directory names and estimated cost.
+    Plan(PlanArgs),
+    /// Run the sweep on this machine, N runs at a time (resumable: run it again to continue).
+    Run(RunArgs),
+    /// Submit the sweep to Slurm as a job array (one task per run, requeued at its time limit).
+    Submit(SubmitArgs),
+    /// Show which runs are done, running, failed, stopped or waiting (and queued on Slurm).
+    Status(StatusArgs),
+    /// Compare the finished runs: one table per map (and per value of the other axes).
+    Collect(CollectArgs),
+    /// Train one run of the sweep (what `run` and each Slurm task execute).
+    RunOne(RunOneArgs),
+}
+
+/// The sweep file and where its runs go.
+#[derive(Args, Debug, Clone)]
+pub struct SweepTarget {
+    /// The sweep file (TOML: [fixed] settings, [axes], [[exclude]]; see README "Sweeps").
+    file: PathBuf,
+    /// The sweep directory [default: the file's `out`, else sweeps/NAME].
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// Arguments of `esrl sweep plan`.
+#[derive(Args, Debug)]
+pub struct PlanArgs {
+    #[command(flatten)]
+    target: SweepTarget,
+}
+
+/// Arguments of `esrl sweep run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    #[command(flatten)]
+    target: SweepTarget,
+    /// Runs at a time [default: one per core]; each gets cores / jobs threads for its stages
+    /// and final check (results do not depend on it).
+    #[arg(long, short)]
+    jobs: Option<usize>,
+    /// Run the runs that failed before again (by default they are reported and skipped).
+    #[arg(long)]
+    retry_failed: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Arguments of `esrl sweep submit`.
+#[derive(Args, Debug)]
+pub struct SubmitArgs {
+    #[command(flatten)]
+    target: SweepTarget,
+    /// Submit to Slurm (the scheduler esrl supports; the default).
+    #[arg(long)]
+    slurm: bool,
+    /// Slurm partition [default: the cluster's default partition].
+    #[arg(long)]
+    partition: Option<String>,
+    /// Time limit per task (HH:MM:SS, D-HH:MM:SS, ...). A run longer than this checkpoints
+    /// before the limit and is requeued, so it need not cover a whole run.
+    #[arg(long, default_value = "04:00:00")]
+    time: String,
+    /// Cores per task (its stages and final check use them all).
+    #[arg(long, default_value_t = 1)]
+    cpus_per_task: usize,
+    /// At most this many tasks at once (`--array=...%K`) [default: no limit].
+    #[arg(long)]
+    max_parallel: Option<usize>,
+    /// Seconds before the time limit at which a task checkpoints and requeues [default: a
+    /// tenth of --time, at least 60, at most 900].
+    #[arg(long)]
+    stop_before: Option<u64>,
+    /// Write the job script and print it, without submitting.
+    #[arg(long)]
+    dry_run: bool,
+    /// Submit the runs that failed before too.
+    #[arg(long)]
+    retry_failed: bool,
+}
+
+/// Arguments of `esrl sweep status`.
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    target: SweepTarget,
+    /// List every run, not only those that are not done.
+    #[arg(long)]
+    all: bool,
+    /// Wait until no run is running or queued, then show the status (exit status 0 when
+    /// every run is done, 1 otherwise).
+    #[arg(long)]
+    wait: bool,
+}
+
+/// Arguments of `esrl sweep collect`.
+#[derive(Args, Debug)]
+pub struct CollectArgs {
+    #[command(flatten)]
+    target: SweepTarget,
+    #[command(flatten)]
+    method: MethodArgs,
+    /// No progress bars.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Arguments of `esrl sweep run-one`.
+#[derive(Args, Debug)]
+pub struct RunOneArgs {
+    #[command(flatten)]
+    target: SweepTarget,
+    /// The run's index in the plan (`esrl sweep plan` lists them).
+    #[arg(long)]
+    index: usize,
+    /// Refuse to run unless the plan's fingerprint is this (job scripts pass the one they
+    /// were written for, so an edited sweep file cannot shift a task onto another run).
+    #[arg(long)]
+    expect: Option<String>,
+    /// Worker threads of the stages and the final check [default: $SLURM_CPUS_PER_TASK, else
+    /// all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Stop with a checkpoint once this many seconds have passed (exit status 75, resumable).
+    #[arg(long, value_name = "SECONDS")]
+    deadline_seconds: Option<u64>,
+    /// Print `progress EPISODE TOTAL` lines on stdout.
+    #[arg(long)]
+    progress: bool,
+}
+
+/// `esrl sweep`.
+pub fn run(c: SweepCommand) -> Result<()> {
+    match c {
+        SweepCommand::Plan(a) => plan_cmd(a),
+        SweepCommand::Run(a) => run_cmd(a),
+        SweepCommand::Submit(a) => submit_cmd(a),
+        SweepCommand::Status(a) => status_cmd(a),
+        SweepCommand::Collect(a) => collect_cmd(a),
+        SweepCommand::RunOne(a) => run_one_cmd(a),
+    }
+}
+
+/// A sweep resolved: every run's configuration validated and named.
+struct SweepPlan {
+    file: SweepFile,
+    dir: SweepDir,
+    plan: Plan,
+    configs: Vec<RunConfig>,
+    left: esrl_sweep::file::LeftOut,
+}
+
+/// The configuration `--set` values resolve to, as `esrl train` resolves them.
+fn resolve(set: Vec<String>) -> Result<(RunConfig, String)> {
+    TrainArgs::for_sweep(set, PathBuf::new(), false, 1).resolved_config()
+}
+
+/// `KEY=VALUE` of one setting.
+fn set_arg(key: &str, value: &toml::Value) -> String {
+    format!("{key}={value}")
+}
+
+impl SweepTarget {
+    /// Reads, expands and validates the sweep.
+    fn plan(&self) -> Result<SweepPlan> {
+        let file = SweepFile::read(&self.file)?;
+        let path = file.path.display().to_string();
+        // Each value alone first, so that a bad one is reported at its line.
+        let fixed: Vec<String> = file.fixed.iter().map(|s| set_arg(&s.key, &s.value)).collect();
+        for s in &file.fixed {
+            resolve(vec![set_arg(&s.key, &s.value)])
+                .map_err(|e| anyhow!("{path}:{}: [fixed] {}: {e:#}", s.line, s.key))?;
+        }
+        resolve(fixed.clone()).map_err(|e| anyhow!("{path}: the [fixed] settings together: {e:#}"))?;
+        for axis in &file.axes {
+            for v in &axis.values {
+                let mut set = fixed.clone();
+                set.push(set_arg(&axis.key, v));
+                // A value that needs stages (the objective) is tried with them.
+                if axis.key == "stages.objective" {
+                    set.push("stages.kind=\"eid\"".into());
+                }
+                resolve(set).map_err(|e| {
+                    anyhow!("{path}:{}: axis {} = {v}: {e:#}", axis.line, esrl_sweep::file::display_key(&axis.key))
+                })?;
+            }
+        }
+        let (specs, left) = file.expand()?;
+        let mut runs = Vec::with_capacity(specs.len());
+        let mut configs = Vec::with_capacity(specs.len());
+        for (i, spec) in specs.into_iter().enumerate() {
+            let (cfg, _) = resolve(spec.set_args())
+                .map_err(|e| anyhow!("{path}: run {i} ({}): {e:#}", spec.set_args().join(" ")))?;
+            let stem =
+                Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = run_name(&stem, &cfg.variant_slug(), &spec.extras(), cfg.train.seed);
+            runs.push(NamedRun { name, spec, episodes: cfg.train.episodes });
+            configs.push(cfg);
+        }
+        let plan = Plan::new(&file, runs)?;
+        let out = self.out.clone().unwrap_or_else(|| file.out.clone());
+        Ok(SweepPlan { dir: SweepDir::new(&out), file, plan, configs, left })
+    }
+}
+
+/// Rough single-core seconds per episode, measured on the reference machine (2-core x86,
+/// the README's speed table) with the paper's networks on maze and zigzag; other maps
+/// differ with their episode lengths.
+fn seconds_per_episode(cfg: &RunConfig) -> f64 {
+    use esrl_learn::Algo;
+    let racetrack = cfg.train.env == esrl_env::EnvKind::Racetrack;
+    match (racetrack, cfg.train.algo) {
+        (true, Algo::Dqn) => 0.0024,
+        (true, Algo::Dqnpr) => 0.0031,
+        (true, Algo::Ddqn) => 0.0055,
+        (true, Algo::A2c) => 0.0012,
+        (false, Algo::A2c) => 0.006,
+        (false, _) => 0.025,
+    }
+}
+
+/// Seconds per evaluation stage (okamoto at the paper's ε on 2 cores; exact stages are
+/// faster still).
+fn seconds_per_stage(cfg: &RunConfig) -> f64 {
+    if cfg.stages.kind == StageKind::None {
+        0.0
+    } else if cfg.train.env == esrl_env::EnvKind::Racetrack {
+        2.5
+    } else {
+        3.0
+    }
+}
+
+/// A run's estimated wall time on one core.
+fn estimate(cfg: &RunConfig) -> f64 {
+    cfg.train.episodes as f64 * seconds_per_episode(cfg)
+        + cfg.stages.stage_points().len() as f64 * seconds_per_stage(cfg)
+}
+
+/// Seconds as `1 h 02 min`, `3 min 20 s` or `12 s`.
+fn human(secs: f64) -> String {
+    let s = secs.round() as u64;
+    if s >= 3600 {
+        format!("{} h {:02} min", s / 3600, s / 60 % 60)
+    } else if s >= 60 {
+        format!("{} min {:02} s", s / 60, s % 60)
+    } else {
+        format!("{s} s")
+    }
+}
+
+fn plan_cmd(a: PlanArgs) -> Result<()> {
+    let p = a.target.plan()?;
+    let width = p.plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(4).max(4);
+    println!("{:>5}  {:<width$}  {:>9}  {:>12}  {:<8}", "index", "run", "episodes", "est. time", "state");
+    let mut total = 0.0;
+    for (i, (r, cfg)) in p.plan.runs.iter().zip(&p.configs).enumerate() {
+        let est = estimate(cfg);
+        total += est;
+        println!(
+            "{i:>5}  {:<width$}  {:>9}  {:>12}  {:<8}",
+            r.name,
+            r.episodes,
+            human(est),
+            p.dir.status(&r.name).word()
+        );
+    }
+    let l = &p.left;
+    println!(
+        "\n{} runs in {}/runs/ (plan {}); left out: {} baseline duplicates (objective only with stages), {} EPR runs with A2C or DQNPR (EPR only with DQN and DDQN), {} by [[exclude]]",
+        p.plan.runs.len(),
+        p.dir.root().display(),
+        p.plan.fingerprint,
+        l.objective_without_stages,
+        l.epr_algorithm,
+        l.excluded
+    );
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    println!(
+        "estimated: {} on one core, about {} with `esrl sweep run` on this machine's {cores} cores (rough: from maze/zigzag rates; other maps differ)",
+        human(total),
+        human(total / cores as f64)
+    );
+    Ok(())
+}
+
+/// Default worker threads of a task: Slurm's allocation, else every core.
+fn task_threads(threads: Option<usize>) -> Result<usize> {
+    let from_slurm = std::env::var("SLURM_CPUS_PER_TASK").ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0);
+    crate::args::resolve_threads(threads.or(from_slurm))
+}
+
+fn run_one_cmd(a: RunOneArgs) -> Result<()> {
+    interrupt::install();
+    let started = std::time::Instant::now();
+    let started_unix = unix_now();
+    let p = a.target.plan()?;
+    if let Some(expect) = &a.expect {
+        if *expect != p.plan.fingerprint {
+            bail!(
+                "{} changed since this task was submitted (plan {expect}, now {}): its index {} may name another run now; submit the sweep again (esrl sweep submit)",
+                p.file.path.display(),
+                p.plan.fingerprint,
+                a.index
+            );
+        }
+    }
+    let Some(run) = p.plan.runs.get(a.index) else {
+        bail!("--index {}: the sweep has runs 0 to {}", a.index, p.plan.runs.len() - 1);
+    };
+    let cfg = &p.configs[a.index];
+    let threads = task_threads(a.threads)?;
+    let name = &run.name;
+    let dir = p.dir.run_dir(name);
+    p.dir.create()?;
+    match p.dir.status(name) {
+        RunStatus::Running { holder } => {
+            return Err(Exit {
+                code: esrl_sweep::EXIT_BUSY,
+                message: format!("run {name} is being trained by process {holder}; not starting it twice"),
+            }
+            .into())
+        }
+        RunStatus::Done(_) => {
+            eprintln!("run {name} is done already");
+            return Ok(());
+        }
+        _ => {}
+    }
+    let resume = dir.join("config.toml").exists();
+    if resume {
+        let (stored, _) = read_run_config(&dir)?;
+        let planned = crate::runconfig::to_toml(cfg)?;
+        if !same_values(&stored, &planned) {
+            bail!(
+                "{} was trained with other settings than {} now gives it; remove that directory to train the run afresh, or restore the sweep file",
+                dir.display(),
+                p.file.path.display()
+            );
+        }
+    }
+    p.dir.clear_record(name)?;
+    eprintln!("run {} ({name}): {}", a.index, run.spec.set_args().join(" "));
+    let args = TrainArgs::for_sweep(run.spec.set_args(), dir.clone(), resume, threads);
+    let mut plan = args.plan()?.with_deadline(a.deadline_seconds.map(|s| started + std::time::Duration::from_secs(s)));
+    if a.progress {
+        plan = plan.with_progress_lines();
+    }
+    let failed = |e: &anyhow::Error| -> Result<()> {
+        p.dir.write_record(name, &Record::Failed { error: format!("{e:#}"), exit: None, finished: unix_now() })?;
+        Ok(())
+    };
+    match train::execute(plan) {
+        Ok(TrainEnd::Complete) | Ok(TrainEnd::StoppedAfter) => {
+            let finished = unix_now();
+            p.dir.write_record(
+                name,
+                &Record::Done {
+                    seconds: finished - started_unix,
+                    started: started_unix,
+                    finished,
+                    episodes: run.episodes,
+                    esrl_version: env!("CARGO_PKG_VERSION").into(),
+                },
+            )?;
+            Ok(())
+        }
+        Ok(TrainEnd::Interrupted) => Err(Exit::interrupted(format!(
+            "run {name} interrupted; it resumes from its checkpoint when the sweep runs again"
+        ))),
+        Ok(TrainEnd::Deadline(0)) => {
+            let e = anyhow!(
+                "run {name} trained no episode before its deadline ({} s); give the tasks a longer time limit",
+                a.deadline_seconds.unwrap_or(0)
+            );
+            failed(&e)?;
+            Err(e)
+        }
+        Ok(TrainEnd::Deadline(n)) => Err(Exit {
+            code: esrl_sweep::EXIT_DEADLINE,
+            message: format!(
+                "run {name}: {n} episodes trained before the deadline; checkpoint saved, it resumes when started again"
+            ),
+        }
+        .into()),
+        Err(e) => {
+            if esrl_report::rundir::writer(&dir).is_none() {
+                failed(&e)?;
+            }
+            Err(e)
+        }
+    }
+}
+
+/// Takes the sweep directory's executor lock (one `sweep run` at a time per directory).
+fn executor_lock(dir: &SweepDir) -> Result<esrl_report::rundir::RunLock> {
+    esrl_report::rundir::RunLock::acquire(&dir.lock_dir()).map_err(|e| match e {
+        esrl_report::rundir::LockError::Held { pid, .. } => anyhow!(
+            "the sweep in {} is being run by esrl process {pid}; wait for it or stop it (Ctrl-C there) first",
+            dir.root().display()
+        ),
+        other => other.into(),
+    })
+}
+
+fn run_cmd(a: RunArgs) -> Result<()> {
+    let p = a.target.plan()?;
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let jobs = match a.jobs {
+        Some(0) => bail!("--jobs 0: give at least 1 (default: one per core, {cores} here)"),
+        Some(n) if n > 64 * cores => bail!("--jobs {n}: at most {} on this machine ({cores} cores)", 64 * cores),
+        Some(n) => n,
+        None => cores,
+    };
+    let threads = (cores / jobs).max(1);
+    p.dir.create()?;
+    let _lock = executor_lock(&p.dir)?;
+    interrupt::install_counting();
+    let exe = std::env::current_exe().context("cannot find the esrl binary")?;
+    let mut todo = Vec::new();
+    let (mut done_before, mut failed_before, mut elsewhere) = (0, Vec::new(), Vec::new());
+    for (i, r) in p.plan.runs.iter().enumerate() {
+        match p.dir.status(&r.name) {
+            RunStatus::Done(_) => done_before += 1,
+            RunStatus::Failed(_) if !a.retry_failed => failed_before.push(r.name.clone()),
+            RunStatus::Running { holder } => elsewhere.push(format!("{} (process {holder})", r.name)),
+            _ => todo.push(i),
+        }
+    }
+    let total = p.plan.runs.len();
+    eprintln!(
+        "sweep {}: {total} runs, {done_before} done before, {} to run, {jobs} at a time ({threads} thread{} each); logs in {}/logs/",
+        p.file.name,
+        todo.len(),
+        if threads == 1 { "" } else { "s" },
+        p.dir.root().display()
+    );
+    if !failed_before.is_empty() {
+        eprintln!(
+            "skipping {} runs that failed before (--retry-failed runs them): {}",
+            failed_before.len(),
+            failed_before.join(", ")
+        );
+    }
+    if !elsewhere.is_empty() {
+        eprintln!("skipping {} runs another process is training: {}", elsewhere.len(), elsewhere.join(", "));
+    }
+    let tasks: Vec<Task> = todo
+        .iter()
+        .map(|&i| {
+            let mut command = Command::new(&exe);
+            command.arg("sweep").arg("run-one").arg(&a.target.file).arg("--out").arg(p.dir.root());
+            command.args([
+                "--index",
+                &i.to_string(),
+                "--expect",
+                &p.plan.fingerprint,
+                "--threads",
+                &threads.to_string(),
+            ]);
+            command.arg("--progress");
+            let name = &p.plan.runs[i].name;
+            Task {
+                index: i,
+                command,
+                log: p.dir.log(name),
+                header: format!("=== esrl sweep run: run {i} ({name}), started at unix time {:.0}", unix_now()),
+            }
+        })
+        .collect();
+    let length: u64 = todo.iter().map(|&i| p.plan.runs[i].episodes).sum();
+    let bar = if a.quiet { ProgressBar::hidden() } else { ProgressBar::new(length) };
+    bar.set_style(
+        ProgressStyle::with_template("sweep [{bar:30}] {pos}/{len} episodes  {per_sec}  eta {eta}  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let mut progress: BTreeMap<usize, u64> = BTreeMap::new();
+    let (mut running, mut done, mut failed, mut stopped) = (0usize, 0usize, Vec::new(), 0usize);
+    let waiting =
+        |running: usize, done: usize, failed: usize, stopped: usize| todo.len() - running - done - failed - stopped;
+    let message = |running, done, failed: &Vec<String>, stopped| {
+        format!(
+            "runs: {done} done, {running} running, {} failed, {} waiting",
+            failed.len(),
+            waiting(running, done, failed.len(), stopped)
+        )
+    };
+    bar.set_message(message(0, 0, &failed, 0));
+    local::run(jobs, tasks, &interrupt::count, |event| {
+        match event {
+            Event::Started(_) => running += 1,
+            Event::Progress { index, episode, .. } => {
+                // A resumed run's first line says where it starts: count only what it trains.
+                match progress.insert(index, episode) {
+                    None => bar.set_length(bar.length().unwrap_or(0).saturating_sub(episode)),
+                    Some(before) => bar.inc(episode.saturating_sub(before)),
+                }
+            }
+            Event::Ended(i, ended) => {
+                let name = &p.plan.runs[i].name;
+                if !matches!(ended, Ended::NotStarted(_)) {
+                    running -= 1;
+                }
+                // What a run trained after its last progress line.
+                let last = progress.get(&i).copied();
+                let episodes = p.plan.runs[i].episodes;
+                match &ended {
+                    Ended::Exit(0) => {
+                        match last {
+                            Some(l) => bar.inc(episodes.saturating_sub(l)),
+                            None => bar.set_length(bar.length().unwrap_or(0).saturating_sub(episodes)),
+                        }
+                        done += 1;
+                        let secs = match p.dir.record(name) {
+                            Some(Record::Done { seconds, .. }) => format!(" in {}", human(seconds)),
+                            _ => String::new(),
+                        };
+                        bar.suspend(|| eprintln!("done     {name}{secs}"));
+                    }
+                    Ended::Exit(c) if *c == interrupt::EXIT_INTERRUPTED || interrupt::count() > 0 => {
+                        stopped += 1;
+                        bar.suspend(|| eprintln!("stopped  {name} (resumes from its checkpoint)"));
+                    }
+                    Ended::Exit(c) if *c == esrl_sweep::EXIT_BUSY => {
+                        stopped += 1;
+                        bar.suspend(|| eprintln!("skipped  {name}: another process is training it"));
+                    }
+                    other => {
+                        let why = match other {
+                            Ended::Exit(c) => format!("exit status {c}"),
+                            Ended::Signal(s) => format!("killed by signal {s}"),
+                            Ended::NotStarted(e) => e.clone(),
+                        };
+                        if !matches!(p.dir.record(name), Some(Record::Failed { .. })) {
+                            let _ = p.dir.write_record(
+                                name,
+                                &Record::Failed {
+                                    error: why.clone(),
+                                    exit: Some(match other {
+                                        Ended::Exit(c) => *c,
+                                        _ => -1,
+                                    }),
+                                    finished: unix_now(),
+                                },
+                            );
+                        }
+                        let tail = p.dir.log_tail(name, 8);
+                        bar.suspend(|| {
+                            eprintln!("FAILED   {name} ({why}); log {}:", p.dir.log(name).display());
+                            for l in tail.lines() {
+                                eprintln!("    {l}");
+                            }
+                        });
+                        failed.push(name.clone());
+                    }
+                }
+            }
+        }
+        bar.set_message(message(running, done, &failed, stopped));
+    });
+    bar.finish_and_clear();
+    let left = waiting(running, done, failed.len(), stopped);
+    eprintln!(
+        "sweep {}: {} of {total} runs done, {} failed, {} stopped or not started",
+        p.file.name,
+        done_before + done,
+        failed.len() + failed_before.len(),
+        stopped + left + elsewhere.len()
+    );
+    if interrupt::count() > 0 {
+        return Err(Exit::interrupted("interrupted: run the same command again to continue the sweep".into()));
+    }
+    if !failed.is_empty() || !failed_before.is_empty() {
+        bail!(
+            "{} runs failed (their logs are in {}/logs/); fix the cause and run again with --retry-failed",
+            failed.len() + failed_before.len(),
+            p.dir.root().display()
+        );
+    }
+    if !elsewhere.is_empty() {
+        bail!("{} runs are being trained by other processes; run the sweep again when they end", elsewhere.len());
+    }
+    eprintln!("compare them with: esrl sweep collect {}", a.target.file.display());
+    Ok(())
+}
+
+/// The Slurm jobs submitted for a sweep: `slurm/jobs.txt`, one line `JOBID OFFSET PLAN`.
+fn read_jobs(dir: &SweepDir) -> Vec<(String, usize, String)> {
+    let Ok(text) = std::fs::read_to_string(dir.root().join("slurm").join("jobs.txt")) else { return Vec::new() };
+    text.lines()
+        .filter_map(|l| {
+            let mut it = l.split_whitespace();
+            Some((it.next()?.to_string(), it.next()?.parse().ok()?, it.next()?.to_string()))
+        })
+        .collect()
+}
+
+/// What Slurm says of each run of the current plan (latest job first): run index → state.
+fn slurm_states(dir: &SweepDir, plan: &Plan) -> BTreeMap<usize, String> {
+    let jobs: Vec<(String, usize, String)> =
+        read_jobs(dir).into_iter().filter(|(_, _, fp)| *fp == plan.fingerprint).collect();
+    let mut states = BTreeMap::new();
+    if jobs.is_empty() {
+        return states;
+    }
+    let ids: Vec<&str> = jobs.iter().map(|(j, _, _)| j.as_str()).collect();
+    let offset: BTreeMap<&str, usize> = jobs.iter().map(|(j, o, _)| (j.as_str(), *o)).collect();
+    let squeue =
+        Command::new("squeue").args(["-h", "-r", "-t", "all", "-o", "%A %a %T", "-j", &ids.join(",")]).output();
+    let mut listed = Vec::new();
+    if let Some(out) = squeue.ok().filter(|o| o.status.success()) {
+        listed = slurm::parse_squeue(&String::from_utf8_lossy(&out.stdout));
+    }
+    // Finished jobs leave squeue after MinJobAge; sacct (with accounting) still knows them.
+    let sacct = Command::new("sacct").args(["-n", "-P", "-X", "-o", "JobID,State", "-j", &ids.join(",")]).output();
+    if let Some(out) = sacct.ok().filter(|o| o.status.success()) {
+        for line in String::from_utf8_lossy(&out.stdout).lines() {
+            let Some((id, state)) = line.split_once('|') else { continue };
+            let Some((job, task)) = id.split_once('_') else { continue };
+            let Ok(index) = task.parse::<usize>() else { continue };
+            if !listed.iter().any(|q| q.job == job && q.index == index) {
+                let state = state.split_whitespace().next().unwrap_or("").to_string();
+                listed.push(slurm::QueuedTask { job: job.to_string(), index, state });
+            }
+        }
+    }
+    // Later jobs override earlier ones (jobs.txt is in submission order).
+    for (job, _, _) in &jobs {
+        for q in listed.iter().filter(|q| q.job == *job) {
+            states.insert(offset[job.as_str()] + q.index, q.state.clone());
+        }
+    }
+    states
+}
+
+/// Whether a Slurm state means the task may still run.
+fn slurm_active(state: &str) -> bool {
+    matches!(
+        state,
+        "PENDING"
+            | "RUNNING"
+            | "REQUEUED"
+            | "CONFIGURING"
+            | "COMPLETING"
+            | "RESIZING"
+            | "SUSPENDED"
+            | "REQUEUE_HOLD"
+            | "REQUEUE_FED"
+    )
+}
+
+fn submit_cmd(a: SubmitArgs) -> Result<()> {
+    let _ = a.slurm; // Slurm is the one scheduler; the flag states it.
+    let time = slurm::parse_time(&a.time).map_err(|e| anyhow!(e))?;
+    let stop_before = a.stop_before.unwrap_or_else(|| slurm::default_stop_before(time));
+    if stop_before >= time {
+        bail!("--stop-before {stop_before}: must be shorter than --time {} ({time} s)", a.time);
+    }
+    if a.cpus_per_task == 0 {
+        bail!("--cpus-per-task 0: give at least 1");
+    }
+    if a.max_parallel == Some(0) {
+        bail!("--max-parallel 0: give at least 1 (or leave it out for no limit)");
+    }
+    if let Some(p) = &a.partition {
+        if p.is_empty() || !p.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_,.".contains(&b)) {
+            bail!("--partition {p:?}: a partition name has letters, digits, '-', '_' and '.' only");
+        }
+    }
+    let p = a.target.plan()?;
+    p.dir.create()?;
+    let active = slurm_states(&p.dir, &p.plan);
+    let mut pending = Vec::new();
+    let mut skipped = (0, 0, 0);
+    for (i, r) in p.plan.runs.iter().enumerate() {
+        match p.dir.status(&r.name) {
+            RunStatus::Done(_) => skipped.0 += 1,
+            RunStatus::Failed(_) if !a.retry_failed => skipped.1 += 1,
+            RunStatus::Running { .. } => skipped.2 += 1,
+            _ if active.get(&i).is_some_and(|s| slurm_active(s)) => skipped.2 += 1,
+            _ => pending.push(i),
+        }
+    }
+    eprintln!(
+        "sweep {}: {} runs; {} done, {} failed before (--retry-failed submits them), {} running or queued; submitting {}",
+        p.file.name,
+        p.plan.runs.len(),
+        skipped.0,
+        skipped.1,
+        skipped.2,
+        pending.len()
+    );
+    if pending.is_empty() {
+        return Ok(());
+    }
+    let abs = |path: &Path| -> Result<PathBuf> {
+        std::fs::canonicalize(path).with_context(|| format!("cannot resolve {}", path.display()))
+    };
+    let esrl = std::env::current_exe().context("cannot find the esrl binary")?;
+    let slurm_dir = p.dir.root().join("slurm");
+    std::fs::create_dir_all(&slurm_dir).with_context(|| format!("cannot create {}", slurm_dir.display()))?;
+    let workdir = std::env::current_dir().context("cannot read the working directory")?;
+    let chunk = slurm::MAX_ARRAY_INDEX + 1;
+    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for &i in &pending {
+        groups.entry(i / chunk * chunk).or_default().push(i);
+    }
+    for (offset, indices) in groups {
+        let script = JobScript {
+            name: format!("esrl-{}", p.file.name),
+            esrl: esrl.clone(),
+            sweep_file: abs(&a.target.file)?,
+            out: abs(p.dir.root())?,
+            workdir: workdir.clone(),
+            fingerprint: p.plan.fingerprint.clone(),
+            n_runs: p.plan.runs.len(),
+            indices: indices.iter().map(|i| i - offset).collect(),
+            offset,
+            partition: a.partition.clone(),
+            time,
+            cpus_per_task: a.cpus_per_task,
+            max_parallel: a.max_parallel,
+            stop_before,
+            version: env!("CARGO_PKG_VERSION").into(),
+        };
+        let n = std::fs::read_dir(&slurm_dir).map(|d| d.count()).unwrap_or(0);
+        let path = slurm_dir.join(format!("job-{n:03}-{offset}.sbatch"));
+        esrl_report::write_atomic(&path, script.text().as_bytes())?;
+        if a.dry_run {
+            println!("# {}\n{}", path.display(), script.text());
+            continue;
+        }
+        let out = Command::new("sbatch").arg("--parsable").arg(&path).output().map_err(|e| {
+            anyhow!(
+                "cannot run sbatch ({e}): is this a Slurm login node? the job script is {}; submit it with: sbatch {}",
+                path.display(),
+                path.display()
+            )
+        })?;
+        if !out.status.success() {
+            bail!("sbatch refused {}: {}", path.display(), String::from_utf8_lossy(&out.stderr).trim());
+        }
+        let job = String::from_utf8_lossy(&out.stdout).trim().split(';').next().unwrap_or("").to_string();
+        if job.is_empty() || !job.bytes().all(|b| b.is_ascii_digit()) {
+            bail!("sbatch printed {:?}, not a job id", String::from_utf8_lossy(&out.stdout));
+        }
+        let mut jobs = std::fs::read_to_string(slurm_dir.join("jobs.txt")).unwrap_or_default();
+        jobs.push_str(&format!("{job} {offset} {}\n", p.plan.fingerprint));
+        esrl_report::write_atomic(&slurm_dir.join("jobs.txt"), jobs.as_bytes())?;
+        eprintln!(
+            "submitted job {job}: {} tasks (array {}), script {}",
+            indices.len(),
+            slurm::array_spec(&script.indices),
+            path.display()
+        );
+    }
+    if !a.dry_run {
+        eprintln!("follow it with: esrl sweep status {}", a.target.file.display());
+    }
+    Ok(())
+}
+
+fn status_cmd(a: StatusArgs) -> Result<()> {
+    let p = a.target.plan()?;
+    loop {
+        let slurm = slurm_states(&p.dir, &p.plan);
+        let rows: Vec<(usize, RunStatus, Option<&String>)> =
+            p.plan.runs.iter().enumerate().map(|(i, r)| (i, p.dir.status(&r.name), slurm.get(&i))).collect();
+        let active = rows.iter().any(|(_, s, q)| {
+            matches!(s, RunStatus::Running { .. })
+                || (!matches!(s, RunStatus::Done(_)) && q.is_some_and(|q| slurm_active(q)))
+        });
+        if a.wait && active {
+            std::thread::sleep(std::time::Duration::from_millis(500));
+            continue;
+        }
+        let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+        let width = p.plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(4);
+        let mut lines = Vec::new();
+        for (i, status, queued) in &rows {
+            let name = &p.plan.runs[*i].name;
+            let (word, detail) = match (status, queued.map(|s| s.as_str())) {
+                (RunStatus::Done(Record::Done { seconds, .. }), _) => ("done", human(*seconds)),
+                (RunStatus::Running { holder }, q) => {
+                    ("running", format!("process {holder}{}", q.map(|q| format!(", slurm {q}")).unwrap_or_default()))
+                }
+                (RunStatus::Failed(Record::Failed { error, .. }), q) => (
+                    "failed",
+                    format!(
+                        "{}{}; log {}",
+                        error.lines().next().unwrap_or(""),
+                        q.map(|q| format!(" (slurm {q})")).unwrap_or_default(),
+                        p.dir.log(name).display()
+                    ),
+                ),
+                (_, Some(q)) if slurm_active(q) => ("queued", format!("slurm {q}")),
+                (s, Some(q)) if q != "COMPLETED" => {
+                    ("failed", format!("slurm {q}{}", if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" }))
+                }
+                (RunStatus::Stopped, _) => ("stopped", "resumes from its checkpoint".to_string()),
+                _ => ("waiting", String::new()),
+            };
+            *counts.entry(word).or_default() += 1;
+            if a.all || word != "done" {
+                lines.push(format!("{i:>5}  {name:<width$}  {word:<8}  {detail}"));
+            }
+        }
+        for l in &lines {
+            println!("{l}");
+        }
+        let summary: Vec<String> = ["done", "running", "queued", "failed", "stopped", "waiting"]
+            .iter()
+            .map(|w| format!("{} {w}", counts.get(w).copied().unwrap_or(0)))
+            .collect();
+        println!("sweep {}: {} runs: {}", p.file.name, p.plan.runs.len(), summary.join(", "));
+        if a.wait && counts.get("done").copied().unwrap_or(0) != p.plan.runs.len() {
+            return Err(Exit { code: 1, message: String::new() }.into());
+        }
+        return Ok(());
+    }
+}
+
+fn collect_cmd(a: CollectArgs) -> Result<()> {
+    let p = a.target.plan()?;
+    // One table per map and per value of the axes beyond variant and seed.
+    let mut groups: BTreeMap<String, Vec<PathBuf>> = BTreeMap::new();
+    let mut missing = Vec::new();
+    for (r, cfg) in p.plan.runs.iter().zip(&p.configs) {
+        if !matches!(p.dir.status(&r.name), RunStatus::Done(_)) {
+            missing.push(r.name.clone());
+            continue;
+        }
+        let stem = Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let group = run_name(&stem, "x", &r.spec.extras(), 0);
+        let group = group.trim_end_matches("-seed0").replacen("-x", "", 1);
+        groups.entry(group).or_default().push(p.dir.run_dir(&r.name));
+    }
+    if groups.is_empty() {
+        bail!("no run of {} is done yet (esrl sweep status {} shows them)", p.file.name, a.target.file.display());
+    }
+    let collect = p.dir.root().join("collect");
+    let mut index = format!("# Sweep {}: comparison tables\n\n", p.file.name);
+    for (group, runs) in &groups {
+        let out = collect.join(group);
+        eprintln!("== {group}: {} runs", runs.len());
+        println!("## {group}\n");
+        crate::commands::compare::run(CompareArgs::for_collect(runs.clone(), a.method.clone(), out.clone(), a.quiet))
+            .with_context(|| format!("comparing the runs of {group}"))?;
+        println!();
+        index.push_str(&format!("* [{group}]({group}/table.md): {} runs\n", runs.len()));
+    }
+    if !missing.is_empty() {
+        index.push_str(&format!("\nNot done when collected ({}): {}\n", missing.len(), missing.join(", ")));
+        eprintln!("note: {} of {} runs are not done and are not in the tables", missing.len(), p.plan.runs.len());
+    }
+    esrl_report::write_atomic(&collect.join("index.md"), index.as_bytes())?;
+    eprintln!("wrote {} tables under {}", groups.len(), collect.display());
+    Ok(())
+}

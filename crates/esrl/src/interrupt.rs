@@ -1,0 +1,88 @@
+//! Ctrl-C and SIGTERM as a request to stop cleanly, and commands that end with an exit
+//! status of their own.
+//!
+//! A command that trains in this process ([`install`]) gets a flag that training polls after
+//! each episode: the first signal saves a checkpoint and ends with status 130; a second one
+//! ends the process at once (what was saved stays resumable). The sweep executor
+//! ([`install_counting`]) counts signals instead and passes them on to its children.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, OnceLock};
+
+/// Exit status of a command stopped by an interrupt (128 + SIGINT, the shell's convention).
+pub const EXIT_INTERRUPTED: i32 = 130;
+
+static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+static COUNT: AtomicUsize = AtomicUsize::new(0);
+
+/// Installs the flag handlers (once); a failure to install leaves the default behaviour.
+pub fn install() {
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            // A second signal, with the flag already set, terminates as if unhandled.
+            let _ = signal_hook::flag::register_conditional_default(sig, Arc::clone(&flag));
+            let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
+        }
+        flag
+    });
+}
+
+/// Whether a stop was requested (after [`install`]).
+pub fn requested() -> bool {
+    FLAG.get().is_some_and(|f| f.load(Ordering::Relaxed))
+}
+
+/// Requests a stop as a signal would (after [`install`]): a sweep task whose executor
+/// died stops this way.
+pub fn request() {
+    if let Some(f) = FLAG.get() {
+        f.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Counts SIGINT and SIGTERM from now on (the process no longer ends on them).
+pub fn install_counting() {
+    static STARTED: OnceLock<()> = OnceLock::new();
+    STARTED.get_or_init(|| {
+        if let Ok(mut signals) =
+            signal_hook::iterator::Signals::new([signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM])
+        {
+            std::thread::spawn(move || {
+                for _ in signals.forever() {
+                    COUNT.fetch_add(1, Ordering::Relaxed);
+                }
+            });
+        }
+    });
+}
+
+/// Signals counted since [`install_counting`].
+pub fn count() -> usize {
+    COUNT.load(Ordering::Relaxed)
+}
+
+/// The error of a command that ends with its own exit status; `main` prints the message
+/// (without "error:") and exits with `code`.
+#[derive(Debug)]
+pub struct Exit {
+    /// Exit status.
+    pub code: i32,
+    /// What to tell the user.
+    pub message: String,
+}
+
+impl Exit {
+    /// An interrupted command ([`EXIT_INTERRUPTED`]).
+    pub fn interrupted(message: String) -> anyhow::Error {
+        Exit { code: EXIT_INTERRUPTED, message }.into()
+    }
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Exit {}

@@ -1,0 +1,302 @@
+//! `esrl sweep` end to end: a sweep's runs are the runs `esrl train` makes by hand, a sweep
+//! killed or interrupted part-way continues to the same files, a failed run is reported and
+//! does not stop the others, and a sweep file with a mistake is refused at its line.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("esrl-sweep-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn esrl(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Four runs on barto-small of about a second each (a stage every 500 episodes).
+const SWEEP: &str = r#"
+[fixed]
+"stages.pretrain" = 500
+"stages.interval" = 500
+"stages.count" = 2
+checkpoint_every = 100
+[axes]
+seed = [1, 2]
+stages = ["none", "eid"]
+objective = ["goal"]
+map = ["barto-small"]
+"#;
+
+/// The runs of [`SWEEP`] as `esrl train` flags, by directory name.
+fn by_hand() -> Vec<(String, Vec<String>)> {
+    let mut v = Vec::new();
+    for seed in [1, 2] {
+        for (stages, slug) in [("none", "dqn"), ("eid", "eid-g-dqn")] {
+            let mut args: Vec<String> = ["--map", "barto-small", "--seed", &seed.to_string(), "--stages", stages]
+                .iter()
+                .map(|x| x.to_string())
+                .collect();
+            if stages != "none" {
+                args.extend(["--objective".into(), "goal".into()]);
+            }
+            for set in ["stages.pretrain=500", "stages.interval=500", "stages.count=2", "checkpoint_every=100"] {
+                args.extend(["--set".into(), set.into()]);
+            }
+            v.push((format!("barto-small-{slug}-seed{seed}"), args));
+        }
+    }
+    v
+}
+
+/// metrics.csv without the wall-clock column.
+fn metrics(d: &Path) -> Vec<String> {
+    std::fs::read_to_string(d.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+        .collect()
+}
+
+/// Every file of two finished runs that must be bit-identical: policy, snapshots,
+/// checkpoint, config, intensity, stage values, the final check; metrics but wall time.
+fn assert_same_run(a: &Path, b: &Path, what: &str) {
+    let mut files = vec![
+        // (checkpoint.bin carries the metrics' wall-clock seconds, so it differs run to run.)
+        "policy.safetensors".to_string(),
+        "config.toml".into(),
+        "intensity.csv".into(),
+        "check/results.csv".into(),
+    ];
+    for e in std::fs::read_dir(a.join("checkpoints")).unwrap().flatten() {
+        files.push(format!("checkpoints/{}", e.file_name().to_string_lossy()));
+    }
+    if a.join("stages").exists() {
+        files.extend(["stages/stage-01/evaluation.csv".into(), "stages/stage-02/evaluation.csv".into()]);
+    }
+    for f in &files {
+        let (x, y) = (std::fs::read(a.join(f)), std::fs::read(b.join(f)));
+        assert!(x.is_ok() && y.is_ok(), "{what}: {f} missing ({} / {})", a.display(), b.display());
+        assert!(x.unwrap() == y.unwrap(), "{what}: {f} differs");
+    }
+    assert!(files.len() >= 10, "{what}: too few files compared: {files:?}");
+    assert_eq!(metrics(a), metrics(b), "{what}: metrics differ");
+}
+
+fn spawn_sweep(file: &Path, out: &Path) -> Child {
+    use std::os::unix::process::CommandExt;
+    Command::new(env!("CARGO_BIN_EXE_esrl"))
+        .args(["sweep", "run", s(file), "--out", s(out), "--jobs", "2", "--quiet"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .unwrap()
+}
+
+/// The pids holding the run directories' locks under `out/runs`.
+fn holders(out: &Path) -> Vec<i32> {
+    let Ok(rd) = std::fs::read_dir(out.join("runs")) else { return Vec::new() };
+    rd.flatten()
+        .filter_map(|e| std::fs::read_to_string(e.path().join(".lock")).ok())
+        .filter_map(|t| t.trim().parse().ok())
+        .filter(|&pid: &i32| Path::new(&format!("/proc/{pid}")).exists())
+        .collect()
+}
+
+fn kill(pid: i32, sig: &str) {
+    let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
+}
+
+/// Waits until some run has trained past its first checkpoint.
+fn wait_for_checkpoint(out: &Path, child: &mut Child) {
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(60) {
+        if child.try_wait().unwrap().is_some() {
+            return;
+        }
+        let any = std::fs::read_dir(out.join("runs"))
+            .map(|rd| rd.flatten().any(|e| e.path().join("checkpoint.bin").exists()))
+            .unwrap_or(false);
+        if any {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_sweep_makes_the_runs_train_makes_by_hand_even_when_killed_and_interrupted() {
+    let root = dir("identity");
+    let file = root.join("s.toml");
+    std::fs::write(&file, SWEEP).unwrap();
+    // The plan names the runs as `esrl train` names them by default.
+    let (code, plan) = esrl(&["sweep", "plan", s(&file), "--out", s(&root.join("a"))]);
+    assert_eq!(code, 0, "{plan}");
+    for (name, _) in by_hand() {
+        assert!(plan.contains(&name), "{name} not in the plan:\n{plan}");
+    }
+    // By hand.
+    for (name, args) in by_hand() {
+        let out = root.join("hand").join(&name);
+        let mut a: Vec<&str> = vec!["train", "--quiet", "--out", s(&out)];
+        a.extend(args.iter().map(String::as_str));
+        let (code, text) = esrl(&a);
+        assert_eq!(code, 0, "{text}");
+    }
+    // The sweep, killed with kill -9 (executor and runs) after a first checkpoint, then
+    // interrupted with Ctrl-C, then run to the end.
+    let out = root.join("a");
+    let mut child = spawn_sweep(&file, &out);
+    wait_for_checkpoint(&out, &mut child);
+    let runs = holders(&out);
+    kill(child.id() as i32, "-KILL");
+    for pid in runs {
+        kill(pid, "-KILL");
+    }
+    child.wait().unwrap();
+    let t = Instant::now();
+    while !holders(&out).is_empty() && t.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut child = spawn_sweep(&file, &out);
+    std::thread::sleep(Duration::from_millis(700));
+    kill(child.id() as i32, "-INT");
+    let status = child.wait().unwrap();
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    if status.code() != Some(0) {
+        // Interrupted (the sweep may have been done already on a fast machine).
+        assert_eq!(status.code(), Some(130), "{err}");
+        assert!(err.contains("run the same command again"), "{err}");
+    }
+    let (code, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out)]);
+    assert_eq!(code, 0, "{status}");
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert_eq!(code, 0, "{text}");
+    let (code, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out), "--all"]);
+    assert!(code == 0 && status.contains("4 done"), "{status}");
+    for (name, _) in by_hand() {
+        assert_same_run(&root.join("hand").join(&name), &out.join("runs").join(&name), &name);
+    }
+    // A second run of a finished sweep does nothing; collect writes one table per map.
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert!(code == 0 && text.contains("4 done before, 0 to run"), "{text}");
+    let (code, text) = esrl(&["sweep", "collect", s(&file), "--out", s(&out), "--quiet"]);
+    assert_eq!(code, 0, "{text}");
+    let table = std::fs::read_to_string(out.join("collect/barto-small/table.csv")).unwrap();
+    assert!(table.contains("EID^G_DQN") && table.contains("DQN"), "{table}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_failed_run_is_reported_with_its_log_and_the_others_go_on() {
+    let root = dir("failed");
+    let file = root.join("s.toml");
+    std::fs::write(&file, "[fixed]\nepisodes = 200\n[axes]\nmap = [\"tiny\"]\nseed = [1, 2, 3]\n").unwrap();
+    let out = root.join("out");
+    // Something that is not a run directory stands where run 2 goes: train refuses it.
+    let blocked = out.join("runs/tiny-dqn-seed2");
+    std::fs::create_dir_all(&blocked).unwrap();
+    std::fs::write(blocked.join("notes.txt"), "mine").unwrap();
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert_eq!(code, 1, "{text}");
+    assert!(text.contains("FAILED   tiny-dqn-seed2") && text.contains("neither empty nor a run directory"), "{text}");
+    assert!(text.contains("2 of 3 runs done, 1 failed"), "{text}");
+    let (code, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out)]);
+    assert!(code == 0 && status.contains("failed") && status.contains("tiny-dqn-seed2.log"), "{status}");
+    // Skipped until asked for; then it runs.
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert!(code == 1 && text.contains("skipping 1 runs that failed before"), "{text}");
+    std::fs::remove_file(blocked.join("notes.txt")).unwrap();
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet", "--retry-failed"]);
+    assert_eq!(code, 0, "{text}");
+    assert!(std::fs::read_to_string(out.join("notes.txt")).is_err());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn sweep_files_with_mistakes_are_refused_at_their_line_before_any_run() {
+    let root = dir("mistakes");
+    let cases: [(&str, &str); 7] = [
+        ("[fixed]\n\"dqn.lrr\" = 0.1\n[axes]\nseed = [1]\n", "s.toml:2: [fixed] dqn.lrr"),
+        ("[axes]\nseed = [1]\nalgo = [\"dqn\", \"dqm\"]\n", "s.toml:3: axis algo = \"dqm\""),
+        ("[axes]\nseed = [1]\n\"dqn.lr\" = [0.001, -1.0]\n", "s.toml:3: axis dqn.lr = -1.0"),
+        ("[axes]\nseed = [1]\nobjective = [\"goal\", \"gaol\"]\n", "s.toml:3: axis objective = \"gaol\""),
+        ("[axes]\nseed = [1]\nmap = [\"maze\", \"nowhere\"]\n", "s.toml:3: axis map = \"nowhere\""),
+        ("[axes]\nseed = [1]\nmap = [\"maze\", \"ROOT/maze.track\"]\n", "would both be named maze-dqn-seed1"),
+        ("[axes]\nseed = [1]\n[fixed]\nepisodes = -5\n", "s.toml:4: [fixed] episodes"),
+    ];
+    std::fs::write(root.join("maze.track"), "dim: 3 3\nxxx\nsg.\nxxx\n").unwrap();
+    for (text, want) in cases {
+        let file = root.join("s.toml");
+        std::fs::write(&file, text.replace("ROOT", s(&root))).unwrap();
+        let out = root.join("out");
+        let (code, msg) = esrl(&["sweep", "run", s(&file), "--out", s(&out)]);
+        let msg = msg.replace(&format!("{}/", root.display()), "");
+        assert_eq!(code, 1, "{text}: {msg}");
+        assert!(msg.contains(want), "{text}: wanted {want:?} in {msg}");
+        assert!(!out.exists(), "{text}: a sweep directory was made before the plan was valid");
+    }
+    // run-one: an index beyond the plan, a plan that changed since submission.
+    let file = root.join("s.toml");
+    std::fs::write(&file, "[fixed]\nepisodes = 50\n[axes]\nmap = [\"tiny\"]\nseed = [1, 2]\n").unwrap();
+    let out = root.join("out");
+    let (code, msg) = esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "2"]);
+    assert!(code == 1 && msg.contains("runs 0 to 1"), "{msg}");
+    let (code, msg) =
+        esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "0", "--expect", "0123456789abcdef"]);
+    assert!(code == 1 && msg.contains("changed since this task was submitted"), "{msg}");
+    // A run trained with other settings than the file now gives is not resumed into them.
+    let (code, msg) = esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "0"]);
+    assert_eq!(code, 0, "{msg}");
+    std::fs::write(out.join(".sweep/state/tiny-dqn-seed1.json"), "{}").unwrap();
+    std::fs::write(&file, "[fixed]\nepisodes = 60\n[axes]\nmap = [\"tiny\"]\nseed = [1, 2]\n").unwrap();
+    let (code, msg) = esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "0"]);
+    assert!(code == 1 && msg.contains("trained with other settings"), "{msg}");
+    // Slurm options are checked before anything is written.
+    let (code, msg) = esrl(&["sweep", "submit", s(&file), "--out", s(&root.join("o2")), "--time", "1:2:3:4"]);
+    assert!(code == 1 && msg.contains("expected HH:MM:SS"), "{msg}");
+    let (code, msg) =
+        esrl(&["sweep", "submit", s(&file), "--out", s(&root.join("o2")), "--time", "00:01:00", "--stop-before", "60"]);
+    assert!(code == 1 && msg.contains("must be shorter than --time"), "{msg}");
+    assert!(!root.join("o2").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_dry_run_submission_writes_a_job_array_for_the_runs_not_done() {
+    let root = dir("dry");
+    let file = root.join("s.toml");
+    std::fs::write(&file, "[fixed]\nepisodes = 50\n[axes]\nmap = [\"tiny\"]\nseed = { from = 1, to = 4 }\n").unwrap();
+    let out = root.join("out");
+    let (code, msg) = esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "1"]);
+    assert_eq!(code, 0, "{msg}");
+    let (code, text) = esrl(&[
+        "sweep",
+        "submit",
+        s(&file),
+        "--out",
+        s(&out),
+        "--slurm",
+        "--dry-run",
+        "--time",
+        "00:30:00",
+        "--max-parallel",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("#SBATCH --array=0,2-3%2"), "{text}");
+    assert!(text.contains("--deadline-seconds 1620"), "{text}");
+    assert!(text.contains("sweep run-one"), "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}
