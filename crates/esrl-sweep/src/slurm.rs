@@ -184,7 +184,7 @@ pub struct QueuedTask {
     pub state: String,
 }
 
-/// Parses `squeue -h -r -o '%A %a %T'` output (one line per array task; lines that are not
+/// Parses `squeue -h -r -o '%F %K %T'` output (array job id, array index, state) (one line per array task; lines that are not
 /// array tasks are skipped).
 pub fn parse_squeue(text: &str) -> Vec<QueuedTask> {
     text.lines()

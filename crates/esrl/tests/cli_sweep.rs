@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::assert_same_run;
+
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("esrl-sweep-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -56,40 +59,6 @@ fn by_hand() -> Vec<(String, Vec<String>)> {
         }
     }
     v
-}
-
-/// metrics.csv without the wall-clock column.
-fn metrics(d: &Path) -> Vec<String> {
-    std::fs::read_to_string(d.join("metrics.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-        .collect()
-}
-
-/// Every file of two finished runs that must be bit-identical: policy, snapshots,
-/// checkpoint, config, intensity, stage values, the final check; metrics but wall time.
-fn assert_same_run(a: &Path, b: &Path, what: &str) {
-    let mut files = vec![
-        // (checkpoint.bin carries the metrics' wall-clock seconds, so it differs run to run.)
-        "policy.safetensors".to_string(),
-        "config.toml".into(),
-        "intensity.csv".into(),
-        "check/results.csv".into(),
-    ];
-    for e in std::fs::read_dir(a.join("checkpoints")).unwrap().flatten() {
-        files.push(format!("checkpoints/{}", e.file_name().to_string_lossy()));
-    }
-    if a.join("stages").exists() {
-        files.extend(["stages/stage-01/evaluation.csv".into(), "stages/stage-02/evaluation.csv".into()]);
-    }
-    for f in &files {
-        let (x, y) = (std::fs::read(a.join(f)), std::fs::read(b.join(f)));
-        assert!(x.is_ok() && y.is_ok(), "{what}: {f} missing ({} / {})", a.display(), b.display());
-        assert!(x.unwrap() == y.unwrap(), "{what}: {f} differs");
-    }
-    assert!(files.len() >= 10, "{what}: too few files compared: {files:?}");
-    assert_eq!(metrics(a), metrics(b), "{what}: metrics differ");
 }
 
 fn spawn_sweep(file: &Path, out: &Path) -> Child {

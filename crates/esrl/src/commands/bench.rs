@@ -22,6 +22,23 @@ pub enum BenchCommand {
     /// Checking: simulation throughput on 1 and 2 threads, one evaluation stage, exact
     /// analysis, and runs needed by the sequential methods versus Okamoto.
     Check(CheckBenchArgs),
+    /// The local sweep executor: a sweep of short runs one after the other, then on every
+    /// core, in one measurement.
+    Sweep(SweepBenchArgs),
+}
+
+/// Arguments of `esrl bench sweep`.
+#[derive(Args, Debug)]
+pub struct SweepBenchArgs {
+    /// Runs in the sweep (seeds 1..=N of DQN).
+    #[arg(long, default_value_t = 8)]
+    runs: u64,
+    /// Map of the runs.
+    #[arg(long, default_value = "barto-small")]
+    map: String,
+    /// Episodes per run.
+    #[arg(long, default_value_t = 2000)]
+    episodes: u64,
 }
 
 /// Arguments of `esrl bench check`.
@@ -86,7 +103,55 @@ pub fn run(c: BenchCommand) -> Result<()> {
         BenchCommand::Nn(a) => bench_nn(a),
         BenchCommand::Train(a) => bench_train(a),
         BenchCommand::Check(a) => bench_check(a),
+        BenchCommand::Sweep(a) => bench_sweep(a),
     }
+}
+
+/// Wall time of `esrl sweep run` of the same sweep, serially (`--jobs 1`) and on every core,
+/// each into a fresh directory.
+fn bench_sweep(a: SweepBenchArgs) -> Result<()> {
+    if a.runs == 0 || a.episodes == 0 {
+        anyhow::bail!("--runs and --episodes must be at least 1");
+    }
+    let root = std::env::temp_dir().join(format!("esrl-bench-sweep-{}", std::process::id()));
+    std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
+    let file = root.join("bench.toml");
+    let map = toml::Value::String(a.map.clone());
+    std::fs::write(
+        &file,
+        format!("[fixed]\nepisodes = {}\nmap = {map}\n[axes]\nseed = {{ from = 1, to = {} }}\n", a.episodes, a.runs),
+    )
+    .with_context(|| format!("cannot write {}", file.display()))?;
+    let exe = std::env::current_exe().context("cannot find the esrl binary")?;
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let mut times = Vec::new();
+    for jobs in [1, cores] {
+        let out = root.join(format!("jobs{jobs}"));
+        let t = Instant::now();
+        let status = Command::new(&exe)
+            .args(["sweep", "run"])
+            .arg(&file)
+            .arg("--out")
+            .arg(&out)
+            .args(["--jobs", &jobs.to_string(), "--quiet"])
+            .stderr(Stdio::null())
+            .status()
+            .context("cannot start esrl sweep run")?;
+        if !status.success() {
+            anyhow::bail!("esrl sweep run --jobs {jobs} failed; run it by hand: esrl sweep run {}", file.display());
+        }
+        times.push(t.elapsed().as_secs_f64());
+        println!(
+            "sweep of {} DQN runs on {} ({} episodes each), --jobs {jobs}: {:.2} s",
+            a.runs,
+            a.map,
+            a.episodes,
+            times[times.len() - 1]
+        );
+    }
+    println!("ratio, {cores} jobs / 1 job: {:.3} (ideal {:.3})", times[1] / times[0], 1.0 / cores as f64);
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
 }
 
 /// Steps per second with random actions, restarting from a random region at the end of an

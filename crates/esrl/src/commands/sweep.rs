@@ -232,9 +232,10 @@ impl SweepTarget {
     }
 }
 
-/// Rough single-core seconds per episode, measured on the reference machine (2-core x86,
-/// the README's speed table) with the paper's networks on maze and zigzag; other maps
-/// differ with their episode lengths.
+/// Rough single-core seconds per episode for `sweep plan`'s estimate: DQN and dueling DQN
+/// on maze and DQN on zigzag from the full-schedule rates of the README's speed table
+/// (2-core reference machine); DQNPR and A2C are rough guesses. Other maps differ with
+/// their episode lengths.
 fn seconds_per_episode(cfg: &RunConfig) -> f64 {
     use esrl_learn::Algo;
     let racetrack = cfg.train.env == esrl_env::EnvKind::Racetrack;
@@ -636,7 +637,7 @@ fn slurm_states(dir: &SweepDir, plan: &Plan) -> BTreeMap<usize, String> {
     let ids: Vec<&str> = jobs.iter().map(|(j, _, _)| j.as_str()).collect();
     let offset: BTreeMap<&str, usize> = jobs.iter().map(|(j, o, _)| (j.as_str(), *o)).collect();
     let squeue =
-        Command::new("squeue").args(["-h", "-r", "-t", "all", "-o", "%A %a %T", "-j", &ids.join(",")]).output();
+        Command::new("squeue").args(["-h", "-r", "-t", "all", "-o", "%F %K %T", "-j", &ids.join(",")]).output();
     let mut listed = Vec::new();
     if let Some(out) = squeue.ok().filter(|o| o.status.success()) {
         listed = slurm::parse_squeue(&String::from_utf8_lossy(&out.stdout));
