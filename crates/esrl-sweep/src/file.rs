@@ -233,20 +233,34 @@ impl SweepFile {
                 ),
             )
         })?;
+        let name_ok = |n: &str| {
+            !n.is_empty()
+                && n.len() <= 64
+                && n.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+                && !n.starts_with('.')
+        };
         let name = match &raw.name {
             Some(n) => {
-                let ok = !n.get_ref().is_empty()
-                    && n.get_ref().bytes().all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
-                    && !n.get_ref().starts_with('.');
-                if !ok {
+                if !name_ok(n.get_ref()) {
                     return Err(invalid(
                         line_of(text, n.span().start),
-                        format!("name {:?}: use letters, digits, '-', '_' and '.' only", n.get_ref()),
+                        format!("name {:?}: use at most 64 letters, digits, '-', '_' and '.'", n.get_ref()),
                     ));
                 }
                 n.get_ref().clone()
             }
-            None => path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "sweep".into()),
+            None => {
+                let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                if !name_ok(&stem) {
+                    return Err(SweepError::Whole {
+                        file: file.clone(),
+                        message: format!(
+                            "the sweep is named after its file, and {stem:?} is not a usable name (at most 64 letters, digits, '-', '_' and '.'); set name = \"...\" in the file"
+                        ),
+                    });
+                }
+                stem
+            }
         };
         let out = match &raw.out {
             Some(o) if o.get_ref().trim().is_empty() => {
@@ -302,20 +316,26 @@ impl SweepFile {
         for table in raw.exclude {
             let line = line_of(text, table.span().start);
             let mut conditions = Vec::new();
+            let mut flat = Vec::new();
             for (k, v) in table.into_inner() {
                 let kline = line_of(text, k.span().start);
-                let key = canonical(k.get_ref());
+                let mut one = Vec::new();
+                flatten(k.get_ref(), v.into_inner(), &mut one);
+                flat.extend(one.into_iter().map(|(key, v)| (key, v, kline)));
+            }
+            for (k, v, kline) in flat {
+                let key = canonical(&k);
                 let Some(axis) = axes.iter().find(|a| a.key == key) else {
                     return Err(invalid(
                         kline,
                         format!(
                             "[[exclude]]: `{}` is not an axis; exclusions match axis values (axes: {})",
-                            k.get_ref(),
+                            k,
                             axes.iter().map(|a| display_key(&a.key)).collect::<Vec<_>>().join(", ")
                         ),
                     ));
                 };
-                let values = match v.into_inner() {
+                let values = match v {
                     Value::Array(a) => a,
                     one => vec![one],
                 };
@@ -403,7 +423,9 @@ impl SweepFile {
             }
             if keep
                 && self.exclude.iter().any(|x| {
-                    x.conditions.iter().all(|(k, vs)| axis_values.iter().any(|(ak, av)| ak == k && vs.contains(av)))
+                    // A baseline has no objective: a condition on the objective never
+                    // matches it.
+                    x.conditions.iter().all(|(k, vs)| spec_axes.iter().any(|(ak, av)| ak == k && vs.contains(av)))
                 })
             {
                 left.excluded += 1;
@@ -490,15 +512,25 @@ fn name_part(v: &Value) -> String {
 /// the same run by default plus the sweep's other axes (sorted by key, so the name does not
 /// depend on how the file orders its axes), e.g. `maze-eid-g-dqn-dqn.lr-0.0001-seed3`.
 pub fn run_name(map_stem: &str, variant_slug: &str, extras: &[(String, Value)], seed: u64) -> String {
-    let mut name = format!("{}-{variant_slug}", name_part(&Value::String(map_stem.to_string())));
+    let group = group_name(map_stem, extras);
+    let map = name_part(&Value::String(map_stem.to_string()));
+    format!("{map}-{variant_slug}{}-seed{seed}", &group[map.len()..])
+}
+
+/// The name of a comparison group: `MAP[-KEY-VALUE...]`, a run's name without its variant
+/// and seed.
+pub fn group_name(map_stem: &str, extras: &[(String, Value)]) -> String {
+    let mut name = name_part(&Value::String(map_stem.to_string()));
     let mut extras: Vec<&(String, Value)> = extras.iter().collect();
     extras.sort_by(|a, b| a.0.cmp(&b.0));
     for (k, v) in extras {
         name.push_str(&format!("-{k}-{}", name_part(v)));
     }
-    name.push_str(&format!("-seed{seed}"));
     name
 }
+
+/// Longest run name (a file system allows 255 bytes a name; logs and records add a suffix).
+pub const MAX_NAME_BYTES: usize = 200;
 
 /// A named run of a plan.
 #[derive(Debug, Clone)]
@@ -525,6 +557,16 @@ impl Plan {
     pub fn new(file: &SweepFile, runs: Vec<NamedRun>) -> Result<Plan, SweepError> {
         let mut seen: BTreeMap<&str, usize> = BTreeMap::new();
         for (i, r) in runs.iter().enumerate() {
+            if r.name.len() > MAX_NAME_BYTES {
+                return Err(SweepError::Whole {
+                    file: file.path.display().to_string(),
+                    message: format!(
+                        "run {i} would be named {} ({} bytes, at most {MAX_NAME_BYTES}); give the map file a shorter name or use fewer axes",
+                        r.name,
+                        r.name.len()
+                    ),
+                });
+            }
             if let Some(j) = seen.insert(&r.name, i) {
                 return Err(SweepError::Whole {
                     file: file.path.display().to_string(),
@@ -643,6 +685,25 @@ mod tests {
     }
 
     #[test]
+    fn an_exclusion_on_the_objective_keeps_the_baseline_and_dotted_keys_work() {
+        let f = parse(
+            "[axes]\nstages = [\"none\", \"eid\"]\nobjective = [\"goal\", \"return\"]\nseed = [1]\n\"dqn.lr\" = [0.1, 0.2]\n[[exclude]]\nobjective = \"goal\"\ndqn.lr = 0.2\n",
+        )
+        .unwrap();
+        let (runs, left) = f.expand().unwrap();
+        // 2 baselines, EID^G at lr 0.1, EID^R at both.
+        assert_eq!(runs.len(), 5);
+        assert_eq!(left.excluded, 1);
+        assert_eq!(runs.iter().filter(|r| r.axis("stages.objective").is_none()).count(), 2);
+    }
+
+    #[test]
+    fn a_name_taken_from_the_file_must_be_usable() {
+        let e = SweepFile::parse("[axes]\nseed = [1]\n", Path::new("x y\nrm -rf HOME.toml")).unwrap_err().to_string();
+        assert!(e.contains("set name ="), "{e}");
+    }
+
+    #[test]
     fn names_are_stable_and_readable() {
         let extras = vec![
             ("hidden".to_string(), Value::Array(vec![128.into(), 128.into()])),
@@ -652,5 +713,7 @@ mod tests {
         let mut rev = extras.clone();
         rev.reverse();
         assert_eq!(run_name("maze", "eid-g-dqn", &rev, 3), run_name("maze", "eid-g-dqn", &extras, 3));
+        assert_eq!(group_name("tiny-xl", &extras), "tiny-xl-dqn.lr-0.0001-hidden-128x128");
+        assert_eq!(run_name("tiny-xl", "dqn", &[], 1), "tiny-xl-dqn-seed1");
     }
 }

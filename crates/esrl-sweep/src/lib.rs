@@ -25,3 +25,6 @@ pub use file::{run_name, NamedRun, Plan, RunSpec, SweepError, SweepFile, ALIASES
 pub const EXIT_DEADLINE: i32 = 75;
 /// Exit status of a sweep task whose run directory another process is writing.
 pub const EXIT_BUSY: i32 = 76;
+/// Exit status of a sweep task whose sweep file no longer gives the plan it was started
+/// with (the file was edited): the executor stops and asks to start again.
+pub const EXIT_PLAN_CHANGED: i32 = 77;

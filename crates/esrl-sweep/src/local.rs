@@ -35,6 +35,8 @@ pub enum Ended {
     Signal(i32),
     /// It could not be started.
     NotStarted(String),
+    /// It started, but waiting for it failed (it is no longer watched).
+    Lost(String),
 }
 
 /// What the executor reports.
@@ -167,7 +169,7 @@ pub fn run(jobs: usize, tasks: Vec<Task>, interrupts: &dyn Fn() -> usize, mut on
                 Ok(None) => i += 1,
                 Err(e) => {
                     let r = running.swap_remove(i);
-                    on_event(Event::Ended(r.index, Ended::NotStarted(format!("cannot wait for it: {e}"))));
+                    on_event(Event::Ended(r.index, Ended::Lost(format!("cannot wait for it: {e}"))));
                 }
             }
         }

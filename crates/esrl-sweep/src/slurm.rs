@@ -114,6 +114,10 @@ pub struct JobScript {
     pub cpus_per_task: usize,
     /// At most this many tasks at once (`%K`).
     pub max_parallel: Option<usize>,
+    /// Start only after this job has ended (`--dependency=afterany:JOB`): the arrays of a
+    /// sweep with more than 1,001 runs and a `max_parallel` run one after another, so the
+    /// limit holds for the sweep.
+    pub after: Option<String>,
     /// Seconds before the time limit at which a task checkpoints and requeues.
     pub stop_before: u64,
     /// The esrl version writing it.
@@ -138,6 +142,9 @@ impl JobScript {
         let _ = writeln!(s, "#SBATCH --time={}", format_time(self.time));
         if let Some(part) = &self.partition {
             let _ = writeln!(s, "#SBATCH --partition={part}");
+        }
+        if let Some(job) = &self.after {
+            let _ = writeln!(s, "#SBATCH --dependency=afterany:{job}");
         }
         let _ = writeln!(s, "#SBATCH --chdir={}", self.workdir.display());
         let _ = writeln!(s, "#SBATCH --output={}/logs/slurm-%A_%a.out", self.out.display());
@@ -166,7 +173,7 @@ impl JobScript {
         );
         let _ = writeln!(
             s,
-            "rc=$?\nif [ \"$rc\" -eq {} ]; then\n    echo \"esrl: run $index stopped before the time limit; requeueing ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\" >&2\n    scontrol requeue \"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n    exit 0\nfi\nexit \"$rc\"",
+            "rc=$?\nif [ \"$rc\" -eq {} ]; then\n    task=\"${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}\"\n    echo \"esrl: run $index stopped before the time limit; requeueing $task\" >&2\n    if scontrol requeue \"$task\"; then exit 0; fi\n    echo \"esrl: the cluster refused to requeue $task; the run is saved: submit the sweep again to continue it\" >&2\nfi\nexit \"$rc\"",
             crate::EXIT_DEADLINE
         );
         s
@@ -247,6 +254,7 @@ mod tests {
             time: 3600,
             cpus_per_task: 2,
             max_parallel: Some(4),
+            after: Some("41".into()),
             stop_before: 300,
             version: "0.1.0".into(),
         };
@@ -259,5 +267,7 @@ mod tests {
         assert!(t.contains("--expect 00ff"));
         assert!(t.contains("--deadline-seconds 3300"));
         assert!(t.contains("if [ \"$rc\" -eq 75 ]"));
+        assert!(t.contains("#SBATCH --dependency=afterany:41\n"));
+        assert!(t.contains("if scontrol requeue \"$task\"; then exit 0; fi"), "{t}");
     }
 }

@@ -148,19 +148,30 @@ impl SweepDir {
         }
     }
 
-    /// A run's state, from its directory and record.
+    /// A run's state, from its directory and record. A done run stays done while another
+    /// process (`esrl check`, `esrl compare`) holds its lock.
     pub fn status(&self, name: &str) -> RunStatus {
         let dir = self.run_dir(name);
+        let started = dir.join("config.toml").exists();
+        let record = self.record(name);
+        if let Some(r @ Record::Done { .. }) = &record {
+            if started {
+                return RunStatus::Done(r.clone());
+            }
+        }
         if let Some(holder) = esrl_report::rundir::writer(&dir) {
             return RunStatus::Running { holder };
         }
-        let started = dir.join("config.toml").exists();
-        match self.record(name) {
-            Some(r @ Record::Done { .. }) if started => RunStatus::Done(r),
+        match record {
             Some(r @ Record::Failed { .. }) => RunStatus::Failed(r),
             _ if started => RunStatus::Stopped,
             _ => RunStatus::Waiting,
         }
+    }
+
+    /// The process running `esrl sweep run` on this directory, if one is.
+    pub fn executor(&self) -> Option<String> {
+        esrl_report::rundir::writer(&self.lock_dir())
     }
 
     /// The last `n` lines of a run's log.
@@ -192,8 +203,15 @@ mod tests {
         d.write_record("a", &done).unwrap();
         assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
         {
+            // A check of a done run holds its lock: still done.
             let _lock = esrl_report::rundir::RunLock::acquire(&d.run_dir("a")).unwrap();
-            assert!(matches!(d.status("a"), RunStatus::Running { .. }));
+            assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
+        }
+        {
+            std::fs::create_dir_all(d.run_dir("c")).unwrap();
+            std::fs::write(d.run_dir("c").join("config.toml"), "seed = 1\n").unwrap();
+            let _lock = esrl_report::rundir::RunLock::acquire(&d.run_dir("c")).unwrap();
+            assert!(matches!(d.status("c"), RunStatus::Running { .. }));
         }
         // A done record without the run directory (the user deleted it) is not done.
         std::fs::remove_dir_all(d.run_dir("a")).unwrap();

@@ -200,7 +200,10 @@ fn sweep_files_with_mistakes_are_refused_at_their_line_before_any_run() {
         ("[fixed]\n\"dqn.lrr\" = 0.1\n[axes]\nseed = [1]\n", "s.toml:2: [fixed] dqn.lrr"),
         ("[axes]\nseed = [1]\nalgo = [\"dqn\", \"dqm\"]\n", "s.toml:3: axis algo = \"dqm\""),
         ("[axes]\nseed = [1]\n\"dqn.lr\" = [0.001, -1.0]\n", "s.toml:3: axis dqn.lr = -1.0"),
-        ("[axes]\nseed = [1]\nobjective = [\"goal\", \"gaol\"]\n", "s.toml:3: axis objective = \"gaol\""),
+        (
+            "[axes]\nseed = [1]\nstages = [\"eid\"]\nobjective = [\"goal\", \"gaol\"]\n",
+            "s.toml:4: axis objective = \"gaol\"",
+        ),
         ("[axes]\nseed = [1]\nmap = [\"maze\", \"nowhere\"]\n", "s.toml:3: axis map = \"nowhere\""),
         ("[axes]\nseed = [1]\nmap = [\"maze\", \"ROOT/maze.track\"]\n", "would both be named maze-dqn-seed1"),
         ("[axes]\nseed = [1]\n[fixed]\nepisodes = -5\n", "s.toml:4: [fixed] episodes"),
@@ -224,7 +227,7 @@ fn sweep_files_with_mistakes_are_refused_at_their_line_before_any_run() {
     assert!(code == 1 && msg.contains("runs 0 to 1"), "{msg}");
     let (code, msg) =
         esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "0", "--expect", "0123456789abcdef"]);
-    assert!(code == 1 && msg.contains("changed since this task was submitted"), "{msg}");
+    assert!(code == 77 && msg.contains("changed since this task was started"), "{msg}");
     // A run trained with other settings than the file now gives is not resumed into them.
     let (code, msg) = esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "0"]);
     assert_eq!(code, 0, "{msg}");
@@ -267,5 +270,140 @@ fn a_dry_run_submission_writes_a_job_array_for_the_runs_not_done() {
     assert!(text.contains("#SBATCH --array=0,2-3%2"), "{text}");
     assert!(text.contains("--deadline-seconds 1620"), "{text}");
     assert!(text.contains("sweep run-one"), "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Three runs of about a second each on barto-small, with stages.
+const SLOW: &str = "[fixed]\n\"stages.pretrain\" = 1000\n\"stages.interval\" = 1000\n\"stages.count\" = 2\ncheckpoint_every = 200\nmap = \"barto-small\"\n[axes]\nstages = [\"eid\"]\nseed = [1, 2, 3]\n";
+
+fn failed_records(out: &Path) -> usize {
+    std::fs::read_dir(out.join(".sweep/state"))
+        .map(|rd| {
+            rd.flatten().filter(|e| std::fs::read_to_string(e.path()).unwrap_or_default().contains("failed")).count()
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_second_ctrl_c_stops_the_runs_without_marking_them_failed() {
+    let root = dir("double-int");
+    let file = root.join("s.toml");
+    std::fs::write(&file, SLOW).unwrap();
+    let out = root.join("out");
+    let mut child = spawn_sweep(&file, &out);
+    wait_for_checkpoint(&out, &mut child);
+    kill(child.id() as i32, "-INT");
+    std::thread::sleep(Duration::from_millis(20));
+    kill(child.id() as i32, "-INT");
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130));
+    assert_eq!(failed_records(&out), 0, "interrupted runs were recorded as failed");
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert!(code == 0 && !text.contains("failed before"), "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn an_edited_sweep_file_stops_the_sweep_and_finished_runs_are_checked_against_it() {
+    let root = dir("edited");
+    let file = root.join("s.toml");
+    std::fs::write(&file, SLOW).unwrap();
+    let out = root.join("out");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_esrl"))
+        .args(["sweep", "run", s(&file), "--out", s(&out), "--jobs", "1", "--quiet"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_checkpoint(&out, &mut child);
+    std::fs::write(&file, SLOW.replace("[1, 2, 3]", "[1, 2, 3, 4]")).unwrap();
+    let done = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&done.stderr);
+    // The first run may finish; the next one finds the file changed and the sweep stops.
+    assert_eq!(done.status.code(), Some(1), "{text}");
+    assert!(text.contains("changed while the sweep ran"), "{text}");
+    assert_eq!(failed_records(&out), 0, "{text}");
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert_eq!(code, 0, "{text}");
+    // Now the schedule changes under finished runs: they are stale, not done.
+    std::fs::write(
+        &file,
+        SLOW.replace("[1, 2, 3]", "[1, 2, 3, 4]").replace("\"stages.interval\" = 1000", "\"stages.interval\" = 500"),
+    )
+    .unwrap();
+    let (code, plan) = esrl(&["sweep", "plan", s(&file), "--out", s(&out)]);
+    assert!(code == 0 && plan.contains("stale"), "{plan}");
+    for cmd in ["run", "collect"] {
+        let (code, text) = esrl(&["sweep", cmd, s(&file), "--out", s(&out), "--quiet"]);
+        assert!(code == 1 && text.contains("4 runs of") && text.contains("stages.interval"), "{cmd}: {text}");
+    }
+    let (_, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out)]);
+    assert!(status.contains("4 stale"), "{status}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_run_held_by_another_process_is_not_reported_as_done() {
+    let root = dir("busy");
+    let file = root.join("s.toml");
+    std::fs::write(&file, "[fixed]\nepisodes = 100\n[axes]\nmap = [\"tiny\"]\nseed = [1, 2]\n").unwrap();
+    let out = root.join("out");
+    let run = out.join("runs/tiny-dqn-seed2");
+    std::fs::create_dir_all(&run).unwrap();
+    // Another process holds the run's lock (as a second executor or a Slurm task would).
+    let mut holder = Command::new("flock").arg("--close").arg(run.join(".lock")).args(["sleep", "30"]).spawn().unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert!(code == 1 && text.contains("another process is training"), "{text}");
+    let (_, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out)]);
+    assert!(status.contains("1 done, 1 running"), "{status}");
+    let (code, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out), "--wait", "--timeout", "1"]);
+    assert_eq!(code, 2, "{status}");
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert_eq!(code, 0, "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_second_hostile_review_found_these() {
+    let root = dir("review2");
+    let file = root.join("s.toml");
+    let refused = |text: &str, want: &str| {
+        std::fs::write(&file, text).unwrap();
+        let (code, msg) = esrl(&["sweep", "plan", s(&file)]);
+        assert!(code == 1 && msg.contains(want), "{text}: wanted {want:?} in {msg}");
+    };
+    // One value written twice in two forms.
+    refused("[axes]\nseed = [1]\n\"dqn.lr\" = [1, 1.0]\n", "have the same configuration");
+    // An objective axis in a sweep without stages.
+    refused("[fixed]\nepisodes = 100\n[axes]\nseed = [1]\nobjective = [\"goal\"]\n", "no run of this sweep has stages");
+    // A run name too long for the file system.
+    let long = root.join(format!("{}.track", "m".repeat(240)));
+    std::fs::write(&long, "dim: 3 3\nxxx\nsg.\nxxx\n").unwrap();
+    refused(&format!("[axes]\nseed = [1]\nmap = [{:?}]\n", s(&long)), "at most 200");
+    // Deadlines beyond any time limit are refused by the parser, not by a panic.
+    std::fs::write(&file, "[fixed]\nepisodes = 10\n[axes]\nmap = [\"tiny\"]\nseed = [1]\n").unwrap();
+    let (code, msg) = esrl(&[
+        "sweep",
+        "run-one",
+        s(&file),
+        "--out",
+        s(&root.join("o")),
+        "--index",
+        "0",
+        "--deadline-seconds",
+        "18446744073709551615",
+    ]);
+    assert!(code == 2 && msg.contains("--deadline-seconds"), "{msg}");
+    // No time to save the checkpoint before the limit.
+    let (code, msg) =
+        esrl(&["sweep", "submit", s(&file), "--out", s(&root.join("o")), "--dry-run", "--stop-before", "0"]);
+    assert!(code == 1 && msg.contains("--stop-before 0"), "{msg}");
+    // A path a job script cannot carry.
+    let spaced = root.join("with space");
+    std::fs::create_dir_all(&spaced).unwrap();
+    let (code, msg) = esrl(&["sweep", "submit", s(&file), "--out", s(&spaced.join("o")), "--dry-run"]);
+    assert!(code == 1 && msg.contains("a Slurm job script cannot carry"), "{msg}");
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -123,7 +123,7 @@ fn map_name(env: &AnyEnv) -> String {
 
 /// The dotted fields in which two configurations differ, the seed and checkpoint frequency
 /// aside.
-fn differing_fields(a: &RunConfig, b: &RunConfig) -> Vec<String> {
+pub fn differing_fields(a: &RunConfig, b: &RunConfig) -> Vec<String> {
     fn flat(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
         match v {
             toml::Value::Table(t) => {

@@ -116,10 +116,13 @@ pub struct StatusArgs {
     /// List every run, not only those that are not done.
     #[arg(long)]
     all: bool,
-    /// Wait until no run is running or queued, then show the status (exit status 0 when
-    /// every run is done, 1 otherwise).
+    /// Wait until no run is running or queued (and no `sweep run` is at work), then show the
+    /// status (exit status 0 when every run is done, 1 otherwise).
     #[arg(long)]
     wait: bool,
+    /// With --wait: give up after this many seconds (exit status 2).
+    #[arg(long, value_name = "SECONDS", requires = "wait")]
+    timeout: Option<u64>,
 }
 
 /// Arguments of `esrl sweep collect`.
@@ -151,7 +154,7 @@ pub struct RunOneArgs {
     #[arg(long)]
     threads: Option<usize>,
     /// Stop with a checkpoint once this many seconds have passed (exit status 75, resumable).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = clap::value_parser!(u64).range(..=10 * 365 * 86400))]
     deadline_seconds: Option<u64>,
     /// Print `progress EPISODE TOTAL` lines on stdout.
     #[arg(long)]
@@ -205,9 +208,22 @@ impl SweepTarget {
             for v in &axis.values {
                 let mut set = fixed.clone();
                 set.push(set_arg(&axis.key, v));
-                // A value that needs stages (the objective) is tried with them.
+                // The objective is tried with the stages the sweep runs.
                 if axis.key == "stages.objective" {
-                    set.push("stages.kind=\"eid\"".into());
+                    let with_stages = file
+                        .axes
+                        .iter()
+                        .find(|a| a.key == "stages.kind")
+                        .and_then(|a| a.values.iter().find(|v| v.as_str() != Some("none")).cloned())
+                        .or_else(|| file.fixed.iter().find(|s| s.key == "stages.kind").map(|s| s.value.clone()))
+                        .filter(|v| v.as_str() != Some("none"));
+                    let Some(kind) = with_stages else {
+                        bail!(
+                            "{path}:{}: axis objective: no run of this sweep has stages, and the objective applies only to them; add stages = [\"none\", \"eid\", \"epr\"] to [axes] or remove the objective",
+                            axis.line
+                        );
+                    };
+                    set.push(set_arg("stages.kind", &kind));
                 }
                 resolve(set).map_err(|e| {
                     anyhow!("{path}:{}: axis {} = {v}: {e:#}", axis.line, esrl_sweep::file::display_key(&axis.key))
@@ -215,11 +231,20 @@ impl SweepTarget {
             }
         }
         let (specs, left) = file.expand()?;
-        let mut runs = Vec::with_capacity(specs.len());
+        let mut runs: Vec<NamedRun> = Vec::with_capacity(specs.len());
         let mut configs = Vec::with_capacity(specs.len());
+        let mut same: BTreeMap<String, usize> = BTreeMap::new();
         for (i, spec) in specs.into_iter().enumerate() {
-            let (cfg, _) = resolve(spec.set_args())
+            let (cfg, text) = resolve(spec.set_args())
                 .map_err(|e| anyhow!("{path}: run {i} ({}): {e:#}", spec.set_args().join(" ")))?;
+            // Two values that resolve to the same setting (1 and 1.0) would train one run twice.
+            if let Some(j) = same.insert(text, i) {
+                bail!(
+                    "{path}: runs {j} and {i} have the same configuration ({} and {}); an axis lists one value twice in different forms",
+                    runs[j].spec.set_args().join(" "),
+                    spec.set_args().join(" ")
+                );
+            }
             let stem =
                 Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
             let name = run_name(&stem, &cfg.variant_slug(), &spec.extras(), cfg.train.seed);
@@ -229,6 +254,44 @@ impl SweepTarget {
         let plan = Plan::new(&file, runs)?;
         let out = self.out.clone().unwrap_or_else(|| file.out.clone());
         Ok(SweepPlan { dir: SweepDir::new(&out), file, plan, configs, left })
+    }
+}
+
+impl SweepPlan {
+    /// Run `i`'s state; a run directory trained with other settings than the plan's is
+    /// `Err` with the fields that differ.
+    fn status(&self, i: usize) -> std::result::Result<RunStatus, String> {
+        let name = &self.plan.runs[i].name;
+        let dir = self.dir.run_dir(name);
+        if dir.join("config.toml").exists() {
+            match read_run_config(&dir) {
+                Ok((_, text)) if same_values(&self.configs[i], &text) => {}
+                Ok((stored, _)) => {
+                    let fields = crate::commands::compare::differing_fields(&stored, &self.configs[i]);
+                    return Err(format!(
+                        "{} was trained with other settings than the sweep file gives it ({})",
+                        dir.display(),
+                        if fields.is_empty() { "checkpoint frequency".to_string() } else { fields.join(", ") }
+                    ));
+                }
+                Err(e) => return Err(format!("{e:#}")),
+            }
+        }
+        Ok(self.dir.status(name))
+    }
+
+    /// Refuses to go on while any run directory holds other settings than the plan's.
+    fn refuse_stale(&self) -> Result<()> {
+        let stale: Vec<String> = (0..self.plan.runs.len()).filter_map(|i| self.status(i).err()).collect();
+        if !stale.is_empty() {
+            bail!(
+                "{} runs of {} do not match the sweep file (edited since they ran, or another sweep file uses the same directory):\n  {}\nremove those run directories to train them afresh, restore the file, or give this sweep another --out",
+                stale.len(),
+                self.file.path.display(),
+                stale.iter().take(10).cloned().collect::<Vec<_>>().join("\n  ")
+            );
+        }
+        Ok(())
     }
 }
 
@@ -292,7 +355,7 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
             r.name,
             r.episodes,
             human(est),
-            p.dir.status(&r.name).word()
+            p.status(i).map(|s| s.word()).unwrap_or("stale")
         );
     }
     let l = &p.left;
@@ -327,52 +390,52 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
     let p = a.target.plan()?;
     if let Some(expect) = &a.expect {
         if *expect != p.plan.fingerprint {
-            bail!(
-                "{} changed since this task was submitted (plan {expect}, now {}): its index {} may name another run now; submit the sweep again (esrl sweep submit)",
-                p.file.path.display(),
-                p.plan.fingerprint,
-                a.index
-            );
+            return Err(Exit {
+                code: esrl_sweep::EXIT_PLAN_CHANGED,
+                message: format!(
+                    "error: {} changed since this task was started (plan {expect}, now {}), so index {} may name another run now; start the sweep again (esrl sweep run, or esrl sweep submit on Slurm)",
+                    p.file.path.display(),
+                    p.plan.fingerprint,
+                    a.index
+                ),
+            }
+            .into());
         }
     }
     let Some(run) = p.plan.runs.get(a.index) else {
         bail!("--index {}: the sweep has runs 0 to {}", a.index, p.plan.runs.len() - 1);
     };
-    let cfg = &p.configs[a.index];
     let threads = task_threads(a.threads)?;
     let name = &run.name;
     let dir = p.dir.run_dir(name);
+    let stale = |e: String| anyhow!("{e}; remove that directory to train the run afresh, or restore the sweep file");
+    if let RunStatus::Done(_) = p.status(a.index).map_err(stale)? {
+        eprintln!("run {name} is done already");
+        return Ok(());
+    }
     p.dir.create()?;
-    match p.dir.status(name) {
-        RunStatus::Running { holder } => {
+    // The run's lock, held from the decision how to start it to the end of training.
+    let lock = match esrl_report::rundir::RunLock::acquire(&dir) {
+        Err(esrl_report::rundir::LockError::Held { pid, .. }) => {
             return Err(Exit {
                 code: esrl_sweep::EXIT_BUSY,
-                message: format!("run {name} is being trained by process {holder}; not starting it twice"),
+                message: format!("run {name} is being trained by process {pid}; not starting it twice"),
             }
             .into())
         }
-        RunStatus::Done(_) => {
-            eprintln!("run {name} is done already");
-            return Ok(());
-        }
-        _ => {}
+        other => other?,
+    };
+    // Decided under the lock: done (by a process that finished meanwhile), or how to start.
+    if let RunStatus::Done(_) = p.status(a.index).map_err(stale)? {
+        eprintln!("run {name} is done already");
+        return Ok(());
     }
     let resume = dir.join("config.toml").exists();
-    if resume {
-        let (stored, _) = read_run_config(&dir)?;
-        let planned = crate::runconfig::to_toml(cfg)?;
-        if !same_values(&stored, &planned) {
-            bail!(
-                "{} was trained with other settings than {} now gives it; remove that directory to train the run afresh, or restore the sweep file",
-                dir.display(),
-                p.file.path.display()
-            );
-        }
-    }
     p.dir.clear_record(name)?;
     eprintln!("run {} ({name}): {}", a.index, run.spec.set_args().join(" "));
     let args = TrainArgs::for_sweep(run.spec.set_args(), dir.clone(), resume, threads);
-    let mut plan = args.plan()?.with_deadline(a.deadline_seconds.map(|s| started + std::time::Duration::from_secs(s)));
+    let deadline = a.deadline_seconds.and_then(|s| started.checked_add(std::time::Duration::from_secs(s)));
+    let mut plan = args.plan()?.with_deadline(deadline);
     if a.progress {
         plan = plan.with_progress_lines();
     }
@@ -380,7 +443,7 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
         p.dir.write_record(name, &Record::Failed { error: format!("{e:#}"), exit: None, finished: unix_now() })?;
         Ok(())
     };
-    match train::execute(plan) {
+    match train::execute_locked(plan, lock) {
         Ok(TrainEnd::Complete) | Ok(TrainEnd::StoppedAfter) => {
             let finished = unix_now();
             p.dir.write_record(
@@ -398,14 +461,8 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
         Ok(TrainEnd::Interrupted) => Err(Exit::interrupted(format!(
             "run {name} interrupted; it resumes from its checkpoint when the sweep runs again"
         ))),
-        Ok(TrainEnd::Deadline(0)) => {
-            let e = anyhow!(
-                "run {name} trained no episode before its deadline ({} s); give the tasks a longer time limit",
-                a.deadline_seconds.unwrap_or(0)
-            );
-            failed(&e)?;
-            Err(e)
-        }
+        // Each attempt trains at least one episode before it looks at the deadline, so a
+        // run requeued again and again still ends.
         Ok(TrainEnd::Deadline(n)) => Err(Exit {
             code: esrl_sweep::EXIT_DEADLINE,
             message: format!(
@@ -414,9 +471,7 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
         }
         .into()),
         Err(e) => {
-            if esrl_report::rundir::writer(&dir).is_none() {
-                failed(&e)?;
-            }
+            failed(&e)?;
             Err(e)
         }
     }
@@ -433,6 +488,31 @@ fn executor_lock(dir: &SweepDir) -> Result<esrl_report::rundir::RunLock> {
     })
 }
 
+/// How the runs of one `sweep run` ended, counted for the display and the exit status.
+#[derive(Default)]
+struct Tally {
+    running: usize,
+    done: usize,
+    failed: Vec<String>,
+    /// Interrupted, or stopped because the sweep file changed: they resume later.
+    stopped: usize,
+    /// Being trained by another process.
+    elsewhere: Vec<String>,
+}
+
+impl Tally {
+    fn message(&self, todo: usize) -> String {
+        let ended = self.running + self.done + self.failed.len() + self.stopped + self.elsewhere.len();
+        format!(
+            "runs: {} done, {} running, {} failed, {} waiting",
+            self.done,
+            self.running,
+            self.failed.len(),
+            todo.saturating_sub(ended)
+        )
+    }
+}
+
 fn run_cmd(a: RunArgs) -> Result<()> {
     let p = a.target.plan()?;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -443,17 +523,19 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         None => cores,
     };
     let threads = (cores / jobs).max(1);
+    p.refuse_stale()?;
     p.dir.create()?;
     let _lock = executor_lock(&p.dir)?;
     interrupt::install_counting();
     let exe = std::env::current_exe().context("cannot find the esrl binary")?;
     let mut todo = Vec::new();
-    let (mut done_before, mut failed_before, mut elsewhere) = (0, Vec::new(), Vec::new());
+    let (mut done_before, mut failed_before) = (0, Vec::new());
+    let mut tally = Tally::default();
     for (i, r) in p.plan.runs.iter().enumerate() {
         match p.dir.status(&r.name) {
             RunStatus::Done(_) => done_before += 1,
             RunStatus::Failed(_) if !a.retry_failed => failed_before.push(r.name.clone()),
-            RunStatus::Running { holder } => elsewhere.push(format!("{} (process {holder})", r.name)),
+            RunStatus::Running { holder } => tally.elsewhere.push(format!("{} (process {holder})", r.name)),
             _ => todo.push(i),
         }
     }
@@ -472,9 +554,14 @@ fn run_cmd(a: RunArgs) -> Result<()> {
             failed_before.join(", ")
         );
     }
-    if !elsewhere.is_empty() {
-        eprintln!("skipping {} runs another process is training: {}", elsewhere.len(), elsewhere.join(", "));
+    if !tally.elsewhere.is_empty() {
+        eprintln!(
+            "skipping {} runs another process is training: {}",
+            tally.elsewhere.len(),
+            tally.elsewhere.join(", ")
+        );
     }
+    let n_todo = todo.len() + tally.elsewhere.len();
     let tasks: Vec<Task> = todo
         .iter()
         .map(|&i| {
@@ -506,20 +593,14 @@ fn run_cmd(a: RunArgs) -> Result<()> {
             .progress_chars("=> "),
     );
     let mut progress: BTreeMap<usize, u64> = BTreeMap::new();
-    let (mut running, mut done, mut failed, mut stopped) = (0usize, 0usize, Vec::new(), 0usize);
-    let waiting =
-        |running: usize, done: usize, failed: usize, stopped: usize| todo.len() - running - done - failed - stopped;
-    let message = |running, done, failed: &Vec<String>, stopped| {
-        format!(
-            "runs: {done} done, {running} running, {} failed, {} waiting",
-            failed.len(),
-            waiting(running, done, failed.len(), stopped)
-        )
-    };
-    bar.set_message(message(0, 0, &failed, 0));
-    local::run(jobs, tasks, &interrupt::count, |event| {
+    bar.set_message(tally.message(n_todo));
+    // An edited sweep file stops the sweep as an interrupt would: every later task would
+    // refuse to run.
+    let plan_changed = std::cell::Cell::new(false);
+    let stops = || interrupt::count() + plan_changed.get() as usize;
+    local::run(jobs, tasks, &stops, |event| {
         match event {
-            Event::Started(_) => running += 1,
+            Event::Started(_) => tally.running += 1,
             Event::Progress { index, episode, .. } => {
                 // A resumed run's first line says where it starts: count only what it trains.
                 match progress.insert(index, episode) {
@@ -530,86 +611,93 @@ fn run_cmd(a: RunArgs) -> Result<()> {
             Event::Ended(i, ended) => {
                 let name = &p.plan.runs[i].name;
                 if !matches!(ended, Ended::NotStarted(_)) {
-                    running -= 1;
+                    tally.running = tally.running.saturating_sub(1);
                 }
-                // What a run trained after its last progress line.
-                let last = progress.get(&i).copied();
+                // What a run trained after its last progress line, or all of it.
                 let episodes = p.plan.runs[i].episodes;
+                match progress.get(&i) {
+                    Some(&last) if ended == Ended::Exit(0) => bar.inc(episodes.saturating_sub(last)),
+                    Some(&last) => {
+                        bar.set_length(bar.length().unwrap_or(0).saturating_sub(episodes.saturating_sub(last)))
+                    }
+                    None => bar.set_length(bar.length().unwrap_or(0).saturating_sub(episodes)),
+                }
+                let say = |line: String| bar.suspend(|| eprintln!("{line}"));
                 match &ended {
                     Ended::Exit(0) => {
-                        match last {
-                            Some(l) => bar.inc(episodes.saturating_sub(l)),
-                            None => bar.set_length(bar.length().unwrap_or(0).saturating_sub(episodes)),
-                        }
-                        done += 1;
+                        tally.done += 1;
                         let secs = match p.dir.record(name) {
                             Some(Record::Done { seconds, .. }) => format!(" in {}", human(seconds)),
                             _ => String::new(),
                         };
-                        bar.suspend(|| eprintln!("done     {name}{secs}"));
+                        say(format!("done     {name}{secs}"));
                     }
-                    Ended::Exit(c) if *c == interrupt::EXIT_INTERRUPTED || interrupt::count() > 0 => {
-                        stopped += 1;
-                        bar.suspend(|| eprintln!("stopped  {name} (resumes from its checkpoint)"));
+                    Ended::Exit(c) if *c == esrl_sweep::EXIT_PLAN_CHANGED => {
+                        plan_changed.set(true);
+                        tally.stopped += 1;
+                        say(format!("stopped  {name}: {} changed while the sweep ran", p.file.path.display()));
                     }
                     Ended::Exit(c) if *c == esrl_sweep::EXIT_BUSY => {
-                        stopped += 1;
-                        bar.suspend(|| eprintln!("skipped  {name}: another process is training it"));
+                        tally.elsewhere.push(name.clone());
+                        say(format!("skipped  {name}: another process is training it"));
+                    }
+                    // Whatever ends after an interrupt (or a changed file) was stopped by it,
+                    // killed at the second Ctrl-C included: it resumes from its checkpoint.
+                    _ if stops() > 0 => {
+                        tally.stopped += 1;
+                        say(format!("stopped  {name} (resumes from its checkpoint)"));
                     }
                     other => {
-                        let why = match other {
-                            Ended::Exit(c) => format!("exit status {c}"),
-                            Ended::Signal(s) => format!("killed by signal {s}"),
-                            Ended::NotStarted(e) => e.clone(),
+                        let (why, exit) = match other {
+                            Ended::Exit(c) => (format!("exit status {c}"), Some(*c)),
+                            Ended::Signal(s) => (format!("killed by signal {s}"), None),
+                            Ended::NotStarted(e) | Ended::Lost(e) => (e.clone(), None),
                         };
                         if !matches!(p.dir.record(name), Some(Record::Failed { .. })) {
-                            let _ = p.dir.write_record(
-                                name,
-                                &Record::Failed {
-                                    error: why.clone(),
-                                    exit: Some(match other {
-                                        Ended::Exit(c) => *c,
-                                        _ => -1,
-                                    }),
-                                    finished: unix_now(),
-                                },
-                            );
+                            let record = Record::Failed { error: why.clone(), exit, finished: unix_now() };
+                            if let Err(e) = p.dir.write_record(name, &record) {
+                                say(format!("warning: cannot record that {name} failed: {e}"));
+                            }
                         }
                         let tail = p.dir.log_tail(name, 8);
-                        bar.suspend(|| {
-                            eprintln!("FAILED   {name} ({why}); log {}:", p.dir.log(name).display());
-                            for l in tail.lines() {
-                                eprintln!("    {l}");
-                            }
-                        });
-                        failed.push(name.clone());
+                        let mut text = format!("FAILED   {name} ({why}); log {}:", p.dir.log(name).display());
+                        for l in tail.lines() {
+                            text.push_str(&format!("\n    {l}"));
+                        }
+                        say(text);
+                        tally.failed.push(name.clone());
                     }
                 }
             }
         }
-        bar.set_message(message(running, done, &failed, stopped));
+        bar.set_message(tally.message(n_todo));
     });
     bar.finish_and_clear();
-    let left = waiting(running, done, failed.len(), stopped);
+    let not_done = total - done_before - tally.done;
     eprintln!(
-        "sweep {}: {} of {total} runs done, {} failed, {} stopped or not started",
+        "sweep {}: {} of {total} runs done, {} failed, {not_done} not done",
         p.file.name,
-        done_before + done,
-        failed.len() + failed_before.len(),
-        stopped + left + elsewhere.len()
+        done_before + tally.done,
+        tally.failed.len() + failed_before.len(),
     );
+    if plan_changed.get() {
+        bail!(
+            "{} changed while the sweep ran; run the same command again to continue with the new plan",
+            p.file.path.display()
+        );
+    }
     if interrupt::count() > 0 {
         return Err(Exit::interrupted("interrupted: run the same command again to continue the sweep".into()));
     }
-    if !failed.is_empty() || !failed_before.is_empty() {
+    if !tally.failed.is_empty() || !failed_before.is_empty() {
         bail!(
             "{} runs failed (their logs are in {}/logs/); fix the cause and run again with --retry-failed",
-            failed.len() + failed_before.len(),
+            tally.failed.len() + failed_before.len(),
             p.dir.root().display()
         );
     }
-    if !elsewhere.is_empty() {
-        bail!("{} runs are being trained by other processes; run the sweep again when they end", elsewhere.len());
+    if !tally.elsewhere.is_empty() {
+        bail!("{} runs are being trained by other processes; run the sweep again when they end", tally.elsewhere.len());
     }
     eprintln!("compare them with: esrl sweep collect {}", a.target.file.display());
     Ok(())
@@ -664,20 +752,14 @@ fn slurm_states(dir: &SweepDir, plan: &Plan) -> BTreeMap<usize, String> {
     states
 }
 
-/// Whether a Slurm state means the task may still run.
+/// Whether a Slurm state means the task will run (or is running) without anyone acting.
 fn slurm_active(state: &str) -> bool {
-    matches!(
-        state,
-        "PENDING"
-            | "RUNNING"
-            | "REQUEUED"
-            | "CONFIGURING"
-            | "COMPLETING"
-            | "RESIZING"
-            | "SUSPENDED"
-            | "REQUEUE_HOLD"
-            | "REQUEUE_FED"
-    )
+    matches!(state, "PENDING" | "RUNNING" | "REQUEUED" | "REQUEUE_FED" | "CONFIGURING" | "COMPLETING" | "RESIZING")
+}
+
+/// Whether a Slurm state means the task waits for someone (held or suspended).
+fn slurm_held(state: &str) -> bool {
+    matches!(state, "SUSPENDED" | "REQUEUE_HOLD" | "STOPPED")
 }
 
 fn submit_cmd(a: SubmitArgs) -> Result<()> {
@@ -686,6 +768,9 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
     let stop_before = a.stop_before.unwrap_or_else(|| slurm::default_stop_before(time));
     if stop_before >= time {
         bail!("--stop-before {stop_before}: must be shorter than --time {} ({time} s)", a.time);
+    }
+    if stop_before == 0 {
+        bail!("--stop-before 0 leaves a task no time to save its checkpoint before the limit; give at least 1 (default: a tenth of --time)");
     }
     if a.cpus_per_task == 0 {
         bail!("--cpus-per-task 0: give at least 1");
@@ -699,6 +784,19 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
         }
     }
     let p = a.target.plan()?;
+    p.refuse_stale()?;
+    let workdir = std::env::current_dir().context("cannot read the working directory")?;
+    // #SBATCH lines take no shell quoting, and Slurm expands % in file names.
+    for (what, path) in [
+        ("the working directory", workdir.clone()),
+        ("the sweep directory", p.dir.root().to_path_buf()),
+        ("the sweep file", a.target.file.clone()),
+    ] {
+        let text = path.display().to_string();
+        if text.chars().any(|c| c.is_whitespace() || c.is_control() || "'\"\\%$`".contains(c)) {
+            bail!("{what} {text:?} has a space, quote, %, $ or control character, which a Slurm job script cannot carry; submit from (and to) a path without them");
+        }
+    }
     p.dir.create()?;
     let active = slurm_states(&p.dir, &p.plan);
     let mut pending = Vec::new();
@@ -708,7 +806,7 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
             RunStatus::Done(_) => skipped.0 += 1,
             RunStatus::Failed(_) if !a.retry_failed => skipped.1 += 1,
             RunStatus::Running { .. } => skipped.2 += 1,
-            _ if active.get(&i).is_some_and(|s| slurm_active(s)) => skipped.2 += 1,
+            _ if active.get(&i).is_some_and(|s| slurm_active(s) || slurm_held(s)) => skipped.2 += 1,
             _ => pending.push(i),
         }
     }
@@ -730,12 +828,14 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
     let esrl = std::env::current_exe().context("cannot find the esrl binary")?;
     let slurm_dir = p.dir.root().join("slurm");
     std::fs::create_dir_all(&slurm_dir).with_context(|| format!("cannot create {}", slurm_dir.display()))?;
-    let workdir = std::env::current_dir().context("cannot read the working directory")?;
     let chunk = slurm::MAX_ARRAY_INDEX + 1;
     let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
     for &i in &pending {
         groups.entry(i / chunk * chunk).or_default().push(i);
     }
+    // With a limit on parallel tasks, the arrays run one after another so the limit holds
+    // for the whole sweep.
+    let mut previous: Option<String> = None;
     for (offset, indices) in groups {
         let script = JobScript {
             name: format!("esrl-{}", p.file.name),
@@ -751,6 +851,7 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
             time,
             cpus_per_task: a.cpus_per_task,
             max_parallel: a.max_parallel,
+            after: if a.max_parallel.is_some() { previous.clone() } else { None },
             stop_before,
             version: env!("CARGO_PKG_VERSION").into(),
         };
@@ -775,6 +876,7 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
         if job.is_empty() || !job.bytes().all(|b| b.is_ascii_digit()) {
             bail!("sbatch printed {:?}, not a job id", String::from_utf8_lossy(&out.stdout));
         }
+        previous = Some(job.clone());
         let mut jobs = std::fs::read_to_string(slurm_dir.join("jobs.txt")).unwrap_or_default();
         jobs.push_str(&format!("{job} {offset} {}\n", p.plan.fingerprint));
         esrl_report::write_atomic(&slurm_dir.join("jobs.txt"), jobs.as_bytes())?;
@@ -793,15 +895,20 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
 
 fn status_cmd(a: StatusArgs) -> Result<()> {
     let p = a.target.plan()?;
+    let started = std::time::Instant::now();
     loop {
         let slurm = slurm_states(&p.dir, &p.plan);
-        let rows: Vec<(usize, RunStatus, Option<&String>)> =
-            p.plan.runs.iter().enumerate().map(|(i, r)| (i, p.dir.status(&r.name), slurm.get(&i))).collect();
-        let active = rows.iter().any(|(_, s, q)| {
-            matches!(s, RunStatus::Running { .. })
-                || (!matches!(s, RunStatus::Done(_)) && q.is_some_and(|q| slurm_active(q)))
-        });
-        if a.wait && active {
+        let executor = p.dir.executor();
+        let rows: Vec<(usize, std::result::Result<RunStatus, String>, Option<&String>)> =
+            (0..p.plan.runs.len()).map(|i| (i, p.status(i), slurm.get(&i))).collect();
+        let active = executor.is_some()
+            || rows.iter().any(|(_, s, q)| match s {
+                Ok(RunStatus::Running { .. }) => true,
+                Ok(RunStatus::Done(_)) | Err(_) => false,
+                Ok(_) => q.is_some_and(|q| slurm_active(q)),
+            });
+        let timed_out = a.timeout.is_some_and(|t| started.elapsed().as_secs_f64() >= t as f64);
+        if a.wait && active && !timed_out {
             std::thread::sleep(std::time::Duration::from_millis(500));
             continue;
         }
@@ -810,25 +917,36 @@ fn status_cmd(a: StatusArgs) -> Result<()> {
         let mut lines = Vec::new();
         for (i, status, queued) in &rows {
             let name = &p.plan.runs[*i].name;
+            let slurm_note = |q: Option<&String>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
             let (word, detail) = match (status, queued.map(|s| s.as_str())) {
-                (RunStatus::Done(Record::Done { seconds, .. }), _) => ("done", human(*seconds)),
-                (RunStatus::Running { holder }, q) => {
-                    ("running", format!("process {holder}{}", q.map(|q| format!(", slurm {q}")).unwrap_or_default()))
+                (Err(e), _) => ("stale", e.clone()),
+                (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
+                (Ok(RunStatus::Running { holder }), q) => {
+                    ("running", format!("process {holder}{}", slurm_note(q.and(*queued))))
                 }
-                (RunStatus::Failed(Record::Failed { error, .. }), q) => (
+                (Ok(RunStatus::Failed(Record::Failed { error, .. })), q) => (
                     "failed",
                     format!(
                         "{}{}; log {}",
                         error.lines().next().unwrap_or(""),
-                        q.map(|q| format!(" (slurm {q})")).unwrap_or_default(),
+                        slurm_note(q.and(*queued)),
                         p.dir.log(name).display()
                     ),
                 ),
                 (_, Some(q)) if slurm_active(q) => ("queued", format!("slurm {q}")),
-                (s, Some(q)) if q != "COMPLETED" => {
-                    ("failed", format!("slurm {q}{}", if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" }))
-                }
-                (RunStatus::Stopped, _) => ("stopped", "resumes from its checkpoint".to_string()),
+                (_, Some(q)) if slurm_held(q) => (
+                    "held",
+                    format!("slurm {q}: release or resume it (scontrol release/resume), or cancel it and submit again"),
+                ),
+                (Ok(s), Some(q)) if q != "COMPLETED" => (
+                    "failed",
+                    format!(
+                        "slurm {q}{}; log {}/logs/slurm-*",
+                        if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" },
+                        p.dir.root().display()
+                    ),
+                ),
+                (Ok(RunStatus::Stopped), _) => ("stopped", "resumes from its checkpoint".to_string()),
                 _ => ("waiting", String::new()),
             };
             *counts.entry(word).or_default() += 1;
@@ -839,13 +957,25 @@ fn status_cmd(a: StatusArgs) -> Result<()> {
         for l in &lines {
             println!("{l}");
         }
-        let summary: Vec<String> = ["done", "running", "queued", "failed", "stopped", "waiting"]
+        let summary: Vec<String> = ["done", "running", "queued", "held", "failed", "stopped", "stale", "waiting"]
             .iter()
             .map(|w| format!("{} {w}", counts.get(w).copied().unwrap_or(0)))
             .collect();
         println!("sweep {}: {} runs: {}", p.file.name, p.plan.runs.len(), summary.join(", "));
-        if a.wait && counts.get("done").copied().unwrap_or(0) != p.plan.runs.len() {
-            return Err(Exit { code: 1, message: String::new() }.into());
+        if let Some(pid) = &executor {
+            println!("esrl sweep run (process {pid}) is running this sweep");
+        }
+        if a.wait {
+            if timed_out && active {
+                return Err(Exit {
+                    code: 2,
+                    message: format!("--timeout {}: runs are still running or queued", a.timeout.unwrap_or(0)),
+                }
+                .into());
+            }
+            if counts.get("done").copied().unwrap_or(0) != p.plan.runs.len() {
+                return Err(Exit { code: 1, message: String::new() }.into());
+            }
         }
         return Ok(());
     }
@@ -853,8 +983,9 @@ fn status_cmd(a: StatusArgs) -> Result<()> {
 
 fn collect_cmd(a: CollectArgs) -> Result<()> {
     let p = a.target.plan()?;
+    p.refuse_stale()?;
     // One table per map and per value of the axes beyond variant and seed.
-    let mut groups: BTreeMap<String, Vec<PathBuf>> = BTreeMap::new();
+    let mut groups: BTreeMap<String, (String, Vec<PathBuf>)> = BTreeMap::new();
     let mut missing = Vec::new();
     for (r, cfg) in p.plan.runs.iter().zip(&p.configs) {
         if !matches!(p.dir.status(&r.name), RunStatus::Done(_)) {
@@ -862,16 +993,25 @@ fn collect_cmd(a: CollectArgs) -> Result<()> {
             continue;
         }
         let stem = Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let group = run_name(&stem, "x", &r.spec.extras(), 0);
-        let group = group.trim_end_matches("-seed0").replacen("-x", "", 1);
-        groups.entry(group).or_default().push(p.dir.run_dir(&r.name));
+        let group = esrl_sweep::file::group_name(&stem, &r.spec.extras());
+        // Two maps whose file names look alike must not share a table.
+        let key = format!("{} {:?}", cfg.train.map, r.spec.extras());
+        let entry = groups.entry(group.clone()).or_insert_with(|| (key.clone(), Vec::new()));
+        if entry.0 != key {
+            bail!(
+                "two groups of runs would share the table {group} (maps {} and {}); give the map files distinct names",
+                entry.0,
+                key
+            );
+        }
+        entry.1.push(p.dir.run_dir(&r.name));
     }
     if groups.is_empty() {
         bail!("no run of {} is done yet (esrl sweep status {} shows them)", p.file.name, a.target.file.display());
     }
     let collect = p.dir.root().join("collect");
     let mut index = format!("# Sweep {}: comparison tables\n\n", p.file.name);
-    for (group, runs) in &groups {
+    for (group, (_, runs)) in &groups {
         let out = collect.join(group);
         eprintln!("== {group}: {} runs", runs.len());
         println!("## {group}\n");

@@ -288,7 +288,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
 /// the final files and checks the final policy.
 pub fn execute(plan: TrainPlan) -> Result<TrainEnd> {
     // One writer per run directory, from here until the process ends.
-    let _lock = esrl_report::rundir::RunLock::acquire(&plan.dir)?;
+    let lock = esrl_report::rundir::RunLock::acquire(&plan.dir)?;
+    execute_locked(plan, lock)
+}
+
+/// [`execute`] with the run directory's lock already held (a sweep task takes it before it
+/// decides how to start the run).
+pub fn execute_locked(plan: TrainPlan, _lock: esrl_report::rundir::RunLock) -> Result<TrainEnd> {
     let statistical = esrl_stages::Statistical { threads: plan.threads };
     let exact_stages = plan.cfg.stages.method == Method::Exact && plan.cfg.stages.kind != StageKind::None;
     let outcome = if exact_stages {
