@@ -10,7 +10,8 @@
 //! `ret_k(s) = Σ p·(r + γ·ret_{k−1}(s'))` (terminal successors contribute r only).
 
 use esrl_env::{FiniteEnvironment, Outcome, Status};
-use esrl_nn::{Policy, Workspace};
+use crate::Controller;
+use esrl_nn::Workspace;
 use std::collections::HashMap;
 
 /// Target of a chain edge: a chain state, or one of the two absorbing outcomes.
@@ -63,7 +64,7 @@ impl<S> Chain<S> {
 
 /// Builds the chain of `policy` on `env` from every region's initial states, with no limit on
 /// its size (see [`build_chain_within`]).
-pub fn build_chain<E: FiniteEnvironment>(env: &E, policy: &Policy, horizon: usize) -> Chain<E::State> {
+pub fn build_chain<E: FiniteEnvironment, P: Controller + ?Sized>(env: &E, policy: &P, horizon: usize) -> Chain<E::State> {
     build_chain_within(env, policy, horizon, usize::MAX).expect("no state limit")
 }
 
@@ -76,9 +77,9 @@ pub struct TooManyStates {
 
 /// Builds the chain of `policy` on `env` from every region's initial states, giving up (with
 /// memory still bounded) as soon as it would hold more than `max_states` states.
-pub fn build_chain_within<E: FiniteEnvironment>(
+pub fn build_chain_within<E: FiniteEnvironment, P: Controller + ?Sized>(
     env: &E,
-    policy: &Policy,
+    policy: &P,
     horizon: usize,
     max_states: usize,
 ) -> Result<Chain<E::State>, TooManyStates> {
@@ -104,6 +105,7 @@ pub fn build_chain_within<E: FiniteEnvironment>(
     let mut obs = Vec::new();
     let mut outcomes: Vec<Outcome<E::State>> = Vec::new();
     let mut probs = vec![0f32; n_act];
+    let mut layer_probs = Vec::new();
     for _depth in 0..horizon {
         if layer.is_empty() {
             break;
@@ -112,17 +114,10 @@ pub fn build_chain_within<E: FiniteEnvironment>(
         for (k, &id) in layer.iter().enumerate() {
             env.observe(&states[id as usize], &mut obs[k * n_in..(k + 1) * n_in]);
         }
-        let out = policy.net.infer(&obs, layer.len(), &mut ws).to_vec();
+        policy.probs_batch(&obs, layer.len(), &mut ws, &mut layer_probs);
         let mut next_layer = Vec::new();
         for (k, &id) in layer.iter().enumerate() {
-            let row = &out[k * n_act..(k + 1) * n_act];
-            match policy.rule {
-                esrl_nn::ActionRule::Greedy => {
-                    probs.fill(0.0);
-                    probs[esrl_nn::argmax(row)] = 1.0;
-                }
-                esrl_nn::ActionRule::Sample => esrl_nn::softmax(row, &mut probs),
-            }
+            probs.copy_from_slice(&layer_probs[k * n_act..(k + 1) * n_act]);
             let s = states[id as usize];
             let mut merged: Vec<Edge> = Vec::new();
             for (a, &pa) in probs.iter().enumerate() {

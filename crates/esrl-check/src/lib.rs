@@ -6,8 +6,9 @@
 //! separate from the *method* ([`method`]: how many runs, and what they guarantee). For
 //! finite environments [`exact`] builds the policy-induced chain and solves it by backward
 //! induction, and [`export`] writes it for Storm and PRISM. The checker knows nothing about
-//! learners: it checks any [`esrl_nn::Policy`].
+//! learners: it checks any [`Controller`], such as an [`esrl_nn::Policy`].
 
+pub mod controller;
 pub mod exact;
 pub mod export;
 pub mod method;
@@ -15,6 +16,7 @@ pub mod sim;
 pub mod stats;
 pub mod task;
 
+pub use controller::Controller;
 pub use method::{Estimate, Method, Property};
 pub use task::{
     check_exact, check_exact_within, check_statistical, summarize, ChainSize, CheckTask, RegionResult, Summary,

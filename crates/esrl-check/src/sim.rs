@@ -4,7 +4,8 @@
 //! do not depend on batch size, thread count or order.
 
 use esrl_env::{Environment, Purpose, Rng, Status};
-use esrl_nn::{Policy, Workspace};
+use crate::Controller;
+use esrl_nn::Workspace;
 
 /// The outcome of one simulated run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -40,9 +41,9 @@ pub const LOCKSTEP: usize = 1024;
 
 /// Simulates runs `first..last` of `region`, writing run `first + i` to `out[i]`.
 #[allow(clippy::too_many_arguments)] // the run's full specification
-pub fn simulate<E: Environment>(
+pub fn simulate<E: Environment, P: Controller + ?Sized>(
     env: &E,
-    policy: &Policy,
+    policy: &P,
     region: usize,
     seed: u64,
     horizon: usize,
@@ -72,7 +73,7 @@ pub fn simulate<E: Environment>(
         buf.u.clear();
         for (i, s) in slots.iter_mut().enumerate() {
             env.observe(&s.state, &mut buf.obs[i * n_in..(i + 1) * n_in]);
-            if policy.rule == esrl_nn::ActionRule::Sample {
+            if policy.samples() {
                 buf.u.push(s.rng.uniform());
             }
         }

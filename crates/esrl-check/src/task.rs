@@ -5,7 +5,7 @@ use crate::exact::{build_chain_within, solve_regions};
 use crate::method::{Acc, Estimate, Method, Property, Rule};
 use crate::sim::{simulate, RunOutcome, SimBuffers};
 use esrl_env::{Environment, FiniteEnvironment};
-use esrl_nn::Policy;
+use crate::Controller;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -146,7 +146,7 @@ pub struct RegionResult {
 
 impl CheckTask {
     /// Checks the parameters against the environment and the policy.
-    pub fn validate<E: Environment>(&self, env: &E, policy: &Policy) -> Result<(), TaskError> {
+    pub fn validate<E: Environment, P: Controller + ?Sized>(&self, env: &E, policy: &P) -> Result<(), TaskError> {
         if !(self.kappa > 0.0 && self.kappa < 1.0) {
             return Err(TaskError::Kappa(self.kappa));
         }
@@ -158,10 +158,10 @@ impl CheckTask {
         if let Some(&r) = self.regions.iter().find(|&&r| r >= env.n_regions()) {
             return Err(TaskError::Region(r, env.n_regions()));
         }
-        if policy.net.n_in() != env.obs_len() || policy.net.n_out() != env.n_actions() {
+        if policy.n_inputs() != env.obs_len() || policy.n_actions() != env.n_actions() {
             return Err(TaskError::Shape {
-                got_in: policy.net.n_in(),
-                got_out: policy.net.n_out(),
+                got_in: policy.n_inputs(),
+                got_out: policy.n_actions(),
                 want_in: env.obs_len(),
                 want_out: env.n_actions(),
             });
@@ -232,9 +232,9 @@ impl CheckTask {
 /// Statistical check: simulates every requested region until each property's rule stops.
 /// Regions run in parallel on the current rayon pool; results are in task order and do not
 /// depend on the number of threads. `on_region` is called as regions finish.
-pub fn check_statistical<E: Environment>(
+pub fn check_statistical<E: Environment, P: Controller + ?Sized>(
     env: &E,
-    policy: &Policy,
+    policy: &P,
     task: &CheckTask,
     on_region: &(dyn Fn() + Sync),
 ) -> Result<Vec<RegionResult>, TaskError> {
@@ -252,9 +252,9 @@ pub fn check_statistical<E: Environment>(
     Ok(results)
 }
 
-fn check_region<E: Environment>(
+fn check_region<E: Environment, P: Controller + ?Sized>(
     env: &E,
-    policy: &Policy,
+    policy: &P,
     task: &CheckTask,
     region: usize,
     bounds: (f64, f64),
@@ -323,9 +323,9 @@ pub struct ChainSize {
 
 /// Exact check: builds the induced chain once and solves it (at most
 /// [`DEFAULT_MAX_STATES`] states; see [`check_exact_within`]).
-pub fn check_exact<E: FiniteEnvironment>(
+pub fn check_exact<E: FiniteEnvironment, P: Controller + ?Sized>(
     env: &E,
-    policy: &Policy,
+    policy: &P,
     task: &CheckTask,
 ) -> Result<(Vec<RegionResult>, ChainSize), TaskError> {
     check_exact_within(env, policy, task, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS)
@@ -334,9 +334,9 @@ pub fn check_exact<E: FiniteEnvironment>(
 /// Exact check over a chain of at most `max_states` states (else [`TaskError::ChainTooLarge`],
 /// found while exploring, so memory stays bounded) whose backward induction takes at most
 /// `max_steps` state updates (states × T; else [`TaskError::ExactTooLong`]).
-pub fn check_exact_within<E: FiniteEnvironment>(
+pub fn check_exact_within<E: FiniteEnvironment, P: Controller + ?Sized>(
     env: &E,
-    policy: &Policy,
+    policy: &P,
     task: &CheckTask,
     max_states: usize,
     max_steps: f64,
