@@ -9,8 +9,8 @@
 //! `goal_k(s) = Σ p·[goal] + Σ p·goal_{k−1}(s')` over running successors, and
 //! `ret_k(s) = Σ p·(r + γ·ret_{k−1}(s'))` (terminal successors contribute r only).
 
-use esrl_env::{FiniteEnvironment, Outcome, Status};
 use crate::Controller;
+use esrl_env::{FiniteEnvironment, Outcome, Status};
 use esrl_nn::Workspace;
 use std::collections::HashMap;
 
@@ -64,7 +64,11 @@ impl<S> Chain<S> {
 
 /// Builds the chain of `policy` on `env` from every region's initial states, with no limit on
 /// its size (see [`build_chain_within`]).
-pub fn build_chain<E: FiniteEnvironment, P: Controller + ?Sized>(env: &E, policy: &P, horizon: usize) -> Chain<E::State> {
+pub fn build_chain<E: FiniteEnvironment, P: Controller + ?Sized>(
+    env: &E,
+    policy: &P,
+    horizon: usize,
+) -> Chain<E::State> {
     build_chain_within(env, policy, horizon, usize::MAX).expect("no state limit")
 }
 

@@ -3,8 +3,8 @@
 //! batching). Every run draws from its own stream `(seed, region, run index)`, so outcomes
 //! do not depend on batch size, thread count or order.
 
-use esrl_env::{Environment, Purpose, Rng, Status};
 use crate::Controller;
+use esrl_env::{Environment, Purpose, Rng, Status};
 use esrl_nn::Workspace;
 
 /// The outcome of one simulated run.

@@ -4,8 +4,8 @@
 use crate::exact::{build_chain_within, solve_regions};
 use crate::method::{Acc, Estimate, Method, Property, Rule};
 use crate::sim::{simulate, RunOutcome, SimBuffers};
-use esrl_env::{Environment, FiniteEnvironment};
 use crate::Controller;
+use esrl_env::{Environment, FiniteEnvironment};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 

@@ -15,8 +15,19 @@ pub const EXIT_INTERRUPTED: i32 = 130;
 static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
 static COUNT: AtomicUsize = AtomicUsize::new(0);
 
+static EMBEDDED: AtomicBool = AtomicBool::new(false);
+
+/// Inside another program (the Python package): leave its signal handling alone, so
+/// [`install`] installs nothing and a Ctrl-C is the host's to handle.
+pub fn embed() {
+    EMBEDDED.store(true, Ordering::Relaxed);
+}
+
 /// Installs the flag handlers (once); a failure to install leaves the default behaviour.
 pub fn install() {
+    if EMBEDDED.load(Ordering::Relaxed) {
+        return;
+    }
     FLAG.get_or_init(|| {
         let flag = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

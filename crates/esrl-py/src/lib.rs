@@ -1,0 +1,817 @@
+//! The native module of the `esrl` Python package (`esrl._native`). It exposes the esrl
+//! crates as they are: an environment with its state and random stream (`Env`), many of
+//! them stepped together with observations written into one NumPy array (`VecEnv`), the
+//! checker for a policy file, a network given as safetensors bytes, or a Python callable
+//! (`check`), and the whole command line in-process (`run_cli`, `train`). The Gymnasium
+//! classes and the PyTorch conversion are plain Python on top (`python/esrl/`).
+//!
+//! Errors become Python exceptions with the command line's messages: `ValueError` for bad
+//! arguments, `FileNotFoundError` for missing files, `RuntimeError` otherwise. No panic
+//! crosses into Python: pyo3 turns one into `PanicException`, and none is expected.
+
+use esrl_check::{CheckTask, Controller, Method, Property, RegionResult};
+use esrl_env::{AnyEnv, EnvKind, Environment, FiniteEnvironment, MiniGrid, Purpose, Racetrack, Rng, RtState, Status};
+use esrl_nn::{ActionRule, Policy, Workspace};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use std::sync::Mutex;
+
+fn value_err(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// An environment of either kind.
+enum AnyCore {
+    Rt(Core<Racetrack>),
+    Mg(Core<MiniGrid>),
+}
+
+/// Runs `$body` with `$c` bound to the concrete core.
+macro_rules! with_core {
+    ($core:expr, $c:ident => $body:expr) => {
+        match $core {
+            AnyCore::Rt($c) => $body,
+            AnyCore::Mg($c) => $body,
+        }
+    };
+}
+
+/// One environment, its current state and its random stream.
+struct Core<E: Environment> {
+    env: E,
+    state: Option<E::State>,
+    rng: Rng,
+    steps: usize,
+    horizon: usize,
+    /// The state the last step ended in (the observation of a finished episode).
+    last: Option<E::State>,
+    /// Episodes started since the last seed (each reset without a seed draws a new stream).
+    episode: u64,
+    seed: u64,
+}
+
+fn load(kind: &str, map: Option<&str>, noise: Option<f64>, obstacles: Option<usize>) -> PyResult<AnyEnv> {
+    let kind = match kind {
+        "racetrack" => EnvKind::Racetrack,
+        "minigrid" => EnvKind::Minigrid,
+        other => return Err(value_err(format!("environment {other:?}: give \"racetrack\" or \"minigrid\""))),
+    };
+    if kind == EnvKind::Racetrack && obstacles.is_some() {
+        return Err(value_err("obstacles apply to MiniGrid; Racetrack has none"));
+    }
+    let map = map.unwrap_or("");
+    if !map.is_empty() && (map.ends_with(".track") || map.contains('/')) && !std::path::Path::new(map).exists() {
+        return Err(PyFileNotFoundError::new_err(format!("map file {map} does not exist")));
+    }
+    AnyEnv::load(kind, map, noise, obstacles.unwrap_or(6)).map_err(value_err)
+}
+
+/// Seeds from the clock when the user gives none (Gymnasium's "seeded from entropy").
+fn entropy() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+}
+
+impl<E: Environment> Core<E> {
+    fn new(env: E, horizon: Option<usize>) -> PyResult<Core<E>> {
+        let horizon = horizon.unwrap_or(env.task_defaults().horizon);
+        if horizon == 0 {
+            return Err(value_err("horizon must be at least 1"));
+        }
+        let seed = entropy();
+        Ok(Core {
+            env,
+            state: None,
+            rng: Rng::stream(seed, Purpose::Other, 0, 0),
+            steps: 0,
+            horizon,
+            last: None,
+            episode: 0,
+            seed,
+        })
+    }
+
+    fn obs(&self, state: &E::State) -> Vec<f32> {
+        let mut o = vec![0.0; self.env.obs_len()];
+        self.env.observe(state, &mut o);
+        o
+    }
+
+    /// Starts an episode in `region` (or a uniformly drawn one), or in `state`.
+    fn reset(&mut self, seed: Option<u64>, region: Option<usize>, state: Option<E::State>) -> PyResult<usize> {
+        if let Some(s) = seed {
+            self.seed = s;
+            self.episode = 0;
+        }
+        self.rng = Rng::stream(self.seed, Purpose::Other, self.episode, 0);
+        self.episode += 1;
+        let n = self.env.n_regions();
+        let (region, state) = match (region, state) {
+            (_, Some(s)) => {
+                if !self.env.is_state(&s) {
+                    return Err(value_err("that state is not a valid state of this environment (off the track, a wall, a goal, or too fast)"));
+                }
+                let cell = self.env.cell_index(&s);
+                let width = self.env.layout().width;
+                let region = self.env.region_cells().iter().position(|&(a, b)| a as usize * width + b as usize == cell);
+                (region.unwrap_or(usize::MAX), s)
+            }
+            (Some(r), None) if r >= n => {
+                return Err(value_err(format!(
+                    "region {r} does not exist (the environment has {n} regions, 0 to {})",
+                    n - 1
+                )))
+            }
+            (Some(r), None) => (r, self.env.sample_initial(r, &mut self.rng)),
+            (None, None) => {
+                let r = (self.rng.uniform() * n as f64) as usize;
+                let r = r.min(n - 1);
+                (r, self.env.sample_initial(r, &mut self.rng))
+            }
+        };
+        self.state = Some(state);
+        self.last = Some(state);
+        self.steps = 0;
+        Ok(region)
+    }
+
+    /// One step: (reward, terminated, truncated, status).
+    fn step(&mut self, action: usize) -> PyResult<(f32, bool, bool, Status)> {
+        let Some(state) = self.state else {
+            return Err(PyRuntimeError::new_err("call reset() first: the episode has not started or has ended"));
+        };
+        if action >= self.env.n_actions() {
+            return Err(value_err(format!(
+                "action {action}: the environment has actions 0 to {}",
+                self.env.n_actions() - 1
+            )));
+        }
+        let tr = self.env.step(&state, action, &mut self.rng);
+        self.steps += 1;
+        let terminated = tr.status.is_terminal();
+        let truncated = !terminated && self.steps >= self.horizon;
+        self.state = (!(terminated || truncated)).then_some(tr.state);
+        // A terminal successor may lie off the map or on a goal cell, which has no
+        // observation: an episode that terminates shows the state of its last action (as
+        // training does, which never bootstraps from a terminal successor).
+        if !terminated {
+            self.last = Some(tr.state);
+        }
+        Ok((tr.reward, terminated, truncated, tr.status))
+    }
+}
+
+/// A Gymnasium-style environment: `esrl.make` wraps it.
+#[pyclass(module = "esrl._native")]
+struct Env {
+    core: AnyCore,
+}
+
+fn rt_state(v: &[i64]) -> PyResult<RtState> {
+    let [x, y, vx, vy] = v else {
+        return Err(value_err("a Racetrack state is [x, y, vx, vy] (row, column, velocities)"));
+    };
+    let c = |n: i64| i16::try_from(n).map_err(|_| value_err(format!("{n} is far outside any map")));
+    Ok(RtState { x: c(*x)?, y: c(*y)?, vx: c(*vx)?, vy: c(*vy)? })
+}
+
+fn rt_list(s: &RtState) -> Vec<i64> {
+    vec![s.x as i64, s.y as i64, s.vx as i64, s.vy as i64]
+}
+
+#[pymethods]
+impl Env {
+    /// `Env(kind, map=None, noise=None, obstacles=None, horizon=None)`.
+    #[new]
+    #[pyo3(signature = (kind, map=None, noise=None, obstacles=None, horizon=None))]
+    fn new(
+        kind: &str,
+        map: Option<&str>,
+        noise: Option<f64>,
+        obstacles: Option<usize>,
+        horizon: Option<usize>,
+    ) -> PyResult<Env> {
+        let core = match load(kind, map, noise, obstacles)? {
+            AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(e, horizon)?),
+            AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(e, horizon)?),
+        };
+        Ok(Env { core })
+    }
+
+    /// The environment's name (e.g. `racetrack:maze`).
+    #[getter]
+    fn name(&self) -> String {
+        with_core!(&self.core, c => c.env.name())
+    }
+
+    /// `racetrack` or `minigrid`.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match self.core {
+            AnyCore::Rt(_) => "racetrack",
+            AnyCore::Mg(_) => "minigrid",
+        }
+    }
+
+    /// Observation length.
+    #[getter]
+    fn obs_len(&self) -> usize {
+        with_core!(&self.core, c => c.env.obs_len())
+    }
+
+    /// Number of actions.
+    #[getter]
+    fn n_actions(&self) -> usize {
+        with_core!(&self.core, c => c.env.n_actions())
+    }
+
+    /// Step limit T (truncation).
+    #[getter]
+    fn horizon(&self) -> usize {
+        with_core!(&self.core, c => c.horizon)
+    }
+
+    /// Discount factor γ of the paper's task.
+    #[getter]
+    fn gamma(&self) -> f64 {
+        with_core!(&self.core, c => c.env.task_defaults().gamma)
+    }
+
+    /// The regions' cells, `(row, column)` for Racetrack, `(x, y)` for MiniGrid.
+    #[getter]
+    fn region_cells(&self) -> Vec<(u16, u16)> {
+        with_core!(&self.core, c => c.env.region_cells().to_vec())
+    }
+
+    /// Whether each region is a selected (hard) one.
+    #[getter]
+    fn selected(&self) -> Vec<bool> {
+        with_core!(&self.core, c => c.env.selected().to_vec())
+    }
+
+    /// The smallest and largest terminal reward (crash, goal): the return range the paper's
+    /// objective R is normalised over.
+    #[getter]
+    fn terminal_rewards(&self) -> (f64, f64) {
+        with_core!(&self.core, c => { let r = c.env.rewards(); (r.terminal_min, r.terminal_max) })
+    }
+
+    /// Starts an episode; returns `(observation, region)`.
+    #[pyo3(signature = (seed=None, region=None, start=None, state=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+        region: Option<usize>,
+        start: Option<(i64, i64)>,
+        state: Option<Vec<i64>>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Option<usize>)> {
+        let chosen = [region.is_some(), start.is_some(), state.is_some()].iter().filter(|&&b| b).count();
+        if chosen > 1 {
+            return Err(value_err("give at most one of the options region, start and state"));
+        }
+        let (region, obs) = match &mut self.core {
+            AnyCore::Rt(c) => {
+                let st = match (start, state) {
+                    (Some((x, y)), None) => Some(rt_state(&[x, y, 0, 0])?),
+                    (None, Some(v)) => Some(rt_state(&v)?),
+                    _ => None,
+                };
+                let r = c.reset(seed, region, st)?;
+                (r, c.obs(&c.state.expect("just reset")))
+            }
+            AnyCore::Mg(c) => {
+                if state.is_some() {
+                    return Err(value_err(
+                        "MiniGrid starts from a region or a start cell; a full state is not accepted",
+                    ));
+                }
+                let region = match start {
+                    Some((x, y)) => Some(
+                        c.env
+                            .region_cells()
+                            .iter()
+                            .position(|&cell| cell == (x as u16, y as u16) && x >= 0 && y >= 0)
+                            .ok_or_else(|| {
+                                value_err(format!("start ({x}, {y}) is not an initial cell of this layout"))
+                            })?,
+                    ),
+                    None => region,
+                };
+                let r = c.reset(seed, region, None)?;
+                (r, c.obs(&c.state.expect("just reset")))
+            }
+        };
+        Ok((PyArray1::from_vec(py, obs), (region != usize::MAX).then_some(region)))
+    }
+
+    /// One step: `(observation, reward, terminated, truncated, status)`.
+    #[allow(clippy::type_complexity)] // Gymnasium's step tuple
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: i64,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f32, bool, bool, &'static str)> {
+        let action = usize::try_from(action).map_err(|_| value_err(format!("action {action} is negative")))?;
+        let (r, term, trunc, status, obs) = with_core!(&mut self.core, c => {
+            let (r, term, trunc, status) = c.step(action)?;
+            let obs = c.obs(&c.last.expect("a step was made"));
+            (r, term, trunc, status, obs)
+        });
+        Ok((PyArray1::from_vec(py, obs), r, term, trunc, status.as_str()))
+    }
+
+    /// The current state (`[x, y, vx, vy]` for Racetrack; MiniGrid: agent `[x, y, dir]`),
+    /// or None between episodes.
+    #[getter]
+    fn state(&self) -> Option<Vec<i64>> {
+        match &self.core {
+            AnyCore::Rt(c) => c.state.as_ref().map(rt_list),
+            AnyCore::Mg(c) => c.state.as_ref().map(|s| vec![s.x as i64, s.y as i64, s.dir as i64]),
+        }
+    }
+
+    /// The observation of a Racetrack state.
+    fn observe<'py>(&self, py: Python<'py>, state: Vec<i64>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let AnyCore::Rt(c) = &self.core else {
+            return Err(value_err("observe(state) is for Racetrack states"));
+        };
+        let s = rt_state(&state)?;
+        if !c.env.is_state(&s) {
+            return Err(value_err(format!("{state:?} is not a valid Racetrack state of this map")));
+        }
+        Ok(PyArray1::from_vec(py, c.obs(&s)))
+    }
+
+    /// The exact successor distribution of a Racetrack state under an action: a list of
+    /// dicts `{p, state, reward, status, terminated}` (identical outcomes merged).
+    fn transitions<'py>(&self, py: Python<'py>, state: Vec<i64>, action: i64) -> PyResult<Bound<'py, PyList>> {
+        let AnyCore::Rt(c) = &self.core else {
+            return Err(value_err("transitions are exact for Racetrack only; MiniGrid's successors are sampled"));
+        };
+        let s = rt_state(&state)?;
+        if !c.env.is_state(&s) {
+            return Err(value_err(format!("{state:?} is not a valid Racetrack state of this map")));
+        }
+        let a = usize::try_from(action).ok().filter(|&a| a < c.env.n_actions());
+        let a = a.ok_or_else(|| value_err(format!("action {action}: the environment has actions 0 to 8")))?;
+        let mut out = Vec::new();
+        c.env.transitions(&s, a, &mut out);
+        let list = PyList::empty(py);
+        for o in out {
+            let d = PyDict::new(py);
+            d.set_item("p", o.prob)?;
+            d.set_item("state", rt_list(&o.state))?;
+            d.set_item("reward", o.reward)?;
+            d.set_item("status", o.status.as_str())?;
+            d.set_item("terminated", o.status.is_terminal())?;
+            list.append(d)?;
+        }
+        Ok(list)
+    }
+}
+
+/// Many environments of one kind stepped together (Gymnasium's vector semantics with
+/// next-step autoreset: the step after an episode ends resets that environment, ignores its
+/// action, and returns reward 0, not terminated, not truncated).
+#[pyclass(module = "esrl._native")]
+struct VecEnv {
+    cores: Vec<AnyCore>,
+    /// Sub-environments whose episode ended at the last step.
+    ended: Vec<bool>,
+    obs_len: usize,
+}
+
+impl VecEnv {
+    /// Observations of every sub-environment's current (or last) state.
+    fn observe_all(&self, out: &mut [f32]) {
+        for (core, o) in self.cores.iter().zip(out.chunks_exact_mut(self.obs_len)) {
+            with_core!(core, c => c.env.observe(&c.last.expect("reset"), o));
+        }
+    }
+}
+
+#[pymethods]
+impl VecEnv {
+    /// `VecEnv(kind, num_envs, map=None, noise=None, obstacles=None, horizon=None)`.
+    #[new]
+    #[pyo3(signature = (kind, num_envs, map=None, noise=None, obstacles=None, horizon=None))]
+    fn new(
+        kind: &str,
+        num_envs: usize,
+        map: Option<&str>,
+        noise: Option<f64>,
+        obstacles: Option<usize>,
+        horizon: Option<usize>,
+    ) -> PyResult<VecEnv> {
+        if num_envs == 0 || num_envs > 1 << 20 {
+            return Err(value_err(format!("num_envs = {num_envs}: give 1 to 1048576")));
+        }
+        let env = load(kind, map, noise, obstacles)?;
+        let obs_len = esrl_env::with_env!(&env, e => e.obs_len());
+        let mut cores = Vec::with_capacity(num_envs);
+        for _ in 0..num_envs {
+            cores.push(match &env {
+                AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(e.clone(), horizon)?),
+                AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(e.clone(), horizon)?),
+            });
+        }
+        Ok(VecEnv { cores, ended: vec![false; num_envs], obs_len })
+    }
+
+    /// Number of sub-environments.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.cores.len()
+    }
+
+    /// Resets every sub-environment (sub-environment i with seed `seed + i`); returns the
+    /// observations (`num_envs × obs_len`) and the start regions.
+    #[pyo3(signature = (seed=None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f32>>, Vec<usize>)> {
+        let base = seed.unwrap_or_else(entropy);
+        let mut regions = Vec::with_capacity(self.cores.len());
+        for (i, core) in self.cores.iter_mut().enumerate() {
+            regions.push(with_core!(core, c => c.reset(Some(base.wrapping_add(i as u64)), None, None)?));
+        }
+        self.ended.fill(false);
+        let mut obs = vec![0f32; self.cores.len() * self.obs_len];
+        self.observe_all(&mut obs);
+        let n = self.cores.len();
+        Ok((PyArray1::from_vec(py, obs).reshape([n, self.obs_len])?, regions))
+    }
+
+    /// Steps every sub-environment with its action; returns `(observations, rewards,
+    /// terminated, truncated)` as NumPy arrays.
+    #[allow(clippy::type_complexity)] // the four arrays of a vector step
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray1<'py, i64>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+    )> {
+        let actions = actions.as_slice().map_err(|_| value_err("actions must be a contiguous 1-d integer array"))?;
+        let n = self.cores.len();
+        if actions.len() != n {
+            return Err(value_err(format!("{} actions for {n} environments", actions.len())));
+        }
+        if self.cores.iter().any(|c| with_core!(c, c => c.last.is_none())) {
+            return Err(PyRuntimeError::new_err("call reset() first"));
+        }
+        let n_actions = with_core!(&self.cores[0], c => c.env.n_actions());
+        if let Some(&a) = actions.iter().find(|&&a| a < 0 || a as usize >= n_actions) {
+            return Err(value_err(format!("action {a}: the environment has actions 0 to {}", n_actions - 1)));
+        }
+        let obs_len = self.obs_len;
+        let (obs, rew, term, trunc) = py.detach(|| {
+            let mut obs = vec![0f32; n * obs_len];
+            let mut rew = vec![0f64; n];
+            let mut term = vec![false; n];
+            let mut trunc = vec![false; n];
+            for i in 0..n {
+                let o = &mut obs[i * obs_len..(i + 1) * obs_len];
+                let ended = &mut self.ended[i];
+                with_core!(&mut self.cores[i], c => {
+                    if *ended {
+                        let _ = c.reset(None, None, None);
+                        *ended = false;
+                    } else {
+                        let (r, te, tr, _) = c.step(actions[i] as usize).expect("checked action");
+                        rew[i] = r as f64;
+                        term[i] = te;
+                        trunc[i] = tr;
+                        *ended = te || tr;
+                    }
+                    c.env.observe(&c.last.expect("stepped"), o);
+                });
+            }
+            (obs, rew, term, trunc)
+        });
+        Ok((
+            PyArray1::from_vec(py, obs).reshape([n, obs_len])?,
+            PyArray1::from_vec(py, rew),
+            PyArray1::from_vec(py, term),
+            PyArray1::from_vec(py, trunc),
+        ))
+    }
+}
+
+/// A policy given as a Python callable from a batch of observations (`batch × obs_len`
+/// float32) to actions (integers). Its first error is kept and the check stops calling it.
+struct PyController {
+    f: Py<PyAny>,
+    n_in: usize,
+    n_act: usize,
+    error: Mutex<Option<PyErr>>,
+}
+
+impl PyController {
+    fn call(&self, obs: &[f32], batch: usize, actions: &mut Vec<usize>) -> Result<(), PyErr> {
+        Python::attach(|py| {
+            let arr = PyArray1::from_slice(py, obs).reshape([batch, self.n_in])?;
+            let out = self.f.bind(py).call1((arr,))?;
+            let np = py.import("numpy")?;
+            let out = np.call_method1("asarray", (out,))?;
+            let flat = out.call_method1("reshape", (-1,))?;
+            let values: Vec<i64> = flat
+                .call_method0("tolist")?
+                .extract()
+                .map_err(|_| value_err("the policy callable must return integer actions (one per observation)"))?;
+            if values.len() != batch {
+                return Err(value_err(format!(
+                    "the policy callable returned {} actions for a batch of {batch} observations",
+                    values.len()
+                )));
+            }
+            actions.clear();
+            for a in values {
+                if a < 0 || a as usize >= self.n_act {
+                    return Err(value_err(format!(
+                        "the policy callable returned action {a}; the environment has actions 0 to {}",
+                        self.n_act - 1
+                    )));
+                }
+                actions.push(a as usize);
+            }
+            Ok(())
+        })
+    }
+}
+
+impl Controller for PyController {
+    fn n_inputs(&self) -> usize {
+        self.n_in
+    }
+
+    fn n_actions(&self) -> usize {
+        self.n_act
+    }
+
+    fn samples(&self) -> bool {
+        false
+    }
+
+    fn act_batch(&self, obs: &[f32], batch: usize, _ws: &mut Workspace, _u: &[f64], actions: &mut Vec<usize>) {
+        let mut err = self.error.lock().unwrap_or_else(|e| e.into_inner());
+        if err.is_none() {
+            if let Err(e) = self.call(obs, batch, actions) {
+                *err = Some(e);
+            }
+        }
+        if err.is_some() {
+            // Stop spending time: every run ends quickly with action 0.
+            actions.clear();
+            actions.resize(batch, 0);
+        }
+    }
+
+    fn probs_batch(&self, obs: &[f32], batch: usize, ws: &mut Workspace, probs: &mut Vec<f32>) {
+        let mut actions = Vec::with_capacity(batch);
+        self.act_batch(obs, batch, ws, &[], &mut actions);
+        probs.clear();
+        probs.resize(batch * self.n_act, 0.0);
+        for (b, &a) in actions.iter().enumerate() {
+            probs[b * self.n_act + a] = 1.0;
+        }
+    }
+}
+
+/// A network read from safetensors bytes (a file's, or those `esrl` builds from a PyTorch
+/// module); `greedy` overrides the file's action rule.
+fn policy_from_bytes(bytes: &[u8], greedy: Option<bool>) -> PyResult<Policy> {
+    let (net, meta) = esrl_nn::from_safetensors(bytes).map_err(value_err)?;
+    let rule = match (greedy, meta.get("action_rule").map(String::as_str)) {
+        (Some(true), _) | (None, None | Some("greedy")) => ActionRule::Greedy,
+        (Some(false), _) | (None, Some("sample")) => ActionRule::Sample,
+        (None, Some(other)) => return Err(value_err(format!("action_rule {other:?}: greedy or sample"))),
+    };
+    Ok(Policy { net, rule })
+}
+
+fn parse_method(method: &str, finite: bool) -> PyResult<Method> {
+    if method == "auto" {
+        return Ok(if finite { Method::Exact } else { Method::ClopperPearson });
+    }
+    serde_json::from_value(serde_json::Value::String(method.to_string())).map_err(|_| {
+        value_err(format!(
+            "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, wilson or chow-robbins"
+        ))
+    })
+}
+
+/// The per-region results as a dict of equal-length lists (pandas.DataFrame takes it).
+fn results_dict<'py>(
+    py: Python<'py>,
+    results: &[RegionResult],
+    guarantees: &[(Property, String)],
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("region", results.iter().map(|r| r.region).collect::<Vec<_>>())?;
+    d.set_item("row", results.iter().map(|r| r.cell.0).collect::<Vec<_>>())?;
+    d.set_item("column", results.iter().map(|r| r.cell.1).collect::<Vec<_>>())?;
+    d.set_item("selected", results.iter().map(|r| r.selected).collect::<Vec<_>>())?;
+    for (prop, name) in [(Property::Goal, "goal"), (Property::Return, "return")] {
+        let est: Vec<_> =
+            results.iter().map(|r| if prop == Property::Goal { r.goal.clone() } else { r.ret.clone() }).collect();
+        if est.iter().all(Option::is_none) {
+            continue;
+        }
+        let get = |f: fn(&esrl_check::Estimate) -> f64| {
+            est.iter().map(|e| e.as_ref().map_or(f64::NAN, f)).collect::<Vec<_>>()
+        };
+        d.set_item(name, get(|e| e.value))?;
+        d.set_item(format!("{name}_lo"), get(|e| e.lo))?;
+        d.set_item(format!("{name}_hi"), get(|e| e.hi))?;
+        d.set_item(format!("{name}_runs"), est.iter().map(|e| e.as_ref().map_or(0, |e| e.runs)).collect::<Vec<_>>())?;
+        let g = guarantees.iter().find(|(p, _)| *p == prop).map(|(_, g)| g.clone()).unwrap_or_default();
+        d.set_item(format!("{name}_guarantee"), vec![g; results.len()])?;
+    }
+    Ok(d)
+}
+
+/// The policy argument of [`check`]: a file path, safetensors bytes, or a callable.
+enum PolicyArg {
+    Net(Policy),
+    Callable(PyController),
+}
+
+/// `check(env, policy, kind, properties, regions, method, eps, eps_return, kappa, seed,
+/// simultaneous, threads, max_steps, max_states, greedy)`: per-region results as a dict of
+/// lists. `kind` is "path", "bytes" or "callable".
+#[pyfunction]
+#[pyo3(signature = (env, policy, kind, properties, regions=None, method="auto", eps=0.01, eps_return=None, kappa=0.05, seed=1, simultaneous=false, threads=None, max_steps=esrl_check::DEFAULT_MAX_STEPS, max_states=esrl_check::DEFAULT_MAX_STATES, greedy=None))]
+#[allow(clippy::too_many_arguments)] // the checker's whole task, as keyword arguments
+fn check<'py>(
+    py: Python<'py>,
+    env: &Env,
+    policy: Bound<'py, PyAny>,
+    kind: &str,
+    properties: Vec<String>,
+    regions: Option<Vec<usize>>,
+    method: &str,
+    eps: f64,
+    eps_return: Option<f64>,
+    kappa: f64,
+    seed: u64,
+    simultaneous: bool,
+    threads: Option<usize>,
+    max_steps: f64,
+    max_states: usize,
+    greedy: Option<bool>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (n_in, n_act, finite, n_regions, horizon, gamma) = with_core!(&env.core, c => (
+        c.env.obs_len(),
+        c.env.n_actions(),
+        matches!(env.core, AnyCore::Rt(_)),
+        c.env.n_regions(),
+        c.horizon,
+        c.env.task_defaults().gamma
+    ));
+    let policy = match kind {
+        "path" => {
+            let path: std::path::PathBuf = policy.extract()?;
+            if !path.exists() {
+                return Err(PyFileNotFoundError::new_err(format!("policy file {} does not exist", path.display())));
+            }
+            let bytes = esrl_env::files::read_limited(&path, 1 << 31, "policy file")
+                .map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+            PolicyArg::Net(
+                policy_from_bytes(&bytes, greedy).map_err(|e| value_err(format!("{}: {e}", path.display())))?,
+            )
+        }
+        "bytes" => {
+            let bytes: Vec<u8> = policy.extract()?;
+            PolicyArg::Net(policy_from_bytes(&bytes, greedy)?)
+        }
+        "callable" => {
+            if !policy.is_callable() {
+                return Err(value_err("policy is not callable"));
+            }
+            PolicyArg::Callable(PyController { f: policy.unbind(), n_in, n_act, error: Mutex::new(None) })
+        }
+        other => return Err(value_err(format!("policy kind {other:?}"))),
+    };
+    let properties: Vec<Property> = properties
+        .iter()
+        .map(|p| match p.as_str() {
+            "goal" => Ok(Property::Goal),
+            "return" => Ok(Property::Return),
+            other => Err(value_err(format!("property {other:?}: goal, return or both"))),
+        })
+        .collect::<PyResult<_>>()?;
+    let method = parse_method(method, finite)?;
+    let regions = regions.unwrap_or_else(|| (0..n_regions).collect());
+    let task = CheckTask {
+        properties,
+        regions,
+        method,
+        eps_goal: eps,
+        eps_return: eps_return.unwrap_or(if finite { 1.0 } else { 0.01 }),
+        kappa,
+        simultaneous,
+        seed,
+        horizon,
+        gamma,
+    };
+    let controller: &dyn Controller = match &policy {
+        PolicyArg::Net(p) => p,
+        PolicyArg::Callable(c) => c,
+    };
+    let threads = match (&policy, threads) {
+        // A Python callable holds the GIL while it runs: more threads would only wait.
+        (PolicyArg::Callable(_), _) => 1,
+        (_, Some(0)) => return Err(value_err("threads must be at least 1")),
+        (_, Some(n)) => n,
+        (_, None) => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+    };
+    let result: Result<Vec<RegionResult>, String> = py.detach(|| {
+        if task.method == Method::Exact {
+            match &env.core {
+                AnyCore::Rt(c) => esrl_check::check_exact_within(&c.env, controller, &task, max_states, max_steps)
+                    .map(|r| r.0)
+                    .map_err(|e| e.to_string()),
+                AnyCore::Mg(_) => Err(esrl_check::TaskError::NotFinite.to_string()),
+            }
+        } else {
+            with_core!(&env.core, c => {
+                task.check_work(&c.env, max_steps).map_err(|e| e.to_string())?;
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
+                pool.install(|| esrl_check::check_statistical(&c.env, controller, &task, &|| {})).map_err(|e| e.to_string())
+            })
+        }
+    });
+    if let PolicyArg::Callable(c) = &policy {
+        if let Some(e) = c.error.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            return Err(e);
+        }
+    }
+    let results = result.map_err(value_err)?;
+    let guarantees = with_core!(&env.core, c => task.guarantees(&c.env));
+    results_dict(py, &results, &guarantees)
+}
+
+/// Reads a policy file's network: `(layer sizes, metadata)`; raises on a bad file.
+#[pyfunction]
+fn policy_info(path: std::path::PathBuf) -> PyResult<(Vec<usize>, std::collections::BTreeMap<String, String>)> {
+    if !path.exists() {
+        return Err(PyFileNotFoundError::new_err(format!("policy file {} does not exist", path.display())));
+    }
+    let bytes = esrl_env::files::read_limited(&path, 1 << 31, "policy file")
+        .map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+    let (net, meta) = esrl_nn::from_safetensors(&bytes).map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+    let spec = net.spec();
+    let mut sizes = vec![spec.input];
+    sizes.extend(&spec.hidden);
+    sizes.push(spec.output);
+    Ok((sizes, meta))
+}
+
+/// Runs an `esrl` command line in this process (`args` without the program name); returns
+/// its exit status. Output goes to this process's stdout and stderr.
+#[pyfunction]
+fn run_cli(py: Python<'_>, args: Vec<String>) -> i32 {
+    esrl::interrupt::embed();
+    let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args).collect();
+    py.detach(|| esrl::run(argv))
+}
+
+/// Runs an `esrl` command line in this process and raises its failure: `ValueError` for
+/// refused arguments and settings (exit status 1 or 2), `RuntimeError` otherwise (an
+/// interrupt: 130), with the command line's message.
+#[pyfunction]
+fn run_cli_checked(py: Python<'_>, args: Vec<String>) -> PyResult<()> {
+    esrl::interrupt::embed();
+    let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args).collect();
+    py.detach(|| esrl::try_run(argv)).map_err(|f| {
+        let msg = f.message.trim().trim_start_matches("error: ").to_string();
+        if f.code == 1 || f.code == 2 {
+            value_err(msg)
+        } else {
+            PyRuntimeError::new_err(format!("{msg} (exit status {})", f.code))
+        }
+    })
+}
+
+/// The esrl version.
+#[pyfunction]
+fn version() -> &'static str {
+    env!("CARGO_PKG_VERSION")
+}
+
+/// The module.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Env>()?;
+    m.add_class::<VecEnv>()?;
+    m.add_function(wrap_pyfunction!(check, m)?)?;
+    m.add_function(wrap_pyfunction!(policy_info, m)?)?;
+    m.add_function(wrap_pyfunction!(run_cli, m)?)?;
+    m.add_function(wrap_pyfunction!(run_cli_checked, m)?)?;
+    m.add_function(wrap_pyfunction!(version, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,238 @@
+"""The esrl Python package against independent expectations: Gymnasium's own checker, the
+command line's answers for the same model and weights, a NumPy forward pass of the same
+network, and Stable-Baselines3 training on the environment."""
+import json
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import esrl
+
+HERE = os.path.dirname(__file__)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """A DQN trained on tiny by esrl.train (the command line's training, in-process)."""
+    out = tmp_path_factory.mktemp("runs") / "tiny-dqn"
+    run = esrl.train(map="tiny", episodes=1500, seed=3, out=str(out))
+    assert os.path.exists(os.path.join(run, "policy.safetensors"))
+    assert os.path.exists(os.path.join(run, "check", "results.json"))
+    return run
+
+
+def tensors(path):
+    from safetensors.numpy import load_file
+
+    return load_file(path)
+
+
+def numpy_policy(t):
+    """Greedy actions of esrl's tensor layout, computed by NumPy."""
+
+    def act(obs):
+        x = obs
+        i = 0
+        while f"hidden.{i}.weight" in t:
+            x = np.maximum(x @ t[f"hidden.{i}.weight"].T + t[f"hidden.{i}.bias"], 0.0)
+            i += 1
+        return (x @ t["out.weight"].T + t["out.bias"]).argmax(axis=1)
+
+    return act
+
+
+def test_both_environments_pass_gymnasiums_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    for env in [esrl.make("racetrack", map="maze"), esrl.make("minigrid"), gym.make("esrl/Racetrack-v0", map="tiny").unwrapped]:
+        check_env(env, skip_render_check=True)
+    env = gym.make("esrl/MiniGrid-DynamicObstacles-v0")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (385,) and env.action_space.n == 3
+
+
+def test_reset_options_terminated_and_truncated():
+    env = esrl.make("racetrack", map="maze")
+    obs, info = env.reset(seed=5, options={"state": [27, 29, 0, 0]})
+    assert info["state"] == [27, 29, 0, 0] and obs[0] == 27 and obs[1] == 29
+    obs, info = env.reset(options={"region": 3})
+    assert info["region"] == 3
+    x, y = env.region_cells[7]
+    _, info = env.reset(options={"start": (x, y)})
+    assert info["region"] == 7
+    # The same seed, the same episode.
+    a = [env.reset(seed=11)[0]] + [env.step(4)[0] for _ in range(5)]
+    b = [env.reset(seed=11)[0]] + [env.step(4)[0] for _ in range(5)]
+    assert all(np.array_equal(u, v) for u, v in zip(a, b))
+    # Standing still on maze never terminates: truncated at T = 100, not terminated.
+    env.reset(seed=1, options={"state": [27, 29, 0, 0]})
+    env = esrl.make("racetrack", map="maze", noise=0.0)
+    env.reset(options={"state": [27, 29, 0, 0]})
+    for t in range(100):
+        _, _, terminated, truncated, _ = env.step(4)
+        assert not terminated
+        assert truncated == (t == 99)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(4)
+    # Accelerating along the row into the wall terminates with the crash reward, and the
+    # last observation is that of the state the crashing action was taken in.
+    obs, _ = env.reset(options={"state": [27, 29, 0, 0]})
+    for _ in range(20):
+        before = obs
+        obs, reward, terminated, truncated, info = env.step(7)
+        if terminated:
+            break
+    assert terminated and not truncated and info["status"] == "crash" and reward == -50.0
+    np.testing.assert_array_equal(obs, before)
+
+
+def test_bad_arguments_raise_python_exceptions_with_the_command_lines_messages():
+    with pytest.raises(ValueError, match="no shipped map"):
+        esrl.make("racetrack", map="nowhere")
+    with pytest.raises(FileNotFoundError):
+        esrl.make("racetrack", map="missing/file.track")
+    with pytest.raises(ValueError, match="racetrack"):
+        esrl.make("atari")
+    env = esrl.make("racetrack", map="tiny")
+    with pytest.raises(ValueError, match="region 99"):
+        env.reset(options={"region": 99})
+    with pytest.raises(ValueError, match="not a valid state"):
+        env.reset(options={"state": [100, 100, 0, 0]})
+    with pytest.raises(ValueError, match="'region', 'start' or 'state'"):
+        env.reset(options={"cell": 1})
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="actions 0 to 8"):
+        env.step(9)
+    with pytest.raises(ValueError, match="dqn.lr"):
+        esrl.train(map="tiny", episodes=10, set={"dqn.lr": -1.0}, out=os.path.join(HERE, "never"))
+    assert not os.path.exists(os.path.join(HERE, "never"))
+
+
+def test_transitions_equal_the_command_lines_json_service():
+    env = esrl.make("racetrack", map="maze")
+    # States along random episodes, with velocities; every action.
+    queries = []
+    rng = np.random.default_rng(1)
+    for seed in range(20):
+        env.reset(seed=seed)
+        for _ in range(5):
+            state = env.unwrapped._core.state
+            if state is None:
+                break
+            queries.append((state, int(rng.integers(0, 9))))
+            env.step(int(rng.integers(0, 9)))
+    lines = "".join(json.dumps({"state": s, "action": a}) + "\n" for s, a in queries)
+    cli = subprocess.run(
+        [sys.executable, "-c", "import esrl; esrl.main()", "env", "transitions", "--map", "maze"],
+        input=lines, capture_output=True, text=True, check=True,
+    )
+    assert len(cli.stdout.splitlines()) == len(queries) > 50
+    for (state, action), line in zip(queries, cli.stdout.splitlines()):
+        want = json.loads(line)["outcomes"]
+        got = env.unwrapped.transitions(state, action)
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            assert g["p"] == pytest.approx(w["p"]) and g["state"] == w["state"] and g["reward"] == w["reward"]
+
+
+def test_check_of_a_file_equals_the_command_lines_check(tiny_run):
+    env = esrl.make("racetrack", map="tiny")
+    res = esrl.check(os.path.join(tiny_run, "policy.safetensors"), env, property="both")
+    cli = json.load(open(os.path.join(tiny_run, "check", "results.json")))
+    goal = [r["goal"]["value"] for r in cli["regions"]]
+    ret = [r["ret"]["value"] for r in cli["regions"]]
+    np.testing.assert_allclose(res["goal"], goal, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["return"], ret, rtol=0, atol=1e-9)
+    assert len(res["region"]) == 19 and res["goal_guarantee"][0].startswith("exact")
+
+
+def test_a_torch_module_is_checked_like_the_same_weights_saved_as_safetensors(tiny_run, tmp_path):
+    torch = pytest.importorskip("torch") if not os.environ.get("ESRL_PYTHON_TESTS") else __import__("torch")
+    import torch.nn as nn
+    from safetensors.torch import save_file
+
+    t = tensors(os.path.join(tiny_run, "policy.safetensors"))
+    seq = nn.Sequential(nn.Linear(15, 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, 9))
+    names = {"0": "hidden.0", "2": "hidden.1", "4": "out"}
+    seq.load_state_dict({f"{i}.{p}": torch.from_numpy(t[f"{n}.{p}"]) for i, n in names.items() for p in ("weight", "bias")})
+    # The module perturbed a little, so it is not the trained file itself.
+    with torch.no_grad():
+        seq[0].bias.add_(0.01)
+    path = tmp_path / "seq.safetensors"
+    save_file({f"{n}.{p}": seq.state_dict()[f"{i}.{p}"] for i, n in names.items() for p in ("weight", "bias")}, str(path))
+    out = tmp_path / "cli"
+    assert esrl.cli(["check", str(path), "--map", "tiny", "--property", "both", "--out", str(out), "--quiet"]) == 0
+    cli = json.load(open(out / "results.json"))
+    env = esrl.make("racetrack", map="tiny")
+    res = esrl.check(seq, env, property="both")
+    np.testing.assert_array_equal(res["goal"], [r["goal"]["value"] for r in cli["regions"]])
+    np.testing.assert_array_equal(res["return"], [r["ret"]["value"] for r in cli["regions"]])
+    with pytest.raises(ValueError, match="Tanh"):
+        esrl.check(nn.Sequential(nn.Linear(15, 9), nn.Tanh()), env)
+
+
+def test_a_python_callable_gives_the_native_networks_results(tiny_run):
+    env = esrl.make("racetrack", map="tiny")
+    path = os.path.join(tiny_run, "policy.safetensors")
+    act = numpy_policy(tensors(path))
+    for method in ["exact", "clopper-pearson", "okamoto"]:
+        native = esrl.check(path, env, property="both", method=method, eps=0.05, eps_return=5.0)
+        py = esrl.check(act, env, property="both", method=method, eps=0.05, eps_return=5.0)
+        for k in native:
+            np.testing.assert_array_equal(native[k], py[k], err_msg=f"{method}: {k}")
+    calls = []
+
+    def bad(obs):
+        calls.append(len(obs))
+        return np.zeros(len(obs) + 1, dtype=int)
+
+    with pytest.raises(ValueError, match="returned"):
+        esrl.check(bad, env, method="okamoto", eps=0.1)
+    assert len(calls) == 1  # the first error stops the calls
+
+    def raises(obs):
+        raise KeyError("from the policy")
+
+    with pytest.raises(KeyError, match="from the policy"):
+        esrl.check(raises, env, method="okamoto", eps=0.1)
+
+
+def test_the_vector_env_steps_like_single_envs_and_autoresets_on_the_next_step():
+    n = 8
+    venv = esrl.make_vec("racetrack", n, map="tiny")
+    obs, _ = venv.reset(seed=100)
+    singles = [esrl.make("racetrack", map="tiny") for _ in range(n)]
+    sobs = [e.reset(seed=100 + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(obs, np.stack(sobs))
+    rng = np.random.default_rng(0)
+    pending = [False] * n
+    saw_reset = False
+    for _ in range(300):
+        actions = rng.integers(0, 9, size=n)
+        obs, rew, term, trunc, _ = venv.step(actions)
+        for i, e in enumerate(singles):
+            if pending[i]:
+                o, _ = e.reset()
+                assert rew[i] == 0 and not term[i] and not trunc[i]
+                pending[i] = False
+                saw_reset = True
+            else:
+                o, r, te, tr, _ = e.step(int(actions[i]))
+                assert (rew[i], term[i], trunc[i]) == (r, te, tr)
+                pending[i] = te or tr
+            np.testing.assert_array_equal(obs[i], o)
+    assert saw_reset
+    assert obs.dtype == np.float32 and obs.shape == (n, 15)
+
+
+def test_stable_baselines3_dqn_trains_on_racetrack_and_its_policy_is_checked():
+    sb3 = pytest.importorskip("stable_baselines3") if not os.environ.get("ESRL_PYTHON_TESTS") else __import__("stable_baselines3")
+    env = esrl.make("racetrack", map="tiny")
+    model = sb3.DQN("MlpPolicy", env, learning_starts=200, buffer_size=5000, seed=0, verbose=0)
+    model.learn(total_timesteps=3000)
+    res = esrl.check(lambda obs: model.predict(obs, deterministic=True)[0], env, property="goal", method="exact")
+    assert res["goal"].shape == (19,) and np.all((res["goal"] >= 0) & (res["goal"] <= 1))
