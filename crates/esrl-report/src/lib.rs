@@ -12,6 +12,7 @@ pub mod color;
 pub mod compare;
 mod draw;
 pub mod mapview;
+pub mod paired;
 pub mod results;
 pub mod rundir;
 pub mod stagefiles;

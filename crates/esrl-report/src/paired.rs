@@ -1,0 +1,318 @@
+//! Statistics that can separate variants: a variant against its baseline, paired by seed.
+//!
+//! Runs with the same seed share their first P episodes (the same start states, network
+//! initialisation and noise), so the per-seed difference removes what the seeds have in
+//! common. For a measure of both runs of each seed this module gives the mean difference
+//! with a 95 % Student-t interval and a percentile bootstrap interval, the two-sided
+//! Wilcoxon signed-rank p-value (exact for small samples), Holm's correction over a family
+//! of comparisons, and the number of seeds a paired t-test would need to detect a
+//! difference of the observed size with 80 % power. Variances are compared by the log of
+//! their ratio, which is symmetric and additive.
+
+use esrl_check::stats::{beta_inc, beta_quantile, normal_quantile};
+use esrl_env::{Purpose, Rng};
+
+/// Resamples of the bootstrap.
+pub const BOOTSTRAP_RESAMPLES: usize = 10_000;
+/// Largest sample for which the signed-rank p-value is computed exactly.
+pub const WILCOXON_EXACT_MAX: usize = 50;
+
+/// One paired comparison.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Paired {
+    /// Pairs (seeds).
+    pub n: usize,
+    /// Mean of the differences (variant − baseline).
+    pub mean: f64,
+    /// Standard deviation of the differences.
+    pub sd: f64,
+    /// 95 % Student-t interval of the mean difference.
+    pub t_interval: (f64, f64),
+    /// 95 % percentile bootstrap interval of the mean difference.
+    pub bootstrap: (f64, f64),
+    /// Two-sided paired t-test p-value.
+    pub t_p: f64,
+    /// Two-sided Wilcoxon signed-rank p-value.
+    pub wilcoxon_p: f64,
+    /// Seeds a paired t-test (α = 0.05, two-sided) needs for 80 % power at the observed
+    /// mean and standard deviation; None when the mean difference is zero or undefined.
+    pub seeds_for_power: Option<usize>,
+}
+
+/// Quantile `q` of Student's t with `df` degrees of freedom (from the incomplete beta).
+pub fn t_quantile(q: f64, df: f64) -> f64 {
+    if q == 0.5 {
+        return 0.0;
+    }
+    let upper = q > 0.5;
+    let tail = if upper { 1.0 - q } else { q };
+    let x = beta_quantile(2.0 * tail, df / 2.0, 0.5);
+    let t = (df * (1.0 / x - 1.0)).sqrt();
+    if upper {
+        t
+    } else {
+        -t
+    }
+}
+
+/// Two-sided p-value of a t statistic with `df` degrees of freedom.
+pub fn t_two_sided_p(t: f64, df: f64) -> f64 {
+    if !t.is_finite() {
+        return if t.is_nan() { f64::NAN } else { 0.0 };
+    }
+    beta_inc(df / 2.0, 0.5, df / (df + t * t))
+}
+
+/// Mean and sample standard deviation.
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd =
+        if v.len() > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { f64::NAN };
+    (mean, sd)
+}
+
+/// 95 % Student-t interval of the mean of `v`.
+pub fn t_interval(v: &[f64]) -> (f64, f64) {
+    let (mean, sd) = mean_sd(v);
+    let half = t_quantile(0.975, (v.len() as f64) - 1.0) * sd / (v.len() as f64).sqrt();
+    (mean - half, mean + half)
+}
+
+/// 95 % percentile bootstrap interval of the mean of `v` (`resamples` resamples from the
+/// random stream `seed`, so it is reproducible).
+pub fn bootstrap_interval(v: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mut rng = Rng::stream(seed, Purpose::Other, 0xB007, v.len() as u64);
+    let n = v.len();
+    let mut means: Vec<f64> = (0..resamples)
+        .map(|_| (0..n).map(|_| v[((rng.uniform() * n as f64) as usize).min(n - 1)]).sum::<f64>() / n as f64)
+        .collect();
+    means.sort_by(|a, b| a.total_cmp(b));
+    let at = |q: f64| means[((q * resamples as f64) as usize).min(resamples - 1)];
+    (at(0.025), at(0.975))
+}
+
+/// Two-sided Wilcoxon signed-rank p-value of the differences `d` (zeros dropped, ties given
+/// their average rank): exact by counting sign assignments for up to
+/// [`WILCOXON_EXACT_MAX`] non-zero differences, else the normal approximation with the tie
+/// correction. 1 when every difference is zero.
+pub fn wilcoxon_signed_rank(d: &[f64]) -> f64 {
+    let mut nz: Vec<f64> = d.iter().copied().filter(|x| *x != 0.0 && !x.is_nan()).collect();
+    let n = nz.len();
+    if n == 0 {
+        return 1.0;
+    }
+    nz.sort_by(|a, b| a.abs().total_cmp(&b.abs()));
+    // Doubled ranks (integers even with half ranks from ties).
+    let mut rank2 = vec![0usize; n];
+    let mut i = 0;
+    let mut ties = Vec::new();
+    while i < n {
+        let mut j = i;
+        while j + 1 < n && nz[j + 1].abs() == nz[i].abs() {
+            j += 1;
+        }
+        for r in rank2.iter_mut().take(j + 1).skip(i) {
+            *r = i + j + 2; // 2 × the average of ranks i+1..=j+1
+        }
+        ties.push(j - i + 1);
+        i = j + 1;
+    }
+    let w_plus2: usize = nz.iter().zip(&rank2).filter(|(x, _)| **x > 0.0).map(|(_, r)| r).sum();
+    let total2: usize = rank2.iter().sum();
+    if n <= WILCOXON_EXACT_MAX {
+        // counts[s] = sign assignments whose doubled positive rank sum is s.
+        let mut counts = vec![0f64; total2 + 1];
+        counts[0] = 1.0;
+        let mut reach = 0;
+        for &r in &rank2 {
+            for s in (0..=reach).rev() {
+                if counts[s] != 0.0 {
+                    counts[s + r] += counts[s];
+                }
+            }
+            reach += r;
+        }
+        let all = 2f64.powi(n as i32);
+        let low = w_plus2.min(total2 - w_plus2);
+        let tail: f64 = counts[..=low].iter().sum::<f64>() / all;
+        return (2.0 * tail).min(1.0);
+    }
+    let nf = n as f64;
+    let mean = nf * (nf + 1.0) / 4.0;
+    let tie: f64 = ties.iter().map(|&t| (t * t * t - t) as f64).sum::<f64>() / 48.0;
+    let var = nf * (nf + 1.0) * (2.0 * nf + 1.0) / 24.0 - tie;
+    let w = w_plus2 as f64 / 2.0;
+    // Continuity correction towards the mean.
+    let z = ((w - mean).abs() - 0.5).max(0.0) / var.sqrt();
+    (2.0 * (1.0 - phi(z))).min(1.0)
+}
+
+/// Standard normal distribution function.
+fn phi(z: f64) -> f64 {
+    0.5 * esrl_check::stats::erfc(-z / std::f64::consts::SQRT_2)
+}
+
+/// Holm's step-down adjusted p-values (same order as `p`): controls the family-wise error
+/// rate of the whole family.
+pub fn holm(p: &[f64]) -> Vec<f64> {
+    let m = p.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| p[a].total_cmp(&p[b]));
+    let mut adjusted = vec![0.0; m];
+    let mut running = 0.0f64;
+    for (k, &i) in order.iter().enumerate() {
+        running = running.max(((m - k) as f64 * p[i]).min(1.0));
+        adjusted[i] = running;
+    }
+    adjusted
+}
+
+/// Seeds a two-sided paired t-test at level 0.05 needs for 80 % power against a mean
+/// difference `mean` with standard deviation `sd`: the smallest n with
+/// n ≥ ((t_{0.975,n−1} + t_{0.8,n−1}) · sd / |mean|)².
+pub fn seeds_for_power(mean: f64, sd: f64) -> Option<usize> {
+    if !(mean.is_finite() && sd.is_finite()) || mean == 0.0 {
+        return None;
+    }
+    let ratio = (sd / mean).powi(2);
+    let need = |n: usize| {
+        let df = (n - 1) as f64;
+        (t_quantile(0.975, df) + t_quantile(0.8, df)).powi(2) * ratio
+    };
+    (2..=1_000_000).find(|&n| n as f64 >= need(n))
+}
+
+/// The paired comparison of `variant` against `baseline` (same length, one value per seed,
+/// in the same seed order); `seed` names the bootstrap's random stream.
+pub fn paired(variant: &[f64], baseline: &[f64], seed: u64) -> Paired {
+    assert_eq!(variant.len(), baseline.len(), "paired values per seed");
+    let d: Vec<f64> = variant.iter().zip(baseline).map(|(a, b)| a - b).collect();
+    let n = d.len();
+    let (mean, sd) = mean_sd(&d);
+    let (t_interval, t_p) = if n >= 2 {
+        let t = if sd > 0.0 { mean / (sd / (n as f64).sqrt()) } else { f64::INFINITY.copysign(mean) };
+        (
+            t_interval(&d),
+            if sd > 0.0 {
+                t_two_sided_p(t, (n - 1) as f64)
+            } else if mean == 0.0 {
+                1.0
+            } else {
+                0.0
+            },
+        )
+    } else {
+        ((f64::NAN, f64::NAN), f64::NAN)
+    };
+    Paired {
+        n,
+        mean,
+        sd,
+        t_interval,
+        bootstrap: bootstrap_interval(&d, BOOTSTRAP_RESAMPLES, seed),
+        t_p,
+        wilcoxon_p: wilcoxon_signed_rank(&d),
+        seeds_for_power: if n >= 2 { seeds_for_power(mean, sd) } else { None },
+    }
+}
+
+/// log(variance of the variant / variance of the baseline) per seed: below 0 where the
+/// variant's per-region spread is smaller.
+pub fn log_ratios(variant: &[f64], baseline: &[f64]) -> Vec<f64> {
+    variant.iter().zip(baseline).map(|(a, b)| (a / b).ln()).collect()
+}
+
+/// Quantile `q` of a standard normal (re-exported for the report's power notes).
+pub fn z(q: f64) -> f64 {
+    normal_quantile(q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn t_quantiles_and_p_values_match_the_table() {
+        // Textbook table values.
+        for (df, want) in [(1.0, 12.706), (4.0, 2.776), (9.0, 2.262), (30.0, 2.042)] {
+            assert!((t_quantile(0.975, df) - want).abs() < 1e-3, "df {df}: {}", t_quantile(0.975, df));
+        }
+        assert!((t_quantile(0.8, 10.0) - 0.8791).abs() < 1e-3);
+        assert!((t_quantile(0.025, 4.0) + 2.776).abs() < 1e-3);
+        assert!((t_two_sided_p(2.776, 4.0) - 0.05).abs() < 1e-3);
+        assert!((t_two_sided_p(0.0, 7.0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_hand_computed_paired_t_interval() {
+        // Differences 1..5: mean 3, s = sqrt(2.5), se = s/sqrt(5), t_{0.975,4} = 2.7764.
+        let p = paired(&[2.0, 4.0, 6.0, 8.0, 10.0], &[1.0, 2.0, 3.0, 4.0, 5.0], 1);
+        assert_eq!(p.n, 5);
+        assert!((p.mean - 3.0).abs() < 1e-12);
+        let half = 2.776_445 * (2.5f64).sqrt() / 5f64.sqrt();
+        assert!((p.t_interval.0 - (3.0 - half)).abs() < 1e-4 && (p.t_interval.1 - (3.0 + half)).abs() < 1e-4);
+        // t = 3 / (sqrt(2.5)/sqrt(5)) = 4.2426, df 4: p = 0.01324 (table).
+        assert!((p.t_p - 0.013_24).abs() < 1e-4, "{}", p.t_p);
+    }
+
+    #[test]
+    fn wilcoxon_exact_p_values_by_hand() {
+        // All five positive: W- = 0, one assignment of 32 in each tail: p = 2/32.
+        assert!((wilcoxon_signed_rank(&[1.0, 2.0, 3.0, 4.0, 5.0]) - 0.0625).abs() < 1e-12);
+        // 1, -2, 3, 4, 5: W- = 2; subsets of {1..5} with sum <= 2: {}, {1}, {2}: p = 6/32.
+        assert!((wilcoxon_signed_rank(&[1.0, -2.0, 3.0, 4.0, 5.0]) - 0.1875).abs() < 1e-12);
+        // Six positive: 2/64.
+        assert!((wilcoxon_signed_rank(&[0.5, 1.0, 2.0, 3.0, 4.0, 5.0]) - 0.03125).abs() < 1e-12);
+        // Zeros are dropped; ties get half ranks: |1, -1| ranks 1.5, 1.5: W- = 1.5 of 3;
+        // assignments {}, {a}, {b}, {a,b} have sums 0, 1.5, 1.5, 3: P(W- <= 1.5) = 3/4, p = 1.
+        assert_eq!(wilcoxon_signed_rank(&[0.0, 1.0, -1.0]), 1.0);
+        assert_eq!(wilcoxon_signed_rank(&[0.0, 0.0]), 1.0);
+        // Large samples, the normal approximation by hand: 1..60 with the multiples of 3
+        // negative: W+ = 1830 − 630 = 1200, mean 915, variance 60·61·121/24 = 18452.5,
+        // z = (1200 − 915 − 0.5)/135.84 = 2.0944, p = 2(1 − Φ(z)) = 0.03623.
+        let d: Vec<f64> = (1..=60).map(|i| if i % 3 == 0 { -(i as f64) } else { i as f64 }).collect();
+        let p = wilcoxon_signed_rank(&d);
+        assert!((p - 0.036_23).abs() < 2e-4, "{p}");
+        // At n = 50 the exact count and the approximation nearly agree.
+        let d: Vec<f64> = (1..=50).map(|i| if i % 3 == 0 { -(i as f64) } else { i as f64 }).collect();
+        let (w_plus, mean, var) = (1275.0 - 408.0, 637.5, 50.0 * 51.0 * 101.0 / 24.0);
+        let approx = 2.0 * (1.0 - phi((w_plus - mean - 0.5) / f64::sqrt(var)));
+        assert!((wilcoxon_signed_rank(&d) - approx).abs() < 0.003, "{} {approx}", wilcoxon_signed_rank(&d));
+    }
+
+    #[test]
+    fn holm_adjusts_step_down_and_stays_monotone() {
+        let a = holm(&[0.01, 0.04, 0.03]);
+        // Sorted 0.01·3 = 0.03, 0.03·2 = 0.06, 0.04·1 = 0.04 -> max so far 0.06.
+        assert_eq!(a, vec![0.03, 0.06, 0.06]);
+        assert_eq!(holm(&[0.5, 0.9]), vec![1.0, 1.0]);
+        assert!(holm(&[]).is_empty());
+    }
+
+    #[test]
+    fn seeds_for_80_percent_power() {
+        // G*Power, paired t-test, dz = 0.5, α = 0.05 two-sided, power 0.8: n = 34.
+        assert_eq!(seeds_for_power(0.5, 1.0), Some(34));
+        // dz = 1: n = 10; dz = 0.2: n = 199.
+        assert_eq!(seeds_for_power(1.0, 1.0), Some(10));
+        assert_eq!(seeds_for_power(0.2, 1.0), Some(199));
+        assert_eq!(seeds_for_power(0.0, 1.0), None);
+    }
+
+    #[test]
+    fn the_bootstrap_is_reproducible_and_brackets_the_mean() {
+        let v = [0.3, -0.1, 0.4, 0.2, 0.05, 0.25, 0.1, 0.35];
+        let a = bootstrap_interval(&v, 10_000, 7);
+        assert_eq!(a, bootstrap_interval(&v, 10_000, 7));
+        let mean = v.iter().sum::<f64>() / 8.0;
+        let t = t_interval(&v);
+        assert!(a.0 < mean && mean < a.1);
+        // The percentile interval is a little narrower than Student's for 8 values.
+        assert!(a.0 > t.0 - 0.02 && a.1 < t.1 + 0.02, "{a:?} {t:?}");
+        assert_eq!(bootstrap_interval(&[2.0, 2.0, 2.0], 100, 1), (2.0, 2.0));
+    }
+}
