@@ -13,6 +13,7 @@ pub mod compare;
 mod draw;
 pub mod mapview;
 pub mod paired;
+pub mod paper;
 pub mod results;
 pub mod rundir;
 pub mod stagefiles;
