@@ -14,6 +14,7 @@ mod draw;
 pub mod mapview;
 pub mod paired;
 pub mod paper;
+pub mod reproduce;
 pub mod results;
 pub mod rundir;
 pub mod stagefiles;

@@ -169,7 +169,13 @@ pub struct Figure {
     pub tests: &'static [Claim],
 }
 
-const fn c(variant: &'static str, baseline: &'static str, map: &'static str, measure: Measure, direction: Direction) -> Claim {
+const fn c(
+    variant: &'static str,
+    baseline: &'static str,
+    map: &'static str,
+    measure: Measure,
+    direction: Direction,
+) -> Claim {
     Claim { variant, baseline, map, measure, direction }
 }
 
@@ -393,7 +399,8 @@ mod tests {
 
     #[test]
     fn the_grid_has_the_papers_43_runs_per_seed() {
-        let count = |env: &str| GRID.iter().filter(|b| b.env == env).map(|b| b.maps.len() * b.variants.len()).sum::<usize>();
+        let count =
+            |env: &str| GRID.iter().filter(|b| b.env == env).map(|b| b.maps.len() * b.variants.len()).sum::<usize>();
         assert_eq!(count("racetrack"), 32);
         assert_eq!(count("minigrid"), 11);
     }

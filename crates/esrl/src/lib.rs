@@ -44,6 +44,9 @@ pub enum Command {
     /// Experiment grids: plan, run on all cores, submit to Slurm, follow, collect.
     #[command(subcommand)]
     Sweep(commands::sweep::SweepCommand),
+    /// Reproduce the paper: its experiment grid as sweeps, the final policies checked, and a
+    /// report of Figs. 5–21 with a verdict per claim.
+    Reproduce(commands::reproduce::ReproduceArgs),
     /// Measure esrl's hot paths on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -87,6 +90,7 @@ where
         Command::Check(a) => commands::check::run(a),
         Command::Compare(a) => commands::compare::run(a),
         Command::Sweep(c) => commands::sweep::run(c),
+        Command::Reproduce(a) => commands::reproduce::run(a),
         Command::Plot(c) => commands::check::plot(c),
         Command::ExportChain(a) => commands::check::export(a),
     };

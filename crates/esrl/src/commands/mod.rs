@@ -5,5 +5,6 @@ pub mod check;
 pub mod compare;
 pub mod env;
 pub mod maps;
+pub mod reproduce;
 pub mod sweep;
 pub mod train;

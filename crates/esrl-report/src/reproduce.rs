@@ -1,0 +1,674 @@
+//! The report of `esrl reproduce`: for each of the paper's result figures (Figs. 5–21, see
+//! [`crate::paper`]) the same kind of figure made from our runs, the paper's claim, our
+//! paired measurement and a verdict; learning curves of the stage evaluations.
+//!
+//! The verdict rule is fixed in advance and printed in the report: each claim is a paired
+//! comparison by seed; its p-value is the two-sided paired t-test's, Holm-adjusted over the
+//! figure's family of comparisons. A comparison *supports* the claim when the adjusted
+//! p < 0.05 and the mean difference has the claimed sign, *contradicts* it when p < 0.05 and
+//! the sign is the other, and is *inconclusive* otherwise. The Wilcoxon signed-rank p-value
+//! (exact) and its Holm adjustment are reported beside it as a check that needs no normality.
+
+use crate::barchart::{Bar, BarChart};
+use crate::mapview::{HeatValues, MapPicture};
+use crate::paired::{holm, paired, Paired};
+use crate::paper::{Claim, Direction, Figure, Measure, Panels, FIGURES};
+use crate::write_atomic;
+use esrl_env::GridLayout;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// What the report needs of one finished run.
+#[derive(Clone, Debug)]
+pub struct RunData {
+    /// Variant name (`DQN`, `EID^R_DQN`, ...).
+    pub variant: String,
+    /// Map or layout name.
+    pub map: String,
+    /// Seed.
+    pub seed: u64,
+    /// Goal probability per region.
+    pub goal: Vec<f64>,
+    /// Discounted return per region.
+    pub ret: Vec<f64>,
+    /// Episodes started per region.
+    pub starts: Vec<f64>,
+    /// States used for learning per region's cell.
+    pub states: Vec<f64>,
+    /// Per stage: (episode, mean E, mean E over the selected regions).
+    pub stages: Vec<(u64, f64, f64)>,
+}
+
+/// A map's picture data.
+#[derive(Clone, Debug)]
+pub struct MapInfo {
+    /// The grid.
+    pub layout: GridLayout,
+    /// Each region's cell.
+    pub region_cells: Vec<(u16, u16)>,
+    /// Selected regions.
+    pub selected: Vec<bool>,
+    /// Regions in the quarter nearest the goal.
+    pub near_goal: Vec<bool>,
+}
+
+fn mean_of(values: &[f64], mask: Option<&[bool]>) -> f64 {
+    let (s, n) = values
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| mask.is_none_or(|m| m[*i]))
+        .fold((0.0, 0usize), |(s, n), (_, v)| (s + v, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+impl RunData {
+    /// The run's value of `m` (for a variance: the variance itself; tests take its log).
+    pub fn measure(&self, m: Measure, map: &MapInfo) -> f64 {
+        let sel = Some(map.selected.as_slice());
+        match m {
+            Measure::ReturnMean => mean_of(&self.ret, None),
+            Measure::ReturnVariance => {
+                let mu = mean_of(&self.ret, None);
+                self.ret.iter().map(|v| (v - mu).powi(2)).sum::<f64>() / self.ret.len().max(1) as f64
+            }
+            Measure::ReturnMeanSelected => mean_of(&self.ret, sel),
+            Measure::GoalMean => mean_of(&self.goal, None),
+            Measure::GoalMeanSelected => mean_of(&self.goal, sel),
+            Measure::TrainingShareSelected => {
+                let total: f64 = self.states.iter().sum();
+                let s: f64 = self.states.iter().zip(&map.selected).filter(|(_, &s)| s).map(|(v, _)| v).sum();
+                s / total
+            }
+            Measure::StartsNearGoal => {
+                let total: f64 = self.starts.iter().sum();
+                let s: f64 = self.starts.iter().zip(&map.near_goal).filter(|(_, &s)| s).map(|(v, _)| v).sum();
+                s / total
+            }
+        }
+    }
+}
+
+/// One tested comparison with its statistics.
+#[derive(Clone, Debug)]
+pub struct Tested {
+    /// The claim.
+    pub claim: Claim,
+    /// Paired statistics (of ln values for variances); None when runs are missing.
+    pub stats: Option<Paired>,
+    /// Holm-adjusted paired t p-value.
+    pub holm_t: f64,
+    /// Holm-adjusted Wilcoxon p-value.
+    pub holm_wilcoxon: f64,
+    /// supports, contradicts, inconclusive, or missing.
+    pub verdict: &'static str,
+}
+
+/// Per-seed values of `variant` and `baseline` on `map` for `m`, paired by seed.
+fn pairs(runs: &[RunData], maps: &BTreeMap<String, MapInfo>, c: &Claim) -> Option<(Vec<f64>, Vec<f64>)> {
+    let map = maps.get(c.map)?;
+    let of = |v: &str| -> BTreeMap<u64, f64> {
+        runs.iter().filter(|r| r.variant == v && r.map == c.map).map(|r| (r.seed, r.measure(c.measure, map))).collect()
+    };
+    let (a, b) = (of(c.variant), of(c.baseline));
+    let seeds: Vec<u64> = a.keys().filter(|s| b.contains_key(s)).copied().collect();
+    if seeds.len() < 2 {
+        return None;
+    }
+    let tf = |x: f64| if c.measure == Measure::ReturnVariance { x.ln() } else { x };
+    Some((seeds.iter().map(|s| tf(a[s])).collect(), seeds.iter().map(|s| tf(b[s])).collect()))
+}
+
+/// Tests a figure's claims (Holm over the figure's family).
+pub fn test_figure(f: &Figure, runs: &[RunData], maps: &BTreeMap<String, MapInfo>) -> Vec<Tested> {
+    let stats: Vec<Option<Paired>> = f
+        .tests
+        .iter()
+        .enumerate()
+        .map(|(k, c)| pairs(runs, maps, c).map(|(a, b)| paired(&a, &b, f.number as u64 * 100 + k as u64)))
+        .collect();
+    let present: Vec<usize> = (0..stats.len()).filter(|&i| stats[i].is_some()).collect();
+    let ht = holm(&present.iter().map(|&i| stats[i].as_ref().unwrap().t_p).collect::<Vec<_>>());
+    let hw = holm(&present.iter().map(|&i| stats[i].as_ref().unwrap().wilcoxon_p).collect::<Vec<_>>());
+    f.tests
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let Some(k) = present.iter().position(|&j| j == i) else {
+                return Tested {
+                    claim: *c,
+                    stats: None,
+                    holm_t: f64::NAN,
+                    holm_wilcoxon: f64::NAN,
+                    verdict: "missing",
+                };
+            };
+            let s = stats[i].clone().unwrap();
+            let agrees = match c.direction {
+                Direction::Higher => s.mean > 0.0,
+                Direction::Lower => s.mean < 0.0,
+            };
+            let verdict = if ht[k] < 0.05 && agrees {
+                "supports"
+            } else if ht[k] < 0.05 {
+                "contradicts"
+            } else {
+                "inconclusive"
+            };
+            Tested { claim: *c, stats: Some(s), holm_t: ht[k], holm_wilcoxon: hw[k], verdict }
+        })
+        .collect()
+}
+
+/// A figure's verdict from its comparisons.
+pub fn figure_verdict(tests: &[Tested]) -> &'static str {
+    let n = |v: &str| tests.iter().filter(|t| t.verdict == v).count();
+    let (sup, con, miss) = (n("supports"), n("contradicts"), n("missing"));
+    if miss == tests.len() {
+        "not run"
+    } else if sup > 0 && con > 0 {
+        "mixed"
+    } else if con > 0 {
+        "contradicted"
+    } else if sup > 0 && sup + miss == tests.len() {
+        "supported"
+    } else if sup > 0 {
+        "partly supported"
+    } else {
+        "inconclusive"
+    }
+}
+
+fn fmt(v: f64) -> String {
+    if v.is_nan() {
+        "–".into()
+    } else if v.abs() >= 100.0 {
+        format!("{v:.1}")
+    } else if v.abs() >= 1.0 {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+fn fmt_p(p: f64) -> String {
+    if p.is_nan() {
+        "–".into()
+    } else if p < 0.001 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
+/// Writes a picture as PNG and SVG.
+fn write_picture(out: &Path, stem: &str, png: Vec<u8>, svg: String) -> std::io::Result<()> {
+    write_atomic(&out.join(format!("{stem}.png")), &png)?;
+    write_atomic(&out.join(format!("{stem}.svg")), svg.as_bytes())
+}
+
+/// Mean over seeds of a per-region vector.
+fn mean_vec(runs: &[&RunData], get: impl Fn(&RunData) -> &Vec<f64>) -> Vec<f64> {
+    let n = runs.len().max(1) as f64;
+    let len = runs.first().map(|r| get(r).len()).unwrap_or(0);
+    (0..len).map(|i| runs.iter().map(|r| get(r)[i]).sum::<f64>() / n).collect()
+}
+
+fn slug(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' }).collect()
+}
+
+/// Heat-map panels of one figure: per variant the mean over seeds, one colour scale; per
+/// stage variant the paired mean difference to the figure's first variant, a symmetric
+/// scale. Returns the Markdown of the panels.
+fn heat_panels(
+    f: &Figure,
+    map_name: &str,
+    what: &str,
+    runs: &[RunData],
+    map: &MapInfo,
+    out: &Path,
+) -> std::io::Result<String> {
+    let get = |r: &RunData| -> Vec<f64> {
+        match what {
+            "return" => r.ret.clone(),
+            "goal" => r.goal.clone(),
+            "starts" => r.starts.clone(),
+            _ => r.states.clone(),
+        }
+    };
+    let label = match what {
+        "return" => "discounted return",
+        "goal" => "goal probability",
+        "starts" => "episodes started",
+        _ => "states used for learning",
+    };
+    let per_variant: Vec<(String, Vec<f64>, usize)> = f
+        .variants
+        .iter()
+        .map(|v| {
+            let rs: Vec<RunData> = runs
+                .iter()
+                .filter(|r| r.variant == *v && r.map == map_name)
+                .map(|r| {
+                    let mut r = r.clone();
+                    r.ret = get(&r);
+                    r
+                })
+                .collect();
+            let refs: Vec<&RunData> = rs.iter().collect();
+            (v.to_string(), mean_vec(&refs, |r| &r.ret), rs.len())
+        })
+        .filter(|(_, v, _)| !v.is_empty())
+        .collect();
+    if per_variant.is_empty() {
+        return Ok("(no runs)\n".into());
+    }
+    let all: Vec<f64> = per_variant.iter().flat_map(|(_, v, _)| v.iter().copied()).filter(|v| v.is_finite()).collect();
+    let (lo, hi) =
+        (all.iter().copied().fold(f64::INFINITY, f64::min), all.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+    let mut md = String::from("| ");
+    let mut row2 = String::from("| ");
+    for (v, values, n) in &per_variant {
+        let stem = format!("fig{:02}-{}-{}", f.number, slug(map_name), slug(v));
+        let pic = MapPicture {
+            layout: &map.layout,
+            region_cells: &map.region_cells,
+            selected: Some(&map.selected),
+            heat: Some(HeatValues {
+                values: values.clone(),
+                lo,
+                hi: if hi > lo { hi } else { lo + 1.0 },
+                label: format!("{label}, mean of {n} seeds"),
+            }),
+            title: vec![format!("Fig. {}: {v} on {map_name}", f.number)],
+        };
+        write_picture(out, &stem, pic.to_png(), pic.to_svg())?;
+        let _ = write!(md, "![{v}]({stem}.png) | ");
+        let _ = write!(row2, "{v} ({n} seeds) | ");
+    }
+    md.push('\n');
+    md.push_str(&"|---".repeat(per_variant.len()));
+    md.push_str("|\n");
+    md.push_str(&row2);
+    md.push('\n');
+    // Paired differences to the first variant (the baseline), per region, mean over seeds.
+    let base = f.variants[0];
+    let mut diffs = Vec::new();
+    for v in &f.variants[1..] {
+        let mut per_seed: Vec<Vec<f64>> = Vec::new();
+        for r in runs.iter().filter(|r| r.variant == *v && r.map == map_name) {
+            if let Some(b) = runs.iter().find(|b| b.variant == base && b.map == map_name && b.seed == r.seed) {
+                per_seed.push(get(r).iter().zip(get(b)).map(|(x, y)| x - y).collect());
+            }
+        }
+        if per_seed.is_empty() {
+            continue;
+        }
+        let n = per_seed.len() as f64;
+        let mean: Vec<f64> = (0..per_seed[0].len()).map(|i| per_seed.iter().map(|d| d[i]).sum::<f64>() / n).collect();
+        diffs.push((v.to_string(), mean, per_seed.len()));
+    }
+    if !diffs.is_empty() {
+        let m =
+            diffs.iter().flat_map(|(_, d, _)| d.iter()).filter(|x| x.is_finite()).fold(0.0f64, |a, b| a.max(b.abs()));
+        let m = if m > 0.0 { m } else { 1.0 };
+        md.push_str(&format!(
+            "\nPaired difference to {base} per region (variant − {base}, same seed; mean over seeds):\n\n| "
+        ));
+        let mut names = String::from("| ");
+        for (v, d, n) in &diffs {
+            let stem = format!("fig{:02}-{}-{}-minus-{}", f.number, slug(map_name), slug(v), slug(base));
+            let pic = MapPicture {
+                layout: &map.layout,
+                region_cells: &map.region_cells,
+                selected: Some(&map.selected),
+                heat: Some(HeatValues {
+                    values: d.clone(),
+                    lo: -m,
+                    hi: m,
+                    label: format!("{label}: {v} − {base}, {n} seeds"),
+                }),
+                title: vec![format!("Fig. {}: {v} − {base} on {map_name}", f.number)],
+            };
+            write_picture(out, &stem, pic.to_png(), pic.to_svg())?;
+            let _ = write!(md, "![{v} − {base}]({stem}.png) | ");
+            let _ = write!(names, "{v} − {base} | ");
+        }
+        md.push('\n');
+        md.push_str(&"|---".repeat(diffs.len()));
+        md.push_str("|\n");
+        md.push_str(&names);
+        md.push('\n');
+    }
+    Ok(md)
+}
+
+/// Bar charts of one figure: per map and measure, mean and 95 % interval over seeds.
+fn bar_panels(
+    f: &Figure,
+    maps_of: &[&str],
+    measures: &[Measure],
+    runs: &[RunData],
+    maps: &BTreeMap<String, MapInfo>,
+    out: &Path,
+) -> std::io::Result<String> {
+    let mut md = String::new();
+    for m in measures {
+        for map_name in maps_of {
+            let Some(map) = maps.get(*map_name) else { continue };
+            let mut bars = Vec::new();
+            for v in f.variants {
+                let vals: Vec<f64> =
+                    runs.iter().filter(|r| r.variant == *v && r.map == *map_name).map(|r| r.measure(*m, map)).collect();
+                if vals.is_empty() {
+                    continue;
+                }
+                let iv = esrl_check::stats::mean_interval(&vals);
+                let half = if iv.half.is_finite() { iv.half } else { 0.0 };
+                bars.push(Bar {
+                    label: v.to_string(),
+                    value: iv.mean,
+                    lo: iv.mean - half,
+                    hi: iv.mean + half,
+                    marker: None,
+                });
+            }
+            if bars.is_empty() {
+                continue;
+            }
+            let stem = format!("fig{:02}-{}-{}", f.number, slug(map_name), m.key());
+            let chart = BarChart {
+                title: format!("Fig. {}: {} on {map_name}", f.number, m.title()),
+                ylabel: m.title().into(),
+                bars,
+                note: "mean over seeds, 95% Student-t interval".into(),
+            };
+            write_picture(out, &stem, chart.to_png(), chart.to_svg())?;
+            let _ = writeln!(md, "![{} on {map_name}]({stem}.png)", m.title());
+        }
+    }
+    Ok(md)
+}
+
+/// Learning curves: per map and variant with stages, the median and interquartile range of
+/// each stage's mean E over seeds, as a table (the numbers behind the curve).
+fn learning_curves(runs: &[RunData]) -> String {
+    let mut groups: BTreeMap<(String, String), Vec<&RunData>> = BTreeMap::new();
+    for r in runs.iter().filter(|r| !r.stages.is_empty()) {
+        groups.entry((r.map.clone(), r.variant.clone())).or_default().push(r);
+    }
+    let mut md = String::new();
+    for ((map, variant), rs) in groups {
+        let stages = rs.iter().map(|r| r.stages.len()).min().unwrap_or(0);
+        let _ = writeln!(md, "\n**{variant} on {map}** ({} seeds): mean E per stage, median [IQR]\n", rs.len());
+        md.push_str("| stage | episode | mean E | mean E, selected |\n|---|---|---|---|\n");
+        for s in 0..stages {
+            let q = |get: &dyn Fn(&(u64, f64, f64)) -> f64| {
+                let mut v: Vec<f64> = rs.iter().map(|r| get(&r.stages[s])).filter(|x| x.is_finite()).collect();
+                v.sort_by(|a, b| a.total_cmp(b));
+                if v.is_empty() {
+                    return "–".to_string();
+                }
+                let at = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+                format!("{:.3} [{:.3}, {:.3}]", at(0.5), at(0.25), at(0.75))
+            };
+            let _ = writeln!(md, "| {} | {} | {} | {} |", s + 1, rs[0].stages[s].0, q(&|x| x.1), q(&|x| x.2));
+        }
+    }
+    md
+}
+
+/// Everything the report says about how it was made.
+#[derive(Clone, Debug)]
+pub struct ReportHeader {
+    /// The command that made it.
+    pub command: String,
+    /// esrl version.
+    pub version: String,
+    /// How the final policies were checked.
+    pub checking: String,
+    /// Seeds per variant asked for.
+    pub seeds: usize,
+    /// Budget scale.
+    pub scale: f64,
+    /// Settings overridden for every run (`--set`).
+    pub overrides: Vec<String>,
+}
+
+/// Writes `report.md` and every figure into `out`; returns the report's text.
+pub fn write_report(
+    header: &ReportHeader,
+    runs: &[RunData],
+    maps: &BTreeMap<String, MapInfo>,
+    out: &Path,
+) -> std::io::Result<String> {
+    std::fs::create_dir_all(out)?;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Reproducing Gros et al., DSMC Evaluation Stages (Figs. 5–21)\n");
+    let _ = writeln!(
+        md,
+        "Made by `{}` (esrl {}), {} seeds per variant asked for, budget scale {} of the paper's. {} runs found. Final policies checked {}.\n",
+        header.command,
+        header.version,
+        header.seeds,
+        header.scale,
+        runs.len(),
+        header.checking
+    );
+    if !header.overrides.is_empty() {
+        let _ = writeln!(md, "Settings changed from the paper's for every run: `{}`.\n", header.overrides.join("`, `"));
+    }
+    md.push_str(
+        "**Verdict rule (fixed before any result):** each claim is a comparison of a variant with its baseline, paired by seed \
+(runs with one seed share their first P episodes). Its p-value is the two-sided paired t-test's, Holm-adjusted over the \
+figure's comparisons. A comparison *supports* the claim when the adjusted p < 0.05 and the mean difference has the claimed \
+sign, *contradicts* it when p < 0.05 with the other sign, and is *inconclusive* otherwise. A figure is *supported* when \
+every comparison supports, *partly supported* when some do and none contradicts, *contradicted* when some contradict and \
+none supports, *mixed* when both happen. Variances are compared as log-ratios. The exact Wilcoxon signed-rank p-value and \
+its Holm adjustment are shown as a check without the normality assumption (with n seeds its smallest two-sided value is \
+2/2^n). \"Seeds for 80 % power\" is what a paired t-test would need for a difference of the observed size.\n\n",
+    );
+    let mut summary = String::from("| figure | claim | verdict |\n|---|---|---|\n");
+    let mut body = String::new();
+    for f in FIGURES {
+        let tests = test_figure(f, runs, maps);
+        let verdict = figure_verdict(&tests);
+        let _ = writeln!(summary, "| [{}](#fig-{}) | {} | **{verdict}** |", f.number, f.number, f.claim);
+        let _ = writeln!(body, "\n## Fig. {}: {} <a id=\"fig-{}\"></a>\n", f.number, f.caption, f.number);
+        let _ = writeln!(body, "*The paper:* {}\n\n*Verdict:* **{verdict}**\n", f.claim);
+        body.push_str("| comparison | map | measure | seeds | mean difference | 95% t interval | 95% bootstrap | paired t p (Holm) | Wilcoxon p (Holm) | seeds for 80% power | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+        for t in &tests {
+            let c = t.claim;
+            let dir = if c.direction == Direction::Higher { ">" } else { "<" };
+            let measure = if c.measure == Measure::ReturnVariance {
+                "ln variance".to_string()
+            } else {
+                c.measure.title().to_string()
+            };
+            match &t.stats {
+                None => {
+                    let _ = writeln!(
+                        body,
+                        "| {} {dir} {} | {} | {measure} | 0 | – | – | – | – | – | – | missing |",
+                        c.variant, c.baseline, c.map
+                    );
+                }
+                Some(s) => {
+                    let _ = writeln!(
+                        body,
+                        "| {} {dir} {} | {} | {measure} | {} | {} | [{}, {}] | [{}, {}] | {} ({}) | {} ({}) | {} | {} |",
+                        c.variant,
+                        c.baseline,
+                        c.map,
+                        s.n,
+                        fmt(s.mean),
+                        fmt(s.t_interval.0),
+                        fmt(s.t_interval.1),
+                        fmt(s.bootstrap.0),
+                        fmt(s.bootstrap.1),
+                        fmt_p(s.t_p),
+                        fmt_p(t.holm_t),
+                        fmt_p(s.wilcoxon_p),
+                        fmt_p(t.holm_wilcoxon),
+                        s.seeds_for_power.map(|n| n.to_string()).unwrap_or_else(|| "–".into()),
+                        t.verdict
+                    );
+                }
+            }
+        }
+        body.push('\n');
+        let panels = match f.panels {
+            Panels::Heat { map, property } => match maps.get(map) {
+                Some(info) => heat_panels(f, map, property, runs, info, out)?,
+                None => "(map not run)\n".into(),
+            },
+            Panels::Intensity { map, what } => match maps.get(map) {
+                Some(info) => heat_panels(f, map, what, runs, info, out)?,
+                None => "(map not run)\n".into(),
+            },
+            Panels::Bars { maps: ms, measures } => bar_panels(f, ms, measures, runs, maps, out)?,
+        };
+        body.push_str(&panels);
+        // The paper's best-of-N reading, secondary: per variant the best seed by the
+        // figure's first measure.
+        if let Some(first) = f.tests.first() {
+            if let Some(map) = maps.get(first.map) {
+                let _ = writeln!(
+                    body,
+                    "\nBest of the seeds (the paper's reading; rule: the highest {} on {}, lowest for a variance):\n",
+                    first.measure.title(),
+                    first.map
+                );
+                body.push_str("| variant | seeds | best seed | its value | mean over seeds |\n|---|---|---|---|---|\n");
+                for v in f.variants {
+                    let vals: Vec<(u64, f64)> = runs
+                        .iter()
+                        .filter(|r| r.variant == *v && r.map == first.map)
+                        .map(|r| (r.seed, r.measure(first.measure, map)))
+                        .collect();
+                    if vals.is_empty() {
+                        continue;
+                    }
+                    let lower = first.measure == Measure::ReturnVariance;
+                    let best = vals
+                        .iter()
+                        .copied()
+                        .reduce(|a, b| if (b.1 > a.1) != lower && b.1 != a.1 { b } else { a })
+                        .expect("some");
+                    let mean = vals.iter().map(|x| x.1).sum::<f64>() / vals.len() as f64;
+                    let _ = writeln!(body, "| {v} | {} | {} | {} | {} |", vals.len(), best.0, fmt(best.1), fmt(mean));
+                }
+            }
+        }
+    }
+    md.push_str("## Verdicts\n\n");
+    md.push_str(&summary);
+    md.push_str(&body);
+    md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
+    md.push_str(&learning_curves(runs));
+    write_atomic(&out.join("report.md"), md.as_bytes())?;
+    Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::paper::Claim;
+
+    fn map() -> MapInfo {
+        let layout = GridLayout { height: 1, width: 4, cells: vec![esrl_env::Cell::Free; 4] };
+        MapInfo {
+            layout,
+            region_cells: (0..4).map(|i| (0, i)).collect(),
+            selected: vec![false, false, true, true],
+            near_goal: vec![true, false, false, false],
+        }
+    }
+
+    fn run(variant: &str, seed: u64, ret: [f64; 4]) -> RunData {
+        RunData {
+            variant: variant.into(),
+            map: "maze".into(),
+            seed,
+            goal: vec![0.5; 4],
+            ret: ret.to_vec(),
+            starts: vec![1.0, 1.0, 1.0, 1.0],
+            states: vec![1.0, 1.0, 2.0, 4.0],
+            stages: vec![],
+        }
+    }
+
+    #[test]
+    fn measures_by_hand() {
+        let m = map();
+        let r = run("DQN", 1, [1.0, 2.0, 3.0, 6.0]);
+        assert_eq!(r.measure(Measure::ReturnMean, &m), 3.0);
+        assert_eq!(r.measure(Measure::ReturnMeanSelected, &m), 4.5);
+        // Population variance over the map's regions: (4 + 1 + 0 + 9) / 4.
+        assert_eq!(r.measure(Measure::ReturnVariance, &m), 3.5);
+        assert_eq!(r.measure(Measure::TrainingShareSelected, &m), 0.75);
+        assert_eq!(r.measure(Measure::StartsNearGoal, &m), 0.25);
+    }
+
+    #[test]
+    fn a_clear_improvement_supports_and_a_clear_loss_contradicts() {
+        let mut maps = BTreeMap::new();
+        maps.insert("maze".to_string(), map());
+        let mut runs = Vec::new();
+        for seed in 1..=8u64 {
+            let noise = seed as f64 * 0.1;
+            runs.push(run("DQN", seed, [1.0 + noise, 1.0, 1.0 + noise, 1.0]));
+            runs.push(run("EID^R_DQN", seed, [3.0 + noise, 1.0, 3.0 + noise * 1.1, 1.0]));
+            runs.push(run("EPR^R_DQN", seed, [0.0 + noise, 1.0, 0.0 + noise * 0.9, 1.0]));
+        }
+        const TESTS: &[Claim] = &[
+            Claim {
+                variant: "EID^R_DQN",
+                baseline: "DQN",
+                map: "maze",
+                measure: Measure::ReturnMeanSelected,
+                direction: Direction::Higher,
+            },
+            Claim {
+                variant: "EPR^R_DQN",
+                baseline: "DQN",
+                map: "maze",
+                measure: Measure::ReturnMeanSelected,
+                direction: Direction::Higher,
+            },
+            Claim {
+                variant: "EID^G_DQN",
+                baseline: "DQN",
+                map: "maze",
+                measure: Measure::ReturnMeanSelected,
+                direction: Direction::Higher,
+            },
+        ];
+        let f = Figure {
+            number: 5,
+            caption: "",
+            variants: &["DQN", "EID^R_DQN", "EPR^R_DQN"],
+            panels: Panels::Heat { map: "maze", property: "return" },
+            claim: "",
+            tests: TESTS,
+        };
+        let t = test_figure(&f, &runs, &maps);
+        assert_eq!(t[0].verdict, "supports");
+        assert_eq!(t[1].verdict, "contradicts");
+        assert_eq!(t[2].verdict, "missing");
+        assert_eq!(figure_verdict(&t), "mixed");
+        // Holm over the two present comparisons doubles the smaller p-value.
+        let s = t[0].stats.as_ref().unwrap();
+        let other = t[1].stats.as_ref().unwrap();
+        let (small, large) = (s.t_p.min(other.t_p), s.t_p.max(other.t_p));
+        let (first, second) = if s.t_p <= other.t_p { (&t[0], &t[1]) } else { (&t[1], &t[0]) };
+        assert_eq!(first.holm_t, (2.0 * small).min(1.0));
+        assert_eq!(second.holm_t, (2.0 * small).max(large).min(1.0));
+        assert_eq!(s.n, 8);
+    }
+}

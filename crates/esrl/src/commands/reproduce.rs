@@ -1,0 +1,356 @@
+//! `esrl reproduce`: the paper's experiment grid (`esrl_report::paper::GRID`) as sweeps,
+//! run through the sweep executors, every final policy checked at the paper's final
+//! precision, and the report (`esrl_report::reproduce`) with Figs. 5–21 and a verdict per
+//! claim.
+
+use crate::runconfig::read_run_config;
+use anyhow::{anyhow, bail, Context, Result};
+use clap::Args;
+use esrl_env::{with_env, AnyEnv, EnvKind, Environment, Purpose, Rng};
+use esrl_report::paper::{variant_settings, Block, GRID};
+use esrl_report::reproduce::{write_report, MapInfo, ReportHeader, RunData};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `esrl reproduce`.
+#[derive(Args, Debug)]
+pub struct ReproduceArgs {
+    /// Seeds per variant (the paper's claims need many: the report says how many).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(2..=1000))]
+    seeds: u64,
+    /// Scale of every training budget (P and L; N stays): 1 is the paper's (110,000 episodes
+    /// on Racetrack, 40,000 on MiniGrid), 0.1 a quick look.
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// Only these maps (maze, river-deadend, barto-big, zigzag for MiniGrid), comma-separated
+    /// [default: all].
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+    /// Only these algorithm families (dqn: DQN, DQNPR and their stage variants; ddqn; a2c),
+    /// comma-separated [default: all].
+    #[arg(long, value_delimiter = ',')]
+    families: Vec<String>,
+    /// Runs at a time on this machine [default: one per core].
+    #[arg(long, short)]
+    jobs: Option<usize>,
+    /// Submit the sweeps to Slurm instead (then run `esrl reproduce --report-only` with the
+    /// same flags once they are done).
+    #[arg(long)]
+    slurm: bool,
+    /// Slurm time limit per task.
+    #[arg(long, default_value = "04:00:00", requires = "slurm")]
+    time: String,
+    /// Slurm partition.
+    #[arg(long, requires = "slurm")]
+    partition: Option<String>,
+    /// Override a setting of every run (as `esrl train --set`), e.g. `--set stages.eps=0.2`
+    /// for a quick look; the report states every override (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Write the report from the runs that are done, without training.
+    #[arg(long)]
+    report_only: bool,
+    /// Output directory (sweeps, runs, report).
+    #[arg(long, default_value = "reproduce")]
+    out: PathBuf,
+}
+
+/// One block of the grid as a sweep file.
+struct BlockSweep {
+    block: Block,
+    file: PathBuf,
+    maps: Vec<&'static str>,
+    variants: Vec<&'static str>,
+}
+
+fn family_of(variant: &str) -> &'static str {
+    match variant_settings(variant).map(|s| s.0) {
+        Some("dqn" | "dqnpr") => "dqn",
+        Some("ddqn") => "ddqn",
+        _ => "a2c",
+    }
+}
+
+impl ReproduceArgs {
+    /// The blocks of the grid these flags select, written as sweep files.
+    fn sweeps(&self) -> Result<Vec<BlockSweep>> {
+        if !(self.scale > 0.0 && self.scale <= 1.0) {
+            bail!("--scale {}: give a fraction in (0, 1] of the paper's budgets", self.scale);
+        }
+        let known_maps: Vec<&str> = GRID.iter().flat_map(|b| b.maps.iter().copied()).collect();
+        for m in &self.only {
+            if !known_maps.contains(&m.as_str()) {
+                bail!("--only {m}: the paper's maps are maze, river-deadend, barto-big and zigzag (MiniGrid)");
+            }
+        }
+        for f in &self.families {
+            if !["dqn", "ddqn", "a2c"].contains(&f.as_str()) {
+                bail!("--families {f}: give dqn, ddqn or a2c");
+            }
+        }
+        let dir = self.out.join("sweeps");
+        let mut out = Vec::new();
+        for (k, block) in GRID.iter().enumerate() {
+            let maps: Vec<&str> = block
+                .maps
+                .iter()
+                .copied()
+                .filter(|m| self.only.is_empty() || self.only.iter().any(|o| o == m))
+                .collect();
+            let variants: Vec<&str> = block
+                .variants
+                .iter()
+                .copied()
+                .filter(|v| self.families.is_empty() || self.families.iter().any(|f| f == family_of(v)))
+                .collect();
+            if maps.is_empty() || variants.is_empty() {
+                continue;
+            }
+            let (p, l) =
+                ((10_000.0 * self.scale).round().max(1.0) as u64, (10_000.0 * self.scale).round().max(1.0) as u64);
+            let mut algos: Vec<&str> = Vec::new();
+            let mut stages: Vec<&str> = Vec::new();
+            for v in &variants {
+                let (a, s, _) = variant_settings(v).ok_or_else(|| anyhow!("unknown variant {v}"))?;
+                if !algos.contains(&a) {
+                    algos.push(a);
+                }
+                if !stages.contains(&s) {
+                    stages.push(s);
+                }
+            }
+            let list = |v: &[&str]| v.iter().map(|s| format!("{s:?}")).collect::<Vec<_>>().join(", ");
+            let name = format!("{}-{}", block.env, k);
+            let mut text = format!(
+                "# The paper's grid, block {k}: {} on {}. Written by esrl reproduce.\nname = {name:?}\nout = {:?}\n\n[fixed]\nenv = {:?}\n\"stages.pretrain\" = {p}\n\"stages.interval\" = {l}\n\n[axes]\nmap = [{}]\nalgo = [{}]\nstages = [{}]\nobjective = [\"goal\", \"return\"]\nseed = {{ from = 1, to = {} }}\n",
+                variants.join(", "),
+                maps.join(", "),
+                self.out.join("sweeps").join(&name).display().to_string(),
+                block.env,
+                list(&maps),
+                list(&algos),
+                list(&stages),
+                self.seeds
+            );
+            for kv in &self.set {
+                let (k, v) =
+                    kv.split_once('=').ok_or_else(|| anyhow!("--set {kv}: expected KEY=VALUE, e.g. stages.eps=0.2"))?;
+                let (k, v) = (k.trim(), v.trim());
+                if [
+                    "env",
+                    "map",
+                    "algo",
+                    "seed",
+                    "stages.kind",
+                    "stages.objective",
+                    "stages.pretrain",
+                    "stages.interval",
+                ]
+                .contains(&k)
+                {
+                    bail!("--set {k}: the grid sets it (use --only, --families, --seeds, --scale)");
+                }
+                let value = format!("v = {v}")
+                    .parse::<toml::Table>()
+                    .ok()
+                    .and_then(|mut t| t.remove("v"))
+                    .unwrap_or_else(|| toml::Value::String(v.to_string()));
+                text = text.replacen("\n[axes]", &format!("{k:?} = {value}\n\n[axes]"), 1);
+            }
+            // DQNPR is a baseline only (its replay is already prioritised; EID with it is not
+            // a variant of the paper).
+            if algos.contains(&"dqnpr") && stages.contains(&"eid") {
+                text.push_str("\n[[exclude]]\nalgo = \"dqnpr\"\nstages = \"eid\"\n");
+            }
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let file = dir.join(format!("{name}.toml"));
+            esrl_report::write_atomic(&file, text.as_bytes())?;
+            out.push(BlockSweep { block: *block, file, maps, variants });
+        }
+        if out.is_empty() {
+            bail!("--only and --families select no part of the paper's grid");
+        }
+        Ok(out)
+    }
+}
+
+/// Runs an esrl command line in this process, failing with its message.
+fn esrl(args: &[String]) -> Result<()> {
+    let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args.iter().cloned()).collect();
+    crate::try_run(argv).map_err(|f| anyhow!("esrl {}: {}", args.join(" "), f.message.trim()))
+}
+
+/// The picture data of a map, and which regions are the quarter nearest the goal.
+fn map_info(env: &AnyEnv) -> MapInfo {
+    with_env!(env, e => {
+        let n = e.n_regions();
+        // Goal distance of each region's start (the observation's last entry on Racetrack;
+        // MiniGrid has none, and no figure asks for it).
+        let mut dist: Vec<(f64, usize)> = (0..n)
+            .map(|r| {
+                let s = e.sample_initial(r, &mut Rng::stream(0, Purpose::Other, r as u64, 0));
+                let mut o = vec![0.0; e.obs_len()];
+                e.observe(&s, &mut o);
+                (if env.kind() == EnvKind::Racetrack { o[14] as f64 } else { 0.0 }, r)
+            })
+            .collect();
+        dist.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut near_goal = vec![false; n];
+        if env.kind() == EnvKind::Racetrack {
+            for &(_, r) in dist.iter().take(n.div_ceil(4)) {
+                near_goal[r] = true;
+            }
+        }
+        MapInfo { layout: e.layout().clone(), region_cells: e.region_cells().to_vec(), selected: e.selected().to_vec(), near_goal }
+    })
+}
+
+/// Per cell (row, col) of intensity.csv: (episodes started, states used).
+fn intensity(dir: &Path) -> Result<BTreeMap<(u16, u16), (f64, f64)>> {
+    let path = dir.join("intensity.csv");
+    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "intensity file")
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let mut out = BTreeMap::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() < 5 {
+            continue;
+        }
+        let p = |s: &str| s.parse::<f64>().unwrap_or(f64::NAN);
+        out.insert((f[0].parse().unwrap_or(0), f[1].parse().unwrap_or(0)), (p(f[3]), p(f[4])));
+    }
+    Ok(out)
+}
+
+/// Per stage of stages/summary.csv: (episode, mean E, mean E over selected regions).
+fn stage_summary(dir: &Path) -> Vec<(u64, f64, f64)> {
+    let Ok(text) = std::fs::read_to_string(dir.join("stages").join("summary.csv")) else { return Vec::new() };
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((f.get(1)?.parse().ok()?, f.get(3)?.parse().ok()?, f.get(4)?.parse().ok()?))
+        })
+        .collect()
+}
+
+/// `esrl reproduce`.
+pub fn run(a: ReproduceArgs) -> Result<()> {
+    let sweeps = a.sweeps()?;
+    let n_runs: usize = sweeps.iter().map(|s| s.maps.len() * s.variants.len()).sum::<usize>() * a.seeds as usize;
+    eprintln!("reproduce: {n_runs} runs in {} sweeps under {}", sweeps.len(), a.out.join("sweeps").display());
+    if !a.report_only {
+        for s in &sweeps {
+            let file = s.file.display().to_string();
+            if a.slurm {
+                let mut args =
+                    vec!["sweep".to_string(), "submit".into(), file, "--slurm".into(), "--time".into(), a.time.clone()];
+                if let Some(p) = &a.partition {
+                    args.extend(["--partition".into(), p.clone()]);
+                }
+                esrl(&args)?;
+            } else {
+                let mut args = vec!["sweep".to_string(), "run".into(), file];
+                if let Some(j) = a.jobs {
+                    args.extend(["--jobs".into(), j.to_string()]);
+                }
+                esrl(&args)?;
+            }
+        }
+        if a.slurm {
+            eprintln!("submitted; when the sweeps are done (esrl sweep status FILE), write the report with the same flags and --report-only");
+            return Ok(());
+        }
+    }
+    // Every finished run, checked at the paper's final precision: Racetrack exactly (the
+    // run's own final check is exact, both properties), MiniGrid sequentially at ε = 0.01.
+    let mut runs = Vec::new();
+    let mut maps: BTreeMap<String, MapInfo> = BTreeMap::new();
+    let mut checking = BTreeMap::new();
+    let mut missing = 0;
+    for s in &sweeps {
+        let runs_dir = a.out.join("sweeps").join(s.file.file_stem().unwrap_or_default()).join("runs");
+        let Ok(entries) = std::fs::read_dir(&runs_dir) else {
+            missing += 1;
+            continue;
+        };
+        let mut dirs: Vec<PathBuf> =
+            entries.flatten().map(|e| e.path()).filter(|p| p.join("policy.safetensors").exists()).collect();
+        dirs.sort();
+        for dir in dirs {
+            let (cfg, _) = read_run_config(&dir)?;
+            let finite = cfg.train.env.is_finite();
+            let check_dir = if finite { dir.join("check") } else { dir.join("check-paper") };
+            if !check_dir.join("results.json").exists() {
+                let mut args = vec![
+                    "check".to_string(),
+                    dir.display().to_string(),
+                    "--property".into(),
+                    "both".into(),
+                    "--quiet".into(),
+                ];
+                if !finite {
+                    args.extend(
+                        ["--method", "clopper-pearson", "--eps", "0.01", "--eps-return", "0.01", "--out"]
+                            .map(String::from),
+                    );
+                    args.push(check_dir.display().to_string());
+                }
+                esrl(&args)?;
+            }
+            let res =
+                esrl_report::results::read_results(&check_dir.join("results.json")).map_err(|e| anyhow!("{e}"))?;
+            checking.insert(
+                s.block.env,
+                format!(
+                    "{} at ε = {} (goal), {} (return), κ = {}",
+                    res.task.method.as_str(),
+                    res.task.eps_goal,
+                    res.task.eps_return,
+                    res.task.kappa
+                ),
+            );
+            let map =
+                Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+            if !maps.contains_key(&map) {
+                let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
+                maps.insert(map.clone(), map_info(&env));
+            }
+            let info = &maps[&map];
+            let cells = intensity(&dir)?;
+            let (starts, states) =
+                info.region_cells.iter().map(|c| cells.get(c).copied().unwrap_or((f64::NAN, f64::NAN))).unzip();
+            runs.push(RunData {
+                variant: cfg.variant_name(),
+                map,
+                seed: cfg.train.seed,
+                goal: res.regions.iter().map(|r| r.goal.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
+                ret: res.regions.iter().map(|r| r.ret.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
+                starts,
+                states,
+                stages: stage_summary(&dir),
+            });
+        }
+    }
+    if runs.is_empty() {
+        bail!("no finished run under {} yet; run esrl reproduce without --report-only first", a.out.display());
+    }
+    let header = ReportHeader {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        version: env!("CARGO_PKG_VERSION").into(),
+        checking: checking.iter().map(|(env, how)| format!("{env}: {how}")).collect::<Vec<_>>().join("; "),
+        seeds: a.seeds as usize,
+        scale: a.scale,
+        overrides: a.set.clone(),
+    };
+    let report_dir = a.out.join("report");
+    let md = write_report(&header, &runs, &maps, &report_dir)?;
+    if let Some(table) = md.split("## Verdicts").nth(1).and_then(|t| t.split("\n## ").next()) {
+        println!("## Verdicts{table}");
+    }
+    if missing > 0 {
+        eprintln!("note: {missing} sweeps have no runs yet");
+    }
+    eprintln!("wrote {} ({} runs)", report_dir.join("report.md").display(), runs.len());
+    Ok(())
+}

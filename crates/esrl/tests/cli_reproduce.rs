@@ -1,0 +1,81 @@
+//! `esrl reproduce` end to end on a tiny budget: the Maze part of the grid for the DQN
+//! family, two seeds, every figure of that part written, a verdict per claim, and a second
+//! call that trains nothing.
+
+use std::path::Path;
+use std::process::Command;
+
+fn esrl(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+#[test]
+fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
+    let out = std::env::temp_dir().join(format!("esrl-reproduce-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = out.to_str().unwrap();
+    let (code, text) = esrl(&["reproduce", "--report-only", "--only", "maze", "--families", "dqn", "--out", o]);
+    assert!(code == 1 && text.contains("no finished run"), "{text}");
+    let quick = [
+        "reproduce",
+        "--only",
+        "maze",
+        "--families",
+        "dqn",
+        "--seeds",
+        "2",
+        "--scale",
+        "0.005",
+        "--set",
+        "stages.eps=0.3",
+        "--set",
+        "stages.count=2",
+        "--out",
+        o,
+    ];
+    let (code, text) = esrl(&quick);
+    assert_eq!(code, 0, "{text}");
+    let report = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    for n in 5..=21 {
+        assert!(report.contains(&format!("## Fig. {n}:")), "Fig. {n} missing");
+    }
+    assert!(report.contains("12 runs found"), "{report}");
+    assert!(report.contains("`stages.eps=0.3`, `stages.count=2`"));
+    // The Maze DQN-family figures: heat maps of Fig. 5 (four variants and three paired
+    // differences), bars of Figs. 6 and 16, as PNG and SVG.
+    let dir = out.join("report");
+    for stem in [
+        "fig05-maze-dqn",
+        "fig05-maze-eid-r-dqn",
+        "fig05-maze-epr-r-dqn-minus-dqn",
+        "fig06-maze-return_variance",
+        "fig06-maze-return_mean",
+        "fig16-maze-goal_mean",
+        "fig16-maze-goal_mean_selected",
+    ] {
+        for ext in ["png", "svg"] {
+            let f = dir.join(format!("{stem}.{ext}"));
+            assert!(f.metadata().map(|m| m.len() > 100).unwrap_or(false), "{} missing", f.display());
+        }
+    }
+    // Every tested comparison of the paper's figures has a verdict of the rule's words.
+    let verdicts = ["supports", "contradicts", "inconclusive", "missing"];
+    let rows: Vec<&str> = report
+        .lines()
+        .filter(|l| (l.starts_with("| EID^") || l.starts_with("| EPR^")) && (l.contains(" > ") || l.contains(" < ")))
+        .collect();
+    assert!(rows.len() >= 10, "{report}");
+    assert!(rows.iter().all(|r| verdicts.iter().any(|v| r.trim_end().ends_with(&format!("{v} |")))), "{rows:?}");
+    assert!(report.contains("## Learning curves") && report.contains("EID^R_DQN on maze"));
+    // Again: nothing is trained, the report is the same but for its command line.
+    let mtime = |p: &Path| p.metadata().unwrap().modified().unwrap();
+    let policy = out.join("sweeps/racetrack-0/runs/maze-dqn-seed1/policy.safetensors");
+    let before = mtime(&policy);
+    let (code, text) = esrl(&quick);
+    assert_eq!(code, 0, "{text}");
+    assert_eq!(mtime(&policy), before);
+    assert!(text.contains("12 done before, 0 to run"), "{text}");
+    let _ = std::fs::remove_dir_all(&out);
+}
