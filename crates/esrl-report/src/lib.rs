@@ -10,6 +10,7 @@ pub mod cache;
 pub mod canvas;
 pub mod color;
 pub mod compare;
+pub mod curves;
 mod draw;
 pub mod mapview;
 pub mod paired;

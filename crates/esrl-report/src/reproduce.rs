@@ -395,14 +395,53 @@ fn bar_panels(
     Ok(md)
 }
 
+/// Median and quartiles of a sample (NaN for none).
+fn quartiles(mut v: Vec<f64>) -> (f64, f64, f64) {
+    v.retain(|x| x.is_finite());
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let at = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    (at(0.5), at(0.25), at(0.75))
+}
+
 /// Learning curves: per map and variant with stages, the median and interquartile range of
-/// each stage's mean E over seeds, as a table (the numbers behind the curve).
-fn learning_curves(runs: &[RunData]) -> String {
+/// each stage's mean E over seeds: one chart per map and objective (PNG, SVG), and the
+/// numbers behind it.
+fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
     let mut groups: BTreeMap<(String, String), Vec<&RunData>> = BTreeMap::new();
     for r in runs.iter().filter(|r| !r.stages.is_empty()) {
         groups.entry((r.map.clone(), r.variant.clone())).or_default().push(r);
     }
     let mut md = String::new();
+    // Charts: per map and objective (R or G), every variant with stages.
+    let mut charts: BTreeMap<(String, char), Vec<crate::curves::Series>> = BTreeMap::new();
+    for ((map, variant), rs) in &groups {
+        let obj = if variant.contains("^G") { 'G' } else { 'R' };
+        let stages = rs.iter().map(|r| r.stages.len()).min().unwrap_or(0);
+        let points = (0..stages)
+            .map(|s| {
+                let (m, q1, q3) = quartiles(rs.iter().map(|r| r.stages[s].1).collect());
+                (rs[0].stages[s].0 as f64, m, q1, q3)
+            })
+            .collect();
+        charts
+            .entry((map.clone(), obj))
+            .or_default()
+            .push(crate::curves::Series { label: format!("{variant} ({} seeds)", rs.len()), points });
+    }
+    for ((map, obj), series) in charts {
+        let stem = format!("curves-{}-{}", slug(&map), obj.to_ascii_lowercase());
+        let chart = crate::curves::CurveChart {
+            title: format!("Stage evaluations on {map}, objective {obj}"),
+            xlabel: "episode of the stage".into(),
+            ylabel: "mean E over all regions: median and interquartile range over seeds".into(),
+            series,
+        };
+        write_picture(out, &stem, chart.to_png(), chart.to_svg())?;
+        let _ = writeln!(md, "\n![learning curves on {map}, objective {obj}]({stem}.png)");
+    }
     for ((map, variant), rs) in groups {
         let stages = rs.iter().map(|r| r.stages.len()).min().unwrap_or(0);
         let _ = writeln!(md, "\n**{variant} on {map}** ({} seeds): mean E per stage, median [IQR]\n", rs.len());
@@ -420,7 +459,7 @@ fn learning_curves(runs: &[RunData]) -> String {
             let _ = writeln!(md, "| {} | {} | {} | {} |", s + 1, rs[0].stages[s].0, q(&|x| x.1), q(&|x| x.2));
         }
     }
-    md
+    Ok(md)
 }
 
 /// Everything the report says about how it was made.
@@ -570,7 +609,7 @@ its Holm adjustment are shown as a check without the normality assumption (with 
     md.push_str(&summary);
     md.push_str(&body);
     md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
-    md.push_str(&learning_curves(runs));
+    md.push_str(&learning_curves(runs, out)?);
     write_atomic(&out.join("report.md"), md.as_bytes())?;
     Ok(md)
 }
