@@ -38,11 +38,11 @@ impl CurveChart {
             pts().map(|p| p.2.min(p.1)).fold(f64::INFINITY, f64::min),
             pts().map(|p| p.3.max(p.1)).fold(f64::NEG_INFINITY, f64::max),
         );
-        if !(x1 > x0) {
+        if x1.partial_cmp(&x0) != Some(std::cmp::Ordering::Greater) {
             x0 -= 1.0;
             x1 += 1.0;
         }
-        if !(y1 > y0) || !y0.is_finite() {
+        if y1.partial_cmp(&y0) != Some(std::cmp::Ordering::Greater) || !y0.is_finite() {
             y0 = if y0.is_finite() { y0 - 0.5 } else { 0.0 };
             y1 = y0 + 1.0;
         }
