@@ -43,9 +43,34 @@ __all__ = [
 def cli(args: List[str]) -> int:
     """Runs an ``esrl`` command line in this process (``args`` without the program name, e.g.
     ``["maps"]``) and returns its exit status; output goes to this process's stdout/stderr."""
-    if isinstance(args, str) or not all(isinstance(a, str) for a in args):
+    if isinstance(args, (str, bytes)):
         raise TypeError("cli() takes a list of strings, e.g. esrl.cli(['maps'])")
-    return _native.run_cli(list(args))
+    args = list(args)
+    if not all(isinstance(a, str) for a in args):
+        raise TypeError("cli() takes a list of strings, e.g. esrl.cli(['maps'])")
+    return _native.run_cli(args)
+
+
+def _toml(value, key: str) -> str:
+    """A Python value as a TOML value for ``--set``."""
+    import json
+    import math
+
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)  # JSON's string escapes are TOML's
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v, key) for v in value) + "]"
+    raise TypeError(f"set[{key!r}] = {value!r}: give a bool, number, string or list")
 
 
 def train(
@@ -74,6 +99,7 @@ def train(
     args: List[str] = ["train"]
     if config is not None:
         args.append(os.fspath(config))
+    # --flag=value, so a value that starts with '-' is never taken for a flag.
     for flag, value in [
         ("--env", env),
         ("--map", map),
@@ -85,18 +111,14 @@ def train(
         ("--threads", threads),
     ]:
         if value is not None:
-            args += [flag, str(value)]
+            args.append(f"{flag}={value}")
     for key, value in (set or {}).items():
-        if isinstance(value, bool):
-            text = "true" if value else "false"
-        elif isinstance(value, str):
-            text = '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        else:
-            text = str(list(value)) if isinstance(value, (list, tuple)) else str(value)
-        args += ["--set", f"{key}={text}"]
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"set: keys are dotted setting names such as 'dqn.lr', not {key!r}")
+        args.append(f"--set={key}={_toml(value, key)}")
     if out is None:
         raise ValueError("train(out=...): give the run directory to write (e.g. out='runs/maze-dqn-seed1')")
-    args += ["--out", os.fspath(out)]
+    args.append(f"--out={os.fspath(out)}")
     if force:
         args.append("--force")
     if not check:
@@ -109,4 +131,5 @@ def train(
 
 def main() -> None:
     """The ``esrl`` console script: the command line, from the installed package."""
-    sys.exit(cli(sys.argv[1:]))
+    # Not embedded: the command line's own Ctrl-C handling (checkpoint, exit 130).
+    sys.exit(_native.run_cli(sys.argv[1:], embedded=False))

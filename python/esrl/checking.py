@@ -11,7 +11,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 import numpy as np
 
 from . import _native
-from .envs import EsrlEnv, make
+from .envs import EsrlEnv, _int, make
 
 
 @dataclass(frozen=True)
@@ -33,53 +33,107 @@ def _is_torch_module(obj: Any) -> bool:
     return hasattr(obj, "state_dict") and hasattr(obj, "modules") and callable(obj.state_dict)
 
 
-def _sequential(tensors: Dict[str, np.ndarray], what: str) -> Dict[str, np.ndarray]:
-    """An ``nn.Sequential``'s Linear layers (``0.weight``, ``2.weight``, ...) as ``hidden.i``
-    and ``out``."""
-    layers = sorted({int(k.split(".")[0]) for k in tensors if k.endswith(".weight") and k.split(".")[0].isdigit()})
-    if not layers:
-        raise ValueError(f"{what}: no Linear layers found (expected an nn.Sequential or esrl's tensor names)")
+def _linear_layers(module: Any) -> List[Any]:
+    """The leaf layers of a module in registration order (nested containers flattened)."""
+    leaves = []
+    for m in module.modules():
+        if not any(True for _ in m.children()):
+            leaves.append(m)
+    return leaves
+
+
+def _from_sequential(module: Any, what: str) -> Dict[str, np.ndarray]:
+    """Linear, ReLU, Linear, ..., Linear (Flatten and Identity allowed anywhere) as
+    ``hidden.i`` and ``out``; anything else in another order is refused."""
+    import torch.nn as nn
+
+    layers = [m for m in _linear_layers(module) if not isinstance(m, (nn.Flatten, nn.Identity))]
+    kinds = ["L" if isinstance(m, nn.Linear) else "R" if isinstance(m, nn.ReLU) else type(m).__name__ for m in layers]
+    pattern = "".join(k if len(k) == 1 else "?" for k in kinds)
+    if "?" in pattern:
+        other = next(k for k in kinds if len(k) > 1)
+        raise ValueError(f"{what}: layer {other}: esrl checks MLPs of Linear layers with ReLU between them")
+    if not pattern or pattern[0] != "L" or pattern[-1] != "L" or "LL" in pattern or "RR" in pattern:
+        raise ValueError(
+            f"{what}: layers {' '.join('Linear' if k == 'L' else 'ReLU' for k in pattern)}: esrl checks Linear, ReLU, Linear, ..., Linear"
+        )
+    linears = [m for m in layers if isinstance(m, nn.Linear)]
     out: Dict[str, np.ndarray] = {}
-    for i, idx in enumerate(layers):
-        name = "out" if i == len(layers) - 1 else f"hidden.{i}"
-        out[f"{name}.weight"] = tensors[f"{idx}.weight"]
-        out[f"{name}.bias"] = tensors[f"{idx}.bias"]
+    for i, m in enumerate(linears):
+        name = "out" if i == len(linears) - 1 else f"hidden.{i}"
+        w = m.weight.detach().cpu().double().numpy()
+        out[f"{name}.weight"] = w
+        out[f"{name}.bias"] = (m.bias.detach().cpu().double().numpy() if m.bias is not None else np.zeros(w.shape[0]))
     return out
+
+
+def _numpy_q(t: Dict[str, np.ndarray], x: np.ndarray, prefix: str = "") -> np.ndarray:
+    """Forward pass of esrl's tensor layout in NumPy (float64)."""
+    if f"{prefix}value.out.weight" in t or (not prefix and "value.hidden.0.weight" in t):
+        a = _numpy_q(t, x, "advantage.")
+        v = _numpy_q(t, x, "value.")
+        return v + a - a.mean(axis=1, keepdims=True)
+    i = 0
+    while f"{prefix}hidden.{i}.weight" in t:
+        x = np.maximum(x @ t[f"{prefix}hidden.{i}.weight"].T + t[f"{prefix}hidden.{i}.bias"], 0.0)
+        i += 1
+    if f"{prefix}out.weight" in t:
+        return x @ t[f"{prefix}out.weight"].T + t[f"{prefix}out.bias"]
+    a = x @ t["advantage.weight"].T + t["advantage.bias"]
+    v = x @ t["value.weight"].T + t["value.bias"]
+    return v + a - a.mean(axis=1, keepdims=True)
 
 
 def torch_to_safetensors(module: Any, action_rule: str = "greedy") -> bytes:
     """A PyTorch MLP (Linear layers with ReLU between them) as esrl safetensors bytes. Takes
-    esrl's own tensor names, an ``nn.Sequential``, or a dueling pair ``value``/``advantage`` of
-    Sequentials (Q = V + A − mean A). Any layer but Linear and ReLU is refused."""
-    import torch.nn as nn  # only when a module is given
+    an ``nn.Sequential`` (nested containers, Flatten and Identity allowed), a dueling pair
+    ``value``/``advantage`` of such Sequentials (Q = V + A − mean A), or a module whose
+    ``state_dict`` has esrl's own tensor names. The module's own forward pass is then run on
+    random observations and must agree with the network the weights describe, so a module
+    that computes something else (another activation in ``forward``, another order) is
+    refused rather than checked as a different function."""
+    import torch
+    import torch.nn as nn
 
-    for m in module.modules():
-        if m is module or isinstance(m, (nn.Sequential, nn.ModuleList, nn.ModuleDict, nn.Linear, nn.ReLU)):
-            continue
-        if any(True for _ in m.children()):
-            continue  # a container of the caller's; its leaves are checked
-        raise ValueError(
-            f"layer {type(m).__name__}: esrl checks MLPs of Linear layers with ReLU between them; this module has another layer"
-        )
-    tensors = {k: v.detach().cpu().float().numpy() for k, v in module.state_dict().items()}
-    streams = {k.split(".")[0] for k in tensors}
+    what = type(module).__name__
     meta = {"activation": "relu", "action_rule": action_rule, "head": "linear"}
-    if streams == {"value", "advantage"}:
-        out: Dict[str, np.ndarray] = {}
+    children = dict(module.named_children())
+    if set(children) == {"value", "advantage"} and all(isinstance(c, nn.Sequential) for c in children.values()):
+        tensors: Dict[str, np.ndarray] = {}
         for s in ("advantage", "value"):
-            sub = {k[len(s) + 1 :]: v for k, v in tensors.items() if k.startswith(s + ".")}
-            if any(k.startswith("hidden.") or k.startswith("out.") for k in sub):
-                out.update({f"{s}.{k}": v for k, v in sub.items()})
-            else:
-                out.update({f"{s}.{k}": v for k, v in _sequential(sub, s).items()})
+            tensors.update({f"{s}.{k}": v for k, v in _from_sequential(children[s], f"{what}.{s}").items()})
         meta.update({"head": "dueling-mean", "streams": "separate"})
-    elif any(k.startswith("hidden.") or k.startswith("out.") or k.startswith("advantage.") for k in tensors):
-        out = tensors
+    elif isinstance(module, nn.Sequential):
+        tensors = _from_sequential(module, what)
+    else:
+        for m in _linear_layers(module):
+            if not isinstance(m, (nn.Linear, nn.ReLU, nn.Flatten, nn.Identity)):
+                raise ValueError(f"{what}: layer {type(m).__name__}: esrl checks MLPs of Linear layers with ReLU between them")
+        tensors = {k: v.detach().cpu().double().numpy() for k, v in module.state_dict().items()}
+        names = set(tensors)
+        if not any(n.startswith(("hidden.", "out.", "advantage.", "value.")) for n in names):
+            raise ValueError(
+                f"{what}: its tensors ({', '.join(sorted(names)[:4])}, ...) are neither an nn.Sequential nor esrl's names "
+                "(hidden.i, out, or a dueling value/advantage pair); see docs/pytorch.md"
+            )
         if "advantage.weight" in tensors:
             meta["head"] = "dueling-mean"
-    else:
-        out = _sequential(tensors, type(module).__name__)
-    return _safetensors_bytes(out, meta)
+        elif any(n.startswith("advantage.") for n in names):
+            meta.update({"head": "dueling-mean", "streams": "separate"})
+    # The module's forward against the network its weights describe.
+    first = next(k for k in sorted(tensors) if k.endswith("hidden.0.weight") or k.endswith("out.weight"))
+    n_in = tensors[first].shape[1]
+    x = np.random.default_rng(0).standard_normal((64, n_in)) * 5.0
+    with torch.no_grad():
+        param = next(module.parameters())
+        got = module(torch.from_numpy(x).to(dtype=param.dtype, device=param.device)).double().cpu().numpy()
+    want = _numpy_q(tensors, x)
+    if got.shape != want.shape or not np.allclose(got, want, rtol=1e-3, atol=1e-3 * (1.0 + np.abs(want).max())):
+        raise ValueError(
+            f"{what}: its forward pass is not the Linear/ReLU network its weights describe (checked on random "
+            "observations); esrl checks MLPs with ReLU between Linear layers and a linear or dueling (V + A − mean A) head"
+        )
+    return _safetensors_bytes({k: v.astype(np.float32) for k, v in tensors.items()}, meta)
 
 
 def _safetensors_bytes(tensors: Dict[str, np.ndarray], metadata: Dict[str, str]) -> bytes:
@@ -103,6 +157,17 @@ def _core(env: Any):
     unwrapped = getattr(env, "unwrapped", env)
     if not isinstance(unwrapped, EsrlEnv):
         raise TypeError("env must be an esrl environment (esrl.make(...) or gymnasium.make('esrl/...'))")
+    # A TimeLimit wrapper that differs from the environment's own step limit would make the
+    # check answer another question than the one the environment poses.
+    e = env
+    while e is not unwrapped and hasattr(e, "env"):
+        limit = getattr(e, "_max_episode_steps", None)
+        if limit is not None and limit != unwrapped._core.horizon:
+            raise ValueError(
+                f"env has a TimeLimit of {limit} steps but its step limit T is {unwrapped._core.horizon}; "
+                f"make it with esrl.make(..., horizon={limit}) (or gymnasium.make(..., horizon={limit}))"
+            )
+        e = e.env
     return unwrapped._core
 
 
@@ -152,7 +217,7 @@ def check(
         else:
             raise ValueError(f"regions {regions!r}: give 'all', 'selected' or a list of region indices")
     else:
-        region_list = [int(r) for r in regions]
+        region_list = [_int("region", r, 0, 2**32) for r in regions]
     if isinstance(policy, Policy):
         kind, arg = "path", policy.path
     elif isinstance(policy, (str, os.PathLike)):
@@ -175,11 +240,11 @@ def check(
         float(eps),
         None if eps_return is None else float(eps_return),
         float(kappa),
-        int(seed),
+        _int("seed", seed, 0, 2**64 - 1),
         bool(simultaneous),
-        threads,
+        None if threads is None else _int("threads", threads, 1, 4096),
         float(max_steps),
-        int(max_states),
+        _int("max_states", max_states, 1, 2**62),
         greedy,
     )
     return {k: np.asarray(v) for k, v in res.items()}

@@ -1,6 +1,7 @@
 """Gymnasium environments over esrl's Rust models."""
 from __future__ import annotations
 
+import operator
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import gymnasium as gym
@@ -8,6 +9,23 @@ import numpy as np
 from gymnasium import spaces
 
 from . import _native
+
+def _int(name: str, value: Any, lo: int = 0, hi: int = 2**63 - 1) -> int:
+    """An integer argument in [lo, hi], or a ValueError/TypeError naming it."""
+    if isinstance(value, bool):
+        raise TypeError(f"{name} must be an integer, not a bool")
+    try:
+        v = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name} must be an integer, not {type(value).__name__} {value!r}") from None
+    if not lo <= v <= hi:
+        raise ValueError(f"{name} = {v}: give {lo} to {hi}")
+    return v
+
+
+def _opt_int(name: str, value: Any, lo: int = 0, hi: int = 2**63 - 1) -> Optional[int]:
+    return None if value is None else _int(name, value, lo, hi)
+
 
 #: Gymnasium ids under which the environments are registered.
 ENV_IDS = {"racetrack": "esrl/Racetrack-v0", "minigrid": "esrl/MiniGrid-DynamicObstacles-v0"}
@@ -37,7 +55,9 @@ class EsrlEnv(gym.Env):
         obstacles: Optional[int] = None,
         horizon: Optional[int] = None,
     ) -> None:
-        self._core = _native.Env(kind, map, noise, obstacles, horizon)
+        self._core = _native.Env(
+            kind, map, noise, _opt_int("obstacles", obstacles, 0, 255), _opt_int("horizon", horizon, 1, 10**9)
+        )
         n = self._core.obs_len
         self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(n,), dtype=np.float32)
         self.action_space = spaces.Discrete(self._core.n_actions)
@@ -68,30 +88,33 @@ class EsrlEnv(gym.Env):
         unknown = sorted(set(options) - {"region", "start", "state"})
         if unknown:
             raise ValueError(f"reset options {unknown}: esrl takes 'region', 'start' or 'state'")
-        if seed is not None and (seed < 0 or seed >= 2**64):
-            raise ValueError(f"seed {seed}: give 0 to 2**64 - 1")
+        seed = _opt_int("seed", seed, 0, 2**64 - 1)
         start = options.get("start")
         state = options.get("state")
+        if start is not None and len(start) != 2:
+            raise ValueError(f"start {start!r}: give a cell (x, y)")
         obs, region = self._core.reset(
             seed=seed,
-            region=options.get("region"),
-            start=None if start is None else (int(start[0]), int(start[1])),
-            state=None if state is None else [int(v) for v in state],
+            region=_opt_int("region", options.get("region"), 0, 2**32),
+            start=None if start is None else (_int("start x", start[0], -(2**31), 2**31), _int("start y", start[1], -(2**31), 2**31)),
+            state=None if state is None else [_int("state entry", v, -(2**31), 2**31) for v in state],
         )
         return obs, {"region": region, "state": self._core.state}
 
     def step(self, action):
-        obs, reward, terminated, truncated, status = self._core.step(int(action))
+        obs, reward, terminated, truncated, status = self._core.step(_int("action", action, 0, self.action_space.n - 1))
         return obs, float(reward), terminated, truncated, {"status": status}
 
     def observe(self, state: Sequence[int]) -> np.ndarray:
         """The observation of a Racetrack state ``[x, y, vx, vy]``."""
-        return self._core.observe([int(v) for v in state])
+        return self._core.observe([_int("state entry", v, -(2**31), 2**31) for v in state])
 
     def transitions(self, state: Sequence[int], action: int) -> List[Dict[str, Any]]:
         """The exact successor distribution of a Racetrack state under an action: a list of
         ``{"p", "state", "reward", "status", "terminated"}`` (identical outcomes merged)."""
-        return self._core.transitions([int(v) for v in state], int(action))
+        return self._core.transitions(
+            [_int("state entry", v, -(2**31), 2**31) for v in state], _int("action", action, 0, self.action_space.n - 1)
+        )
 
 
 class RacetrackEnv(EsrlEnv):
@@ -123,9 +146,13 @@ class VectorEnv(gym.vector.VectorEnv):
     def __init__(self, kind: str, num_envs: int, **kwargs: Any) -> None:
         if kind not in ENV_IDS:
             raise ValueError(f"environment {kind!r}: give 'racetrack' or 'minigrid'")
-        self._core = _native.VecEnv(kind, int(num_envs), **kwargs)
+        num_envs = _int("num_envs", num_envs, 1, 2**20)
+        for k in ("obstacles", "horizon"):
+            if kwargs.get(k) is not None:
+                kwargs[k] = _int(k, kwargs[k], 1 if k == "horizon" else 0, 10**9)
+        self._core = _native.VecEnv(kind, num_envs, **kwargs)
         one = _native.Env(kind, **kwargs)
-        self.num_envs = int(num_envs)
+        self.num_envs = num_envs
         self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(one.obs_len,), dtype=np.float32)
         self.single_action_space = spaces.Discrete(one.n_actions)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
@@ -136,11 +163,29 @@ class VectorEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None):
         if options:
             raise ValueError("the vector environment takes no reset options")
-        obs, regions = self._core.reset(seed)
-        return obs, {"region": np.asarray(regions)}
+        if seed is None:
+            seeds = None  # every sub-environment continues its own stream
+        elif isinstance(seed, (list, tuple, np.ndarray)):
+            seeds = [_int("seed", s, 0, 2**64 - 1) for s in seed]
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"{len(seeds)} seeds for {self.num_envs} environments")
+        else:
+            base = _int("seed", seed, 0, 2**64 - 1 - self.num_envs)
+            seeds = [base + i for i in range(self.num_envs)]
+        obs, regions = self._core.reset(seeds)
+        return obs, {"region": np.asarray(regions), "_region": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions):
-        obs, rewards, terminated, truncated = self._core.step(np.ascontiguousarray(actions, dtype=np.int64).reshape(-1))
+        a = np.asarray(actions)
+        if a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.integer):
+            raise TypeError(f"actions must be integers, not {a.dtype}")
+        if a.shape != (self.num_envs,):
+            raise ValueError(f"actions has shape {a.shape}; give one action per environment: ({self.num_envs},)")
+        n = self.single_action_space.n
+        if a.size and (a.min() < 0 or a.max() >= n):
+            bad = a[(a < 0) | (a >= n)][0]
+            raise ValueError(f"action {bad}: the environment has actions 0 to {n - 1}")
+        obs, rewards, terminated, truncated = self._core.step(np.ascontiguousarray(a, dtype=np.int64))
         return obs, rewards, terminated, truncated, {}
 
 

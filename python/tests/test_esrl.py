@@ -105,7 +105,7 @@ def test_bad_arguments_raise_python_exceptions_with_the_command_lines_messages()
     with pytest.raises(ValueError, match="'region', 'start' or 'state'"):
         env.reset(options={"cell": 1})
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="actions 0 to 8"):
+    with pytest.raises(ValueError, match="action = 9: give 0 to 8"):
         env.step(9)
     with pytest.raises(ValueError, match="dqn.lr"):
         esrl.train(map="tiny", episodes=10, set={"dqn.lr": -1.0}, out=os.path.join(HERE, "never"))
@@ -236,3 +236,86 @@ def test_stable_baselines3_dqn_trains_on_racetrack_and_its_policy_is_checked():
     model.learn(total_timesteps=3000)
     res = esrl.check(lambda obs: model.predict(obs, deterministic=True)[0], env, property="goal", method="exact")
     assert res["goal"].shape == (19,) and np.all((res["goal"] >= 0) & (res["goal"] <= 1))
+
+
+def test_a_hostile_review_found_these(tmp_path, tiny_run):
+    torch = __import__("torch")
+    import torch.nn as nn
+
+    env = esrl.make("racetrack", map="tiny")
+    path = os.path.join(tiny_run, "policy.safetensors")
+    # A check inside a callable policy used to deadlock on a lock held during the call.
+    script = (
+        "import esrl, numpy as np\n"
+        f"env = esrl.make('racetrack', map='tiny')\n"
+        "def f(o):\n"
+        f"    esrl.check({path!r}, env, regions=[0], method='okamoto', eps=0.2)\n"
+        "    return np.full(len(o), 8)\n"
+        "r = esrl.check(f, env, regions=[0, 1, 2], method='okamoto', eps=0.2)\n"
+        "print(len(r['goal']))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "3", done.stderr
+    # Layer orders and forward passes that are not the network the weights describe.
+    for bad in [
+        nn.Sequential(nn.Linear(15, 9), nn.Linear(9, 9)),
+        nn.Sequential(nn.Linear(15, 9), nn.ReLU()),
+        nn.Sequential(nn.ReLU(), nn.Linear(15, 9)),
+    ]:
+        with pytest.raises(ValueError, match="Linear, ReLU"):
+            esrl.check(bad, env)
+
+    class Tanh(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.hidden = nn.ModuleList([nn.Linear(15, 8)])
+            self.out = nn.Linear(8, 9)
+
+        def forward(self, x):
+            return self.out(torch.tanh(self.hidden[0](x)))
+
+    with pytest.raises(ValueError, match="forward pass"):
+        esrl.check(Tanh(), env)
+    # Nested containers, Flatten and bias-free layers are the same function.
+    nested = nn.Sequential(nn.Flatten(), nn.Sequential(nn.Linear(15, 8, bias=False), nn.ReLU()), nn.Linear(8, 9))
+    assert esrl.check(nested, env)["goal"].shape == (19,)
+    # Actions must be integers in range, one per environment.
+    venv = esrl.make_vec("racetrack", 4, map="tiny")
+    venv.reset(seed=0)
+    with pytest.raises(TypeError, match="integers"):
+        venv.step(np.array([1.9, 2.7, 3.2, 4.9]))
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((2, 2), dtype=int))
+    with pytest.raises(ValueError, match="actions 0 to 8"):
+        venv.step(np.array([0, 0, 0, 2**40]))
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match="action must be an integer"):
+        env.step(1.7)
+    # Numbers out of range name their argument instead of an OverflowError.
+    with pytest.raises(ValueError, match="region = -1"):
+        env.reset(options={"region": -1})
+    with pytest.raises(ValueError, match="seed"):
+        venv.reset(seed=-1)
+    with pytest.raises(ValueError, match="start"):
+        esrl.make("minigrid").reset(options={"start": (1 + 65536, 1)})
+    # A vector env reset without a seed continues its streams: reproducible.
+    a = [venv.reset(seed=5)[0], venv.reset()[0]]
+    b = [venv.reset(seed=5)[0], venv.reset()[0]]
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    # A TimeLimit other than the environment's own T is refused by the checker.
+    with pytest.raises(ValueError, match="TimeLimit of 5"):
+        esrl.check(path, gym.make("esrl/Racetrack-v0", map="tiny", max_episode_steps=5))
+    # train: values that start with '-' and strings with quotes reach the command line intact.
+    with pytest.raises(ValueError, match="episodes"):
+        esrl.train(map="tiny", episodes=-5, out=str(tmp_path / "neg"))
+    with pytest.raises(ValueError, match='no\\\\npe|no\\npe'):
+        esrl.train(map="tiny", episodes=10, set={"map": "no\npe"}, out=str(tmp_path / "q"))
+    assert esrl.cli(a for a in ["maps"]) == 0
+
+
+def test_a_sweep_from_python_runs_its_runs_with_this_interpreter(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('[fixed]\nepisodes = 100\n[axes]\nmap = ["tiny"]\nseed = [1, 2]\n')
+    out = tmp_path / "out"
+    assert esrl.cli(["sweep", "run", str(f), "--out", str(out), "--jobs", "1", "--quiet"]) == 0
+    assert (out / "runs" / "tiny-dqn-seed2" / "policy.safetensors").exists()

@@ -292,7 +292,11 @@ impl Env {
                         c.env
                             .region_cells()
                             .iter()
-                            .position(|&cell| cell == (x as u16, y as u16) && x >= 0 && y >= 0)
+                            .position(|&cell| {
+                                (0..=u16::MAX as i64).contains(&x)
+                                    && (0..=u16::MAX as i64).contains(&y)
+                                    && cell == (x as u16, y as u16)
+                            })
                             .ok_or_else(|| {
                                 value_err(format!("start ({x}, {y}) is not an initial cell of this layout"))
                             })?,
@@ -426,14 +430,25 @@ impl VecEnv {
         self.cores.len()
     }
 
-    /// Resets every sub-environment (sub-environment i with seed `seed + i`); returns the
-    /// observations (`num_envs × obs_len`) and the start regions.
-    #[pyo3(signature = (seed=None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f32>>, Vec<usize>)> {
-        let base = seed.unwrap_or_else(entropy);
+    /// Resets every sub-environment: with `seeds` (one per sub-environment, as Gymnasium's
+    /// `seed=[...]` or `seed + i`), or, without, each continuing its own stream (seeded from
+    /// the clock the first time); returns the observations (`num_envs × obs_len`) and the
+    /// start regions.
+    #[pyo3(signature = (seeds=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seeds: Option<Vec<u64>>,
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Vec<usize>)> {
+        if let Some(s) = &seeds {
+            if s.len() != self.cores.len() {
+                return Err(value_err(format!("{} seeds for {} environments", s.len(), self.cores.len())));
+            }
+        }
         let mut regions = Vec::with_capacity(self.cores.len());
         for (i, core) in self.cores.iter_mut().enumerate() {
-            regions.push(with_core!(core, c => c.reset(Some(base.wrapping_add(i as u64)), None, None)?));
+            let seed = seeds.as_ref().map(|s| s[i]);
+            regions.push(with_core!(core, c => c.reset(seed, None, None)?));
         }
         self.ended.fill(false);
         let mut obs = vec![0f32; self.cores.len() * self.obs_len];
@@ -507,6 +522,9 @@ struct PyController {
     f: Py<PyAny>,
     n_in: usize,
     n_act: usize,
+    /// Set at the first error; no lock is held while the callable runs (it may itself
+    /// check a policy, whose threads may call back here).
+    failed: std::sync::atomic::AtomicBool,
     error: Mutex<Option<PyErr>>,
 }
 
@@ -557,17 +575,22 @@ impl Controller for PyController {
     }
 
     fn act_batch(&self, obs: &[f32], batch: usize, _ws: &mut Workspace, _u: &[f64], actions: &mut Vec<usize>) {
-        let mut err = self.error.lock().unwrap_or_else(|e| e.into_inner());
-        if err.is_none() {
-            if let Err(e) = self.call(obs, batch, actions) {
-                *err = Some(e);
+        use std::sync::atomic::Ordering;
+        if !self.failed.load(Ordering::Relaxed) {
+            match self.call(obs, batch, actions) {
+                Ok(()) => return,
+                Err(e) => {
+                    let mut err = self.error.lock().unwrap_or_else(|e| e.into_inner());
+                    if err.is_none() {
+                        *err = Some(e);
+                    }
+                    self.failed.store(true, Ordering::Relaxed);
+                }
             }
         }
-        if err.is_some() {
-            // Stop spending time: every run ends quickly with action 0.
-            actions.clear();
-            actions.resize(batch, 0);
-        }
+        // Stop spending time: every run ends quickly with action 0.
+        actions.clear();
+        actions.resize(batch, 0);
     }
 
     fn probs_batch(&self, obs: &[f32], batch: usize, ws: &mut Workspace, probs: &mut Vec<f32>) {
@@ -692,7 +715,13 @@ fn check<'py>(
             if !policy.is_callable() {
                 return Err(value_err("policy is not callable"));
             }
-            PolicyArg::Callable(PyController { f: policy.unbind(), n_in, n_act, error: Mutex::new(None) })
+            PolicyArg::Callable(PyController {
+                f: policy.unbind(),
+                n_in,
+                n_act,
+                failed: std::sync::atomic::AtomicBool::new(false),
+                error: Mutex::new(None),
+            })
         }
         other => return Err(value_err(format!("policy kind {other:?}"))),
     };
@@ -706,6 +735,17 @@ fn check<'py>(
         .collect::<PyResult<_>>()?;
     let method = parse_method(method, finite)?;
     let regions = regions.unwrap_or_else(|| (0..n_regions).collect());
+    if regions.is_empty() {
+        return Err(value_err("regions is empty: give 'all', 'selected' or at least one region index"));
+    }
+    if !(max_steps > 0.0 && max_steps.is_finite()) {
+        return Err(value_err(format!(
+            "max_steps = {max_steps}: give a positive number of simulated steps (default 1e11)"
+        )));
+    }
+    if max_states == 0 {
+        return Err(value_err("max_states must be at least 1 (default 5,000,000)"));
+    }
     let task = CheckTask {
         properties,
         regions,
@@ -726,6 +766,9 @@ fn check<'py>(
         // A Python callable holds the GIL while it runs: more threads would only wait.
         (PolicyArg::Callable(_), _) => 1,
         (_, Some(0)) => return Err(value_err("threads must be at least 1")),
+        (_, Some(n)) if n > 8 * std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).max(8) => {
+            return Err(value_err(format!("threads = {n}: at most 8 per core on this machine")))
+        }
         (_, Some(n)) => n,
         (_, None) => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     };
@@ -774,10 +817,21 @@ fn policy_info(path: std::path::PathBuf) -> PyResult<(Vec<usize>, std::collectio
 /// Runs an `esrl` command line in this process (`args` without the program name); returns
 /// its exit status. Output goes to this process's stdout and stderr.
 #[pyfunction]
-fn run_cli(py: Python<'_>, args: Vec<String>) -> i32 {
-    esrl::interrupt::embed();
+#[pyo3(signature = (args, embedded=true))]
+fn run_cli(py: Python<'_>, args: Vec<String>, embedded: bool) -> PyResult<i32> {
+    as_child_command(py)?;
+    if embedded {
+        esrl::interrupt::embed();
+    }
     let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args).collect();
-    py.detach(|| esrl::run(argv))
+    Ok(py.detach(|| esrl::run(argv)))
+}
+
+/// Child esrl processes (a sweep's runs) start as this interpreter with `-m esrl`.
+fn as_child_command(py: Python<'_>) -> PyResult<()> {
+    let exe: String = py.import("sys")?.getattr("executable")?.extract()?;
+    esrl::set_self_command(vec![exe.into(), "-m".into(), "esrl".into()]);
+    Ok(())
 }
 
 /// Runs an `esrl` command line in this process and raises its failure: `ValueError` for
@@ -785,6 +839,7 @@ fn run_cli(py: Python<'_>, args: Vec<String>) -> i32 {
 /// interrupt: 130), with the command line's message.
 #[pyfunction]
 fn run_cli_checked(py: Python<'_>, args: Vec<String>) -> PyResult<()> {
+    as_child_command(py)?;
     esrl::interrupt::embed();
     let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args).collect();
     py.detach(|| esrl::try_run(argv)).map_err(|f| {

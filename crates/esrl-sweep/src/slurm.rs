@@ -90,8 +90,9 @@ pub fn default_stop_before(limit: u64) -> u64 {
 pub struct JobScript {
     /// Job name.
     pub name: String,
-    /// The esrl binary (absolute).
-    pub esrl: PathBuf,
+    /// The command that runs esrl (absolute): the binary, or an interpreter and its
+    /// arguments (`python -m esrl`).
+    pub esrl: Vec<String>,
     /// The sweep file (absolute).
     pub sweep_file: PathBuf,
     /// The sweep directory (absolute).
@@ -164,7 +165,7 @@ impl JobScript {
         let _ = writeln!(
             s,
             "{} sweep run-one {} --out {} --index \"$index\" --expect {} \\\n    --threads \"${{SLURM_CPUS_PER_TASK:-{}}}\" --deadline-seconds {}",
-            p(&self.esrl),
+            self.esrl.iter().map(|w| quote(w)).collect::<Vec<_>>().join(" "),
             p(&self.sweep_file),
             p(&self.out),
             self.fingerprint,
@@ -242,7 +243,7 @@ mod tests {
     fn the_script_runs_the_planned_index_and_requeues_at_the_deadline() {
         let j = JobScript {
             name: "esrl-s".into(),
-            esrl: "/opt/esrl's/esrl".into(),
+            esrl: vec!["/opt/esrl's/esrl".into()],
             sweep_file: "/w/s.toml".into(),
             out: "/w/sweeps/s".into(),
             workdir: "/w".into(),

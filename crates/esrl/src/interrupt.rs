@@ -52,8 +52,12 @@ pub fn request() {
     }
 }
 
-/// Counts SIGINT and SIGTERM from now on (the process no longer ends on them).
+/// Counts SIGINT and SIGTERM from now on (the process no longer ends on them); inside
+/// another program ([`embed`]) nothing is installed and nothing counted.
 pub fn install_counting() {
+    if EMBEDDED.load(Ordering::Relaxed) {
+        return;
+    }
     static STARTED: OnceLock<()> = OnceLock::new();
     STARTED.get_or_init(|| {
         if let Ok(mut signals) =

@@ -7,7 +7,7 @@ use esrl_env::{with_env, AnyEnv, Environment, Purpose, Racetrack, Rng, RtState};
 use esrl_learn::Algo;
 use std::hint::black_box;
 use std::io::{BufRead, BufReader, Write};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Instant;
 
 /// `esrl bench ...`
@@ -122,13 +122,12 @@ fn bench_sweep(a: SweepBenchArgs) -> Result<()> {
         format!("[fixed]\nepisodes = {}\nmap = {map}\n[axes]\nseed = {{ from = 1, to = {} }}\n", a.episodes, a.runs),
     )
     .with_context(|| format!("cannot write {}", file.display()))?;
-    let exe = std::env::current_exe().context("cannot find the esrl binary")?;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let mut times = Vec::new();
     for jobs in [1, cores] {
         let out = root.join(format!("jobs{jobs}"));
         let t = Instant::now();
-        let status = Command::new(&exe)
+        let status = crate::self_command()?
             .args(["sweep", "run"])
             .arg(&file)
             .arg("--out")
@@ -248,8 +247,7 @@ fn bench_racetrack_env(t: &Racetrack, map: &str, steps: u64, queries: u64) -> Re
     println!("observe: {:.1} M observations/s", a.1 as f64 / dt / 1e6);
 
     // The JSON-lines service, through a real pipe.
-    let exe = std::env::current_exe().context("cannot find the esrl executable")?;
-    let mut child = Command::new(exe)
+    let mut child = crate::self_command()?
         .args(["env", "transitions", "--map", a.0])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())

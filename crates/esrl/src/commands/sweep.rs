@@ -526,8 +526,8 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     p.refuse_stale()?;
     p.dir.create()?;
     let _lock = executor_lock(&p.dir)?;
+    crate::self_command()?;
     interrupt::install_counting();
-    let exe = std::env::current_exe().context("cannot find the esrl binary")?;
     let mut todo = Vec::new();
     let (mut done_before, mut failed_before) = (0, Vec::new());
     let mut tally = Tally::default();
@@ -565,7 +565,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     let tasks: Vec<Task> = todo
         .iter()
         .map(|&i| {
-            let mut command = Command::new(&exe);
+            let mut command = crate::self_command().expect("found above");
             command.arg("sweep").arg("run-one").arg(&a.target.file).arg("--out").arg(p.dir.root());
             command.args([
                 "--index",
@@ -825,7 +825,7 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
     let abs = |path: &Path| -> Result<PathBuf> {
         std::fs::canonicalize(path).with_context(|| format!("cannot resolve {}", path.display()))
     };
-    let esrl = std::env::current_exe().context("cannot find the esrl binary")?;
+    let esrl = crate::self_command_words()?;
     let slurm_dir = p.dir.root().join("slurm");
     std::fs::create_dir_all(&slurm_dir).with_context(|| format!("cannot create {}", slurm_dir.display()))?;
     let chunk = slurm::MAX_ARRAY_INDEX + 1;

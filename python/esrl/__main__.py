@@ -1,0 +1,4 @@
+"""``python -m esrl``: the esrl command line (what a sweep's runs execute from the package)."""
+from . import main
+
+main()
