@@ -187,6 +187,7 @@ def check(
     greedy: Optional[bool] = None,
     max_steps: float = 1e11,
     max_states: int = 5_000_000,
+    out: Optional[Union[str, os.PathLike]] = None,
 ) -> Dict[str, np.ndarray]:
     """Checks ``policy`` on ``env`` from every requested start region.
 
@@ -201,7 +202,8 @@ def check(
 
     Returns a dict of equal-length NumPy arrays, one entry per region (``pandas.DataFrame``
     takes it): ``region``, ``row``, ``column``, ``selected``, and per property its estimate,
-    ``_lo``/``_hi`` interval, ``_runs`` and ``_guarantee`` (in words).
+    ``_lo``/``_hi`` interval, ``_runs`` and ``_guarantee`` (in words). With ``out``, also
+    writes the files ``esrl check`` writes there (results.json, results.csv, heat maps).
     """
     core = _core(env)
     props = {"goal": ["goal"], "return": ["return"], "both": ["goal", "return"]}.get(property)
@@ -246,5 +248,7 @@ def check(
         float(max_steps),
         _int("max_states", max_states, 1, 2**62),
         greedy,
+        None if out is None else os.fspath(out),
+        arg if kind == "path" else type(policy).__name__,
     )
     return {k: np.asarray(v) for k, v in res.items()}

@@ -148,6 +148,13 @@ def test_check_of_a_file_equals_the_command_lines_check(tiny_run):
     np.testing.assert_allclose(res["goal"], goal, rtol=0, atol=1e-12)
     np.testing.assert_allclose(res["return"], ret, rtol=0, atol=1e-9)
     assert len(res["region"]) == 19 and res["goal_guarantee"][0].startswith("exact")
+    # The same files as the command line's check.
+    out = os.path.join(tiny_run, "py-check")
+    esrl.check(numpy_policy(tensors(os.path.join(tiny_run, "policy.safetensors"))), env, property="both", out=out)
+    again = json.load(open(os.path.join(out, "results.json")))
+    assert [r["goal"]["value"] for r in again["regions"]] == goal
+    for f in ["results.csv", "heatmap-goal.png", "heatmap-goal.svg", "heatmap-return.png"]:
+        assert os.path.exists(os.path.join(out, f)), f
 
 
 def test_a_torch_module_is_checked_like_the_same_weights_saved_as_safetensors(tiny_run, tmp_path):

@@ -166,6 +166,10 @@ impl<E: Environment> Core<E> {
 #[pyclass(module = "esrl._native")]
 struct Env {
     core: AnyCore,
+    /// How it was made (for the results files `check` can write).
+    map: String,
+    noise: Option<f64>,
+    obstacles: usize,
 }
 
 fn rt_state(v: &[i64]) -> PyResult<RtState> {
@@ -196,7 +200,9 @@ impl Env {
             AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(e, horizon)?),
             AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(e, horizon)?),
         };
-        Ok(Env { core })
+        let map =
+            map.map(str::to_string).unwrap_or_else(|| if kind == "minigrid" { "zigzag".into() } else { "maze".into() });
+        Ok(Env { core, map, noise, obstacles: obstacles.unwrap_or(6) })
     }
 
     /// The environment's name (e.g. `racetrack:maze`).
@@ -667,7 +673,7 @@ enum PolicyArg {
 /// simultaneous, threads, max_steps, max_states, greedy)`: per-region results as a dict of
 /// lists. `kind` is "path", "bytes" or "callable".
 #[pyfunction]
-#[pyo3(signature = (env, policy, kind, properties, regions=None, method="auto", eps=0.01, eps_return=None, kappa=0.05, seed=1, simultaneous=false, threads=None, max_steps=esrl_check::DEFAULT_MAX_STEPS, max_states=esrl_check::DEFAULT_MAX_STATES, greedy=None))]
+#[pyo3(signature = (env, policy, kind, properties, regions=None, method="auto", eps=0.01, eps_return=None, kappa=0.05, seed=1, simultaneous=false, threads=None, max_steps=esrl_check::DEFAULT_MAX_STEPS, max_states=esrl_check::DEFAULT_MAX_STATES, greedy=None, out=None, label=None))]
 #[allow(clippy::too_many_arguments)] // the checker's whole task, as keyword arguments
 fn check<'py>(
     py: Python<'py>,
@@ -686,7 +692,10 @@ fn check<'py>(
     max_steps: f64,
     max_states: usize,
     greedy: Option<bool>,
+    out: Option<std::path::PathBuf>,
+    label: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let started = std::time::Instant::now();
     let (n_in, n_act, finite, n_regions, horizon, gamma) = with_core!(&env.core, c => (
         c.env.obs_len(),
         c.env.n_actions(),
@@ -795,7 +804,36 @@ fn check<'py>(
     }
     let results = result.map_err(value_err)?;
     let guarantees = with_core!(&env.core, c => task.guarantees(&c.env));
-    results_dict(py, &results, &guarantees)
+    let dict = results_dict(py, &results, &guarantees)?;
+    if let Some(out) = out {
+        // The files `esrl check` writes: results.json, results.csv, heat maps (PNG, SVG).
+        let rule = match &policy {
+            PolicyArg::Net(p) => p.rule.as_str().to_string(),
+            PolicyArg::Callable(_) => "python callable".to_string(),
+        };
+        let file = with_core!(&env.core, c => esrl_report::results::ResultsFile {
+            esrl_version: env!("CARGO_PKG_VERSION").into(),
+            policy: label.unwrap_or_else(|| kind.to_string()),
+            env: c.env.name(),
+            env_kind: if matches!(env.core, AnyCore::Rt(_)) { EnvKind::Racetrack } else { EnvKind::Minigrid },
+            map: env.map.clone(),
+            noise: env.noise,
+            obstacles: env.obstacles,
+            action_rule: rule,
+            guarantees: guarantees.clone(),
+            goal_summary: esrl_check::summarize(&results, Property::Goal),
+            return_summary: esrl_check::summarize(&results, Property::Return),
+            chain: None,
+            seconds: started.elapsed().as_secs_f64(),
+            threads: if task.method == Method::Exact { 1 } else { threads },
+            regions: results.clone(),
+            task: task.clone(),
+        });
+        std::fs::create_dir_all(&out).map_err(|e| value_err(format!("cannot create {}: {e}", out.display())))?;
+        with_core!(&env.core, c => esrl_report::results::write_results(&c.env, &file, &out))
+            .map_err(|e| PyRuntimeError::new_err(format!("cannot write results into {}: {e}", out.display())))?;
+    }
+    Ok(dict)
 }
 
 /// Reads a policy file's network: `(layer sizes, metadata)`; raises on a bad file.
