@@ -611,13 +611,158 @@ its Holm adjustment are shown as a check without the normality assumption (with 
     md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
     md.push_str(&learning_curves(runs, out)?);
     write_atomic(&out.join("report.md"), md.as_bytes())?;
+    write_atomic(&out.join("report.html"), to_html(&md, out).as_bytes())?;
     Ok(md)
+}
+
+/// Base64 (standard alphabet, padded).
+fn base64(bytes: &[u8]) -> String {
+    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for c in bytes.chunks(3) {
+        let n = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        for k in 0..4 {
+            if k <= c.len() {
+                out.push(A[(n >> (18 - 6 * k) & 63) as usize] as char);
+            } else {
+                out.push('=');
+            }
+        }
+    }
+    out
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+/// Inline Markdown of the report: images (embedded as data URIs), bold, italics, code.
+fn inline(text: &str, dir: &Path) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("![") {
+        out.push_str(&inline_marks(&rest[..i]));
+        let after = &rest[i + 2..];
+        let Some(close) = after.find("](") else {
+            out.push_str(&escape(&rest[i..]));
+            return out;
+        };
+        let Some(len) = after[close + 2..].find(')') else {
+            out.push_str(&escape(&rest[i..]));
+            return out;
+        };
+        let open = close + 2 + len;
+        let alt = &after[..close];
+        let file = &after[close + 2..open];
+        match std::fs::read(dir.join(file)) {
+            Ok(bytes) => {
+                let _ = write!(
+                    out,
+                    "<img alt=\"{}\" src=\"data:image/png;base64,{}\" style=\"max-width:100%\">",
+                    escape(alt),
+                    base64(&bytes)
+                );
+            }
+            Err(_) => out.push_str(&escape(alt)),
+        }
+        rest = &after[open + 1..];
+    }
+    out.push_str(&inline_marks(rest));
+    out
+}
+
+fn inline_marks(text: &str) -> String {
+    let mut s = escape(text);
+    for (mark, open, close) in [("**", "<b>", "</b>"), ("`", "<code>", "</code>"), ("*", "<i>", "</i>")] {
+        let mut parts = s.split(mark).collect::<Vec<_>>();
+        if parts.len() >= 3 && parts.len() % 2 == 1 {
+            let mut t = String::new();
+            for (k, p) in parts.drain(..).enumerate() {
+                if k > 0 {
+                    t.push_str(if k % 2 == 1 { open } else { close });
+                }
+                t.push_str(p);
+            }
+            s = t;
+        }
+    }
+    s
+}
+
+/// The report as one self-contained HTML page (pictures embedded).
+fn to_html(md: &str, dir: &Path) -> String {
+    let mut h = String::from("<!doctype html><html><head><meta charset=\"utf-8\"><title>esrl reproduce</title><style>body{font-family:sans-serif;max-width:1400px;margin:auto;padding:1em}table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:90%}</style></head><body>\n");
+    let mut in_table = false;
+    for line in md.lines() {
+        let t = line.trim();
+        if t.starts_with('|') {
+            if t.chars().all(|c| "|-: ".contains(c)) {
+                continue;
+            }
+            if !in_table {
+                h.push_str("<table>\n");
+                in_table = true;
+            }
+            let cells: Vec<&str> = t.trim_matches('|').split('|').collect();
+            h.push_str("<tr>");
+            for c in cells {
+                let _ = write!(h, "<td>{}</td>", inline(c.trim(), dir));
+            }
+            h.push_str("</tr>\n");
+            continue;
+        }
+        if in_table {
+            h.push_str("</table>\n");
+            in_table = false;
+        }
+        if let Some(x) = t.strip_prefix("## ") {
+            let id = x.split("<a id=\"").nth(1).and_then(|r| r.split('"').next()).unwrap_or("");
+            let title = x.split(" <a id=").next().unwrap_or(x);
+            let _ = writeln!(h, "<h2 id=\"{id}\">{}</h2>", inline(title, dir));
+        } else if let Some(x) = t.strip_prefix("# ") {
+            let _ = writeln!(h, "<h1>{}</h1>", inline(x, dir));
+        } else if !t.is_empty() {
+            let _ = writeln!(h, "<p>{}</p>", inline(t, dir));
+        }
+    }
+    if in_table {
+        h.push_str("</table>\n");
+    }
+    h.push_str("</body></html>\n");
+    h
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::paper::Claim;
+
+    #[test]
+    fn base64_of_known_strings() {
+        assert_eq!(base64(b""), "");
+        assert_eq!(base64(b"f"), "Zg==");
+        assert_eq!(base64(b"fo"), "Zm8=");
+        assert_eq!(base64(b"foo"), "Zm9v");
+        assert_eq!(base64(b"foobar"), "Zm9vYmFy");
+    }
+
+    #[test]
+    fn the_html_page_embeds_pictures_and_keeps_tables() {
+        let dir = std::env::temp_dir().join(format!("esrl-html-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("a.png"), b"foo").unwrap();
+        let h = to_html(
+            "# T\n\n| a | **b** |\n|---|---|\n| ![x](a.png) | 1 < 2 |\n\n## S <a id=\"fig-5\"></a>\ntext *it*\n",
+            &dir,
+        );
+        assert!(h.contains("<h1>T</h1>"));
+        assert!(h.contains("<td><b>b</b></td>"));
+        assert!(h.contains("src=\"data:image/png;base64,Zm9v\""));
+        assert!(h.contains("<td>1 &lt; 2</td>"));
+        assert!(h.contains("<h2 id=\"fig-5\">S</h2>"));
+        assert!(h.contains("<p>text <i>it</i></p>"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     fn map() -> MapInfo {
         let layout = GridLayout { height: 1, width: 4, cells: vec![esrl_env::Cell::Free; 4] };

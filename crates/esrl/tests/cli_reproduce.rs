@@ -69,6 +69,10 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     assert!(rows.len() >= 10, "{report}");
     assert!(rows.iter().all(|r| verdicts.iter().any(|v| r.trim_end().ends_with(&format!("{v} |")))), "{rows:?}");
     assert!(report.contains("## Learning curves") && report.contains("EID^R_DQN on maze"));
+    // The same report as one self-contained page, pictures embedded.
+    let html = std::fs::read_to_string(out.join("report/report.html")).unwrap();
+    assert!(html.contains("<h2 id=\"fig-5\">") && html.matches("data:image/png;base64,").count() >= 7);
+    assert!(dir.join("curves-maze-r.png").exists() && dir.join("curves-maze-g.svg").exists());
     // Again: nothing is trained, the report is the same but for its command line.
     let mtime = |p: &Path| p.metadata().unwrap().modified().unwrap();
     let policy = out.join("sweeps/racetrack-0/runs/maze-dqn-seed1/policy.safetensors");
