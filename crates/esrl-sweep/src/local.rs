@@ -74,7 +74,13 @@ struct Running {
     terminated: bool,
 }
 
-fn start(task: Task, tx: &mpsc::Sender<Event>) -> Result<Running, String> {
+/// What the stdout readers send: an event, or the end of a child's stdout.
+enum Msg {
+    Event(Event),
+    Eof(usize),
+}
+
+fn start(task: Task, tx: &mpsc::Sender<Msg>) -> Result<Running, String> {
     let Task { index, mut command, log, header } = task;
     if let Some(dir) = log.parent() {
         std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
@@ -93,11 +99,12 @@ fn start(task: Task, tx: &mpsc::Sender<Event>) -> Result<Running, String> {
         for line in BufReader::new(stdout).lines() {
             let Ok(line) = line else { break };
             if let Some((episode, total)) = parse_progress(&line) {
-                if tx.send(Event::Progress { index, episode, total }).is_err() {
-                    break;
+                if tx.send(Msg::Event(Event::Progress { index, episode, total })).is_err() {
+                    return;
                 }
             }
         }
+        let _ = tx.send(Msg::Eof(index));
     });
     Ok(Running { index, child, terminated: false })
 }
@@ -105,6 +112,14 @@ fn start(task: Task, tx: &mpsc::Sender<Event>) -> Result<Running, String> {
 fn signal(child: &Child, sig: rustix::process::Signal) {
     if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
         let _ = rustix::process::kill_process(pid, sig);
+    }
+}
+
+/// Passes an event on, or notes the end of a child's stdout.
+fn forward(m: Msg, eof: &mut Vec<usize>, on_event: &mut impl FnMut(Event)) {
+    match m {
+        Msg::Event(e) => on_event(e),
+        Msg::Eof(i) => eof.push(i),
     }
 }
 
@@ -116,6 +131,7 @@ pub fn run(jobs: usize, tasks: Vec<Task>, interrupts: &dyn Fn() -> usize, mut on
     let mut queue = tasks.into_iter();
     let mut running: Vec<Running> = Vec::new();
     let mut killed = false;
+    let mut eof: Vec<usize> = Vec::new();
     loop {
         let stop = interrupts();
         while stop == 0 && running.len() < jobs.max(1) {
@@ -144,10 +160,10 @@ pub fn run(jobs: usize, tasks: Vec<Task>, interrupts: &dyn Fn() -> usize, mut on
             }
             killed = true;
         }
-        while let Ok(e) = rx.recv_timeout(Duration::from_millis(50)) {
-            on_event(e);
-            if rx.try_recv().is_err() {
-                break;
+        if let Ok(m) = rx.recv_timeout(Duration::from_millis(50)) {
+            forward(m, &mut eof, &mut on_event);
+            while let Ok(m) = rx.try_recv() {
+                forward(m, &mut eof, &mut on_event);
             }
         }
         let mut i = 0;
@@ -155,10 +171,17 @@ pub fn run(jobs: usize, tasks: Vec<Task>, interrupts: &dyn Fn() -> usize, mut on
             match running[i].child.try_wait() {
                 Ok(Some(status)) => {
                     let r = running.swap_remove(i);
-                    // Progress lines already read come before the end.
-                    while let Ok(e) = rx.try_recv() {
-                        on_event(e);
+                    // Every progress line the child wrote comes before its end: wait for the
+                    // end of its stdout (at most a second: a grandchild may hold the pipe).
+                    let deadline = std::time::Instant::now() + Duration::from_secs(1);
+                    while !eof.contains(&r.index) {
+                        let left = deadline.saturating_duration_since(std::time::Instant::now());
+                        match rx.recv_timeout(left) {
+                            Ok(m) => forward(m, &mut eof, &mut on_event),
+                            Err(_) => break,
+                        }
                     }
+                    eof.retain(|&x| x != r.index);
                     let ended = match (status.code(), status.signal()) {
                         (Some(c), _) => Ended::Exit(c),
                         (None, Some(s)) => Ended::Signal(s),
