@@ -707,11 +707,7 @@ fn check<'py>(
     let policy = match kind {
         "path" => {
             let path: std::path::PathBuf = policy.extract()?;
-            if !path.exists() {
-                return Err(PyFileNotFoundError::new_err(format!("policy file {} does not exist", path.display())));
-            }
-            let bytes = esrl_env::files::read_limited(&path, 1 << 31, "policy file")
-                .map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+            let bytes = read_policy_file(&path)?;
             PolicyArg::Net(
                 policy_from_bytes(&bytes, greedy).map_err(|e| value_err(format!("{}: {e}", path.display())))?,
             )
@@ -836,14 +832,19 @@ fn check<'py>(
     Ok(dict)
 }
 
-/// Reads a policy file's network: `(layer sizes, metadata)`; raises on a bad file.
-#[pyfunction]
-fn policy_info(path: std::path::PathBuf) -> PyResult<(Vec<usize>, std::collections::BTreeMap<String, String>)> {
+/// A policy file's bytes (a regular file within the command line's size limit).
+fn read_policy_file(path: &std::path::Path) -> PyResult<Vec<u8>> {
     if !path.exists() {
         return Err(PyFileNotFoundError::new_err(format!("policy file {} does not exist", path.display())));
     }
-    let bytes = esrl_env::files::read_limited(&path, 1 << 31, "policy file")
-        .map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+    esrl_env::files::read_limited(path, esrl::subject::MAX_POLICY_BYTES, "policy file")
+        .map_err(|e| value_err(format!("{}: {e}", path.display())))
+}
+
+/// Reads a policy file's network: `(layer sizes, metadata)`; raises on a bad file.
+#[pyfunction]
+fn policy_info(path: std::path::PathBuf) -> PyResult<(Vec<usize>, std::collections::BTreeMap<String, String>)> {
+    let bytes = read_policy_file(&path)?;
     let (net, meta) = esrl_nn::from_safetensors(&bytes).map_err(|e| value_err(format!("{}: {e}", path.display())))?;
     let spec = net.spec();
     let mut sizes = vec![spec.input];

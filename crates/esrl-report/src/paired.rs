@@ -9,7 +9,7 @@
 //! difference of the observed size with 80 % power. Variances are compared by the log of
 //! their ratio, which is symmetric and additive.
 
-use esrl_check::stats::{beta_inc, beta_quantile, normal_quantile};
+use esrl_check::stats::{beta_inc, beta_quantile};
 use esrl_env::{Purpose, Rng};
 
 /// Resamples of the bootstrap.
@@ -224,11 +224,6 @@ pub fn paired(variant: &[f64], baseline: &[f64], seed: u64) -> Paired {
 /// variant's per-region spread is smaller.
 pub fn log_ratios(variant: &[f64], baseline: &[f64]) -> Vec<f64> {
     variant.iter().zip(baseline).map(|(a, b)| (a / b).ln()).collect()
-}
-
-/// Quantile `q` of a standard normal (re-exported for the report's power notes).
-pub fn z(q: f64) -> f64 {
-    normal_quantile(q)
 }
 
 #[cfg(test)]

@@ -211,11 +211,11 @@ fn write_picture(out: &Path, stem: &str, png: Vec<u8>, svg: String) -> std::io::
     write_atomic(&out.join(format!("{stem}.svg")), svg.as_bytes())
 }
 
-/// Mean over seeds of a per-region vector.
-fn mean_vec(runs: &[&RunData], get: impl Fn(&RunData) -> &Vec<f64>) -> Vec<f64> {
-    let n = runs.len().max(1) as f64;
-    let len = runs.first().map(|r| get(r).len()).unwrap_or(0);
-    (0..len).map(|i| runs.iter().map(|r| get(r)[i]).sum::<f64>() / n).collect()
+/// Mean over seeds of per-region vectors.
+fn mean_vec(per_seed: &[&[f64]]) -> Vec<f64> {
+    let n = per_seed.len().max(1) as f64;
+    let len = per_seed.first().map(|v| v.len()).unwrap_or(0);
+    (0..len).map(|i| per_seed.iter().map(|v| v[i]).sum::<f64>() / n).collect()
 }
 
 fn slug(s: &str) -> String {
@@ -233,14 +233,14 @@ fn heat_panels(
     map: &MapInfo,
     out: &Path,
 ) -> std::io::Result<String> {
-    let get = |r: &RunData| -> Vec<f64> {
+    fn get<'r>(r: &'r RunData, what: &str) -> &'r [f64] {
         match what {
-            "return" => r.ret.clone(),
-            "goal" => r.goal.clone(),
-            "starts" => r.starts.clone(),
-            _ => r.states.clone(),
+            "return" => &r.ret,
+            "goal" => &r.goal,
+            "starts" => &r.starts,
+            _ => &r.states,
         }
-    };
+    }
     let label = match what {
         "return" => "discounted return",
         "goal" => "goal probability",
@@ -251,17 +251,9 @@ fn heat_panels(
         .variants
         .iter()
         .map(|v| {
-            let rs: Vec<RunData> = runs
-                .iter()
-                .filter(|r| r.variant == *v && r.map == map_name)
-                .map(|r| {
-                    let mut r = r.clone();
-                    r.ret = get(&r);
-                    r
-                })
-                .collect();
-            let refs: Vec<&RunData> = rs.iter().collect();
-            (v.to_string(), mean_vec(&refs, |r| &r.ret), rs.len())
+            let rs: Vec<&[f64]> =
+                runs.iter().filter(|r| r.variant == *v && r.map == map_name).map(|r| get(r, what)).collect();
+            (v.to_string(), mean_vec(&rs), rs.len())
         })
         .filter(|(_, v, _)| !v.is_empty())
         .collect();
@@ -303,7 +295,7 @@ fn heat_panels(
         let mut per_seed: Vec<Vec<f64>> = Vec::new();
         for r in runs.iter().filter(|r| r.variant == *v && r.map == map_name) {
             if let Some(b) = runs.iter().find(|b| b.variant == base && b.map == map_name && b.seed == r.seed) {
-                per_seed.push(get(r).iter().zip(get(b)).map(|(x, y)| x - y).collect());
+                per_seed.push(get(r, what).iter().zip(get(b, what)).map(|(x, y)| x - y).collect());
             }
         }
         if per_seed.is_empty() {

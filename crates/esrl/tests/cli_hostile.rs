@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::metrics;
+
 fn esrl(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
@@ -34,15 +37,6 @@ fn train_args(out: &Path, episodes: u64, extra: &[&str]) -> Vec<String> {
 
 fn run(args: &[String]) -> (bool, String) {
     esrl(&args.iter().map(String::as_str).collect::<Vec<_>>())
-}
-
-/// metrics.csv without the wall-clock column.
-fn metrics(d: &Path) -> Vec<String> {
-    std::fs::read_to_string(d.join("metrics.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-        .collect()
 }
 
 /// The files of a finished run that must be bit-identical however it was interrupted.

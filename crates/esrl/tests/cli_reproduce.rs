@@ -3,13 +3,9 @@
 //! call that trains nothing.
 
 use std::path::Path;
-use std::process::Command;
 
-fn esrl(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
-    (out.status.code().unwrap_or(-1), text)
-}
+mod common;
+use common::esrl_status as esrl;
 
 #[test]
 fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {

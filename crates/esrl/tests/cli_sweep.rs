@@ -8,22 +8,13 @@ use std::time::{Duration, Instant};
 
 mod common;
 use common::assert_same_run;
+use common::{esrl_status as esrl, path_str as s};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("esrl-sweep-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn esrl(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
-    (out.status.code().unwrap_or(-1), text)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Four runs on barto-small of about a second each (a stage every 500 episodes).

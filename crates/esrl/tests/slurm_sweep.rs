@@ -5,21 +5,12 @@
 //! and passes.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+
 use std::time::{Duration, Instant};
 
 mod common;
 use common::assert_same_run;
-
-fn esrl(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
-    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
-    (out.status.code().unwrap_or(-1), text)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use common::{esrl_status as esrl, path_str as s};
 
 /// Four runs; the two on barto-small take longer than a task's 3 s and are requeued.
 const SWEEP: &str = r#"

@@ -19,9 +19,23 @@ pub fn python_has(modules: &str) -> bool {
     ok
 }
 
+/// Runs the esrl binary; returns its exit status and its stderr followed by its stdout.
+#[allow(dead_code)]
+pub fn esrl_status(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    (out.status.code().unwrap_or(-1), text)
+}
+
+/// A path as the `&str` a command line takes.
+#[allow(dead_code)]
+pub fn path_str(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
 /// metrics.csv without the wall-clock column.
 #[allow(dead_code)]
-fn metrics(d: &Path) -> Vec<String> {
+pub fn metrics(d: &Path) -> Vec<String> {
     std::fs::read_to_string(d.join("metrics.csv"))
         .unwrap()
         .lines()
