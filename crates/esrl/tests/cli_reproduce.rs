@@ -77,5 +77,23 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     assert_eq!(code, 0, "{text}");
     assert_eq!(mtime(&policy), before);
     assert!(text.contains("12 done before, 0 to run"), "{text}");
+    // Other flags on the same directory are refused, before anything changes, for training
+    // and for the report alike; a bad setting leaves no sweep file behind.
+    let sweep_file = out.join("sweeps/racetrack-0.toml");
+    let text_before = std::fs::read_to_string(&sweep_file).unwrap();
+    let mut other = quick.to_vec();
+    let at = other.iter().position(|a| *a == "stages.eps=0.3").unwrap();
+    other[at] = "stages.eps=0.2";
+    let (code, text) = esrl(&other);
+    assert!(code == 1 && text.contains("was made with other flags"), "{text}");
+    let (code, text) = esrl(&["reproduce", "--report-only", "--out", o]);
+    assert!(code == 1 && text.contains("was made with other flags"), "{text}");
+    assert_eq!(std::fs::read_to_string(&sweep_file).unwrap(), text_before);
+    let fresh = out.join("fresh");
+    let f = fresh.to_str().unwrap();
+    let (code, text) =
+        esrl(&["reproduce", "--only", "maze", "--families", "dqn", "--set", "stages.eps=-1", "--out", f]);
+    assert!(code == 1 && text.contains("stages.eps"), "{text}");
+    assert!(!fresh.join("sweeps/racetrack-0.toml").exists());
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -59,6 +59,8 @@ pub struct ReproduceArgs {
 struct BlockSweep {
     block: Block,
     file: PathBuf,
+    /// The sweep file's text.
+    text: String,
     maps: Vec<&'static str>,
     variants: Vec<&'static str>,
 }
@@ -162,15 +164,52 @@ impl ReproduceArgs {
             if algos.contains(&"dqnpr") && stages.contains(&"eid") {
                 text.push_str("\n[[exclude]]\nalgo = \"dqnpr\"\nstages = \"eid\"\n");
             }
-            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
             let file = dir.join(format!("{name}.toml"));
-            esrl_report::write_atomic(&file, text.as_bytes())?;
-            out.push(BlockSweep { block: *block, file, maps, variants });
+            out.push(BlockSweep { block: *block, file, text, maps, variants });
         }
         if out.is_empty() {
             bail!("--only and --families select no part of the paper's grid");
         }
+        // An output directory made with other flags keeps its sweep files: its runs were
+        // trained for them, and a report must not mix the two.
+        for s in &out {
+            if let Ok(old) = std::fs::read_to_string(&s.file) {
+                if old != s.text {
+                    bail!(
+                        "{} was made with other flags (its sweep file {} differs: scale, seeds, --only, --families or --set); repeat the flags that made it, or choose another --out",
+                        self.out.display(),
+                        s.file.display()
+                    );
+                }
+            }
+        }
         Ok(out)
+    }
+
+    /// Writes the sweep files that are new, then plans each (every run's configuration
+    /// validated, as `esrl sweep plan` does); a refused plan removes the files written here.
+    fn write_sweeps(&self, sweeps: &[BlockSweep]) -> Result<()> {
+        let mut written = Vec::new();
+        let result = (|| -> Result<()> {
+            for s in sweeps {
+                if !s.file.exists() {
+                    let dir = s.file.parent().expect("a sweep file's directory");
+                    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+                    esrl_report::write_atomic(&s.file, s.text.as_bytes())?;
+                    written.push(s.file.clone());
+                }
+            }
+            for s in sweeps {
+                crate::commands::sweep::validate(&s.file)?;
+            }
+            Ok(())
+        })();
+        if result.is_err() {
+            for f in &written {
+                let _ = std::fs::remove_file(f);
+            }
+        }
+        result
     }
 }
 
@@ -236,7 +275,16 @@ fn stage_summary(dir: &Path) -> Vec<(u64, f64, f64)> {
 
 /// `esrl reproduce`.
 pub fn run(a: ReproduceArgs) -> Result<()> {
+    if a.jobs == Some(0) {
+        bail!("--jobs 0: give at least 1 (default: one per core)");
+    }
     let sweeps = a.sweeps()?;
+    if a.report_only && !sweeps.iter().any(|s| s.file.exists()) {
+        bail!("no finished run under {} yet; run esrl reproduce without --report-only first", a.out.display());
+    }
+    if !a.report_only {
+        a.write_sweeps(&sweeps)?;
+    }
     let n_runs: usize = sweeps.iter().map(|s| s.maps.len() * s.variants.len()).sum::<usize>() * a.seeds as usize;
     eprintln!("reproduce: {n_runs} runs in {} sweeps under {}", sweeps.len(), a.out.join("sweeps").display());
     if !a.report_only {

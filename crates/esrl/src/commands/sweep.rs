@@ -35,7 +35,8 @@ pub enum SweepCommand {
     Submit(SubmitArgs),
     /// Show which runs are done, running, failed, stopped or waiting (and queued on Slurm).
     Status(StatusArgs),
-    /// Compare the finished runs: one table per map (and per value of the other axes).
+    /// Compare the finished runs: one table per map (and per value of the other axes), into
+    /// SWEEP/collect/GROUP/ (table.md, table.csv, best.csv, bar charts) with collect/index.md.
     Collect(CollectArgs),
     /// Train one run of the sweep (what `run` and each Slurm task execute).
     RunOne(RunOneArgs),
@@ -293,6 +294,12 @@ impl SweepPlan {
         }
         Ok(())
     }
+}
+
+/// Reads, expands and validates a sweep file as every subcommand does, without touching
+/// its directory (for `esrl reproduce`, which writes sweep files).
+pub fn validate(file: &Path) -> Result<()> {
+    SweepTarget { file: file.to_path_buf(), out: None }.plan().map(|_| ())
 }
 
 /// Rough single-core seconds per episode for `sweep plan`'s estimate: DQN and dueling DQN
