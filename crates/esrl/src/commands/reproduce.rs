@@ -349,13 +349,17 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         esrl(&args)?;
     }
     let res = esrl_report::results::read_results(&results).map_err(|e| anyhow!("{e}"))?;
-    let how = format!(
-        "{} at ε = {} (goal), {} (return), κ = {}",
-        res.task.method.as_str(),
-        res.task.eps_goal,
-        res.task.eps_return,
-        res.task.kappa
-    );
+    let how = if res.task.method == esrl_check::Method::Exact {
+        "exact (the policy-induced Markov chain solved, no sampling error)".to_string()
+    } else {
+        format!(
+            "{} at ε = {} (goal), {} (return), κ = {}",
+            res.task.method.as_str(),
+            res.task.eps_goal,
+            res.task.eps_return,
+            res.task.kappa
+        )
+    };
     let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
     if !maps.contains_key(&map) {
         let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
