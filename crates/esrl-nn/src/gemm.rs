@@ -1,5 +1,9 @@
-//! The one place that calls the GEMM kernel (`matrixmultiply::sgemm`), behind a safe,
-//! bounds-checked wrapper.
+//! The matrix product of the networks behind a safe, bounds-checked wrapper over the
+//! register-tiled kernel [`kernels::gemm_fma`]: operands with any strides, `B` packed into
+//! rows first when its columns are not contiguous.
+
+use crate::kernels;
+use std::cell::RefCell;
 
 /// A matrix operand: a slice with row and column strides.
 #[derive(Clone, Copy)]
@@ -12,14 +16,6 @@ pub struct Mat<'a> {
     pub cs: usize,
 }
 
-fn last_index(rows: usize, cols: usize, rs: usize, cs: usize) -> usize {
-    if rows == 0 || cols == 0 {
-        0
-    } else {
-        (rows - 1) * rs + (cols - 1) * cs
-    }
-}
-
 impl<'a> Mat<'a> {
     /// The same elements seen transposed (strides swapped).
     pub fn t(self) -> Mat<'a> {
@@ -27,38 +23,48 @@ impl<'a> Mat<'a> {
     }
 }
 
-/// `C[m×n] = A[m×k]·B[k×n] + beta·C`, `C` with row stride `rsc` and column stride `csc`
-/// (`csc = 1`: row-major). Panics if a slice is too short for its shape and strides.
+thread_local! {
+    /// `B` copied into contiguous rows (reused between products on this thread).
+    static PACKED: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `C[m×n] = A[m×k]·B[k×n] + beta·C` for `beta` 0 or 1, `C` with row stride `rsc` and column
+/// stride `csc` (one of them 1). Each element is one fused multiply-add chain over `k` in
+/// order, so the result does not depend on the CPU's vector width. Panics if a slice is too
+/// short for its shape and strides, or on another `beta`.
 #[allow(clippy::too_many_arguments)] // the BLAS signature: shape, operands, output
 pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], rsc: usize, csc: usize) {
+    assert!(beta == 0.0 || beta == 1.0, "gemm: beta must be 0 or 1");
+    if csc != 1 {
+        // Column-major C: compute Cᵀ = Bᵀ·Aᵀ into rows instead.
+        assert!(rsc == 1, "gemm: C needs one unit stride");
+        return gemm(n, k, m, b.t(), a.t(), beta, c, csc, 1);
+    }
+    let accumulate = beta == 1.0;
     if m == 0 || n == 0 {
         return;
     }
-    assert!(k == 0 || last_index(m, k, a.rs, a.cs) < a.data.len(), "gemm: A too short");
-    assert!(k == 0 || last_index(k, n, b.rs, b.cs) < b.data.len(), "gemm: B too short");
-    assert!(last_index(m, n, rsc, csc) < c.len(), "gemm: C too short");
-    // SAFETY: the asserts above guarantee that every element the kernel reads or writes,
-    // (i·rs + j·cs) for i < rows, j < cols, lies inside the corresponding slice; `c` is an
-    // exclusive borrow, so it does not alias `a` or `b`.
-    #[allow(unsafe_code)]
-    unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a.data.as_ptr(),
-            a.rs as isize,
-            a.cs as isize,
-            b.data.as_ptr(),
-            b.rs as isize,
-            b.cs as isize,
-            beta,
-            c.as_mut_ptr(),
-            rsc as isize,
-            csc as isize,
-        );
+    // B's rows are already contiguous (a single column, or no rows, counts as such).
+    if b.cs == 1 || n == 1 || k == 0 {
+        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, b.data, b.rs, c, rsc, accumulate);
+        return;
     }
+    PACKED.with(|buf| {
+        let mut buf = buf.borrow_mut();
+        buf.resize(k * n, 0.0);
+        if b.rs == 1 {
+            // Column-major B (a weight seen transposed): its columns are the rows we need.
+            kernels::transpose(&mut buf, b.data, n, k, b.cs);
+        } else {
+            assert!((k - 1) * b.rs + (n - 1) * b.cs < b.data.len(), "gemm: B too short");
+            for p in 0..k {
+                for j in 0..n {
+                    buf[p * n + j] = b.data[p * b.rs + j * b.cs];
+                }
+            }
+        }
+        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, &buf, n, c, rsc, accumulate);
+    });
 }
 
 /// Dot product with eight independent accumulators (vectorises well; used for batch 1).

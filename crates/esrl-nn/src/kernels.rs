@@ -1,9 +1,11 @@
-//! The vector loops of training (sparse first layer, Adam, soft update), each compiled for
-//! AVX-512, AVX2 and the baseline, the widest one the CPU has chosen at run time.
+//! The vector loops of the networks (the dense matrix product, the sparse first layer, Adam,
+//! soft update), each compiled for AVX-512, AVX2 and the baseline, the widest one the CPU
+//! has chosen at run time.
 //!
 //! Every kernel is elementwise or accumulates in a fixed order, and Rust never fuses a
-//! multiply and an add on its own, so all three versions give bit-identical results: the
-//! choice changes speed only.
+//! multiply and an add on its own (the matrix product fuses every one, explicitly, in all
+//! versions), so all three versions give bit-identical results: the choice changes speed
+//! only.
 
 #[cfg(target_arch = "x86_64")]
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -243,6 +245,357 @@ multiversioned! {
     }
 }
 
+/// `C[m×n] = (C if accumulate, else 0) + A[m×k]·B[k×n]`, every element as one chain of fused
+/// multiply-adds over `p = 0..k` in order: `c ← a[i,p]·b[p,j] + c`. `A` has any strides,
+/// `B` rows of `n` contiguous elements `rsb` apart, `C` rows `rsc` apart. The AVX-512 and
+/// AVX2 register tiles compute exactly that chain per element (one lane each), so every
+/// version gives the same bits; only the tiling differs. Panics if a slice is too short.
+#[allow(clippy::too_many_arguments)] // shape, three operands with their strides, the mode
+pub fn gemm_fma(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    csa: usize,
+    b: &[f32],
+    rsb: usize,
+    c: &mut [f32],
+    rsc: usize,
+    accumulate: bool,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let last = |rows: usize, cols: usize, rs: usize, cs: usize| (rows - 1) * rs + (cols - 1) * cs;
+    assert!(k == 0 || last(m, k, rsa, csa) < a.len(), "gemm_fma: A too short");
+    assert!(k == 0 || last(k, n, rsb, 1) < b.len(), "gemm_fma: B too short");
+    assert!(last(m, n, rsc, 1) < c.len(), "gemm_fma: C too short");
+    #[cfg(target_arch = "x86_64")]
+    {
+        let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+        match level() {
+            // SAFETY: the asserts above keep every element the tiles touch inside its slice
+            // (the tiles read and write only (i, p), (p, j), (i, j) with i < m, p < k,
+            // j < n; masked lanes are not accessed); `c` is an exclusive borrow. The
+            // instruction set was detected on this CPU by `level`.
+            #[allow(unsafe_code)]
+            3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, c, rsc, accumulate) },
+            #[allow(unsafe_code)]
+            2 if std::arch::is_x86_feature_detected!("fma") => {
+                return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, c, rsc, accumulate) }
+            }
+            _ => {}
+        }
+    }
+    gemm_fma_plain(m, k, n, a, rsa, csa, b, rsb, c, rsc, accumulate);
+}
+
+/// `dst[c][r] = src[r][c]` for the `rows × cols` matrix `src` (row stride `rs`): `dst` gets
+/// `cols` rows of `rows` contiguous elements. 8 × 8 blocks go through AVX2 registers; the
+/// rest element by element. Panics if a slice is too short.
+pub fn transpose(dst: &mut [f32], src: &[f32], rows: usize, cols: usize, rs: usize) {
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    assert!((rows - 1) * rs + cols <= src.len(), "transpose: source too short");
+    assert!(rows * cols <= dst.len(), "transpose: destination too short");
+    let (r8, c8) = (rows / 8 * 8, cols / 8 * 8);
+    #[cfg(target_arch = "x86_64")]
+    if level() >= 2 {
+        for r0 in (0..r8).step_by(8) {
+            for c0 in (0..c8).step_by(8) {
+                // SAFETY: rows r0..r0+8 ≤ rows and columns c0..c0+8 ≤ cols are inside `src`
+                // by the first assert, their transposes inside `dst` by the second; AVX2
+                // was detected by `level`.
+                #[allow(unsafe_code)]
+                unsafe {
+                    tiles::transpose8(src.as_ptr().add(r0 * rs + c0), rs, dst.as_mut_ptr().add(c0 * rows + r0), rows)
+                };
+            }
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    let blocked = level() >= 2;
+    #[cfg(not(target_arch = "x86_64"))]
+    let blocked = false;
+    for r in 0..rows {
+        let from = if blocked && r < r8 { c8 } else { 0 };
+        for c in from..cols {
+            dst[c * rows + r] = src[r * rs + c];
+        }
+    }
+}
+
+/// [`gemm_fma`] as plain loops: what every version computes.
+#[allow(clippy::too_many_arguments)]
+fn gemm_fma_plain(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    rsa: usize,
+    csa: usize,
+    b: &[f32],
+    rsb: usize,
+    c: &mut [f32],
+    rsc: usize,
+    accumulate: bool,
+) {
+    for i in 0..m {
+        for j in 0..n {
+            let mut s = if accumulate { c[i * rsc + j] } else { 0.0 };
+            for p in 0..k {
+                s = a[i * rsa + p * csa].mul_add(b[p * rsb + j], s);
+            }
+            c[i * rsc + j] = s;
+        }
+    }
+}
+
+/// The register tiles of [`gemm_fma`]: a block of `MR` rows of `C` by `NV` vectors of
+/// columns stays in registers while `p` runs over `k`; the last vector of a row is masked
+/// when `n` is not a multiple of the vector width.
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod tiles {
+    use std::arch::x86_64::*;
+
+    /// Rows of C per AVX-512 tile, and vectors of 16 columns.
+    const MR512: usize = 6;
+    const NV512: usize = 4;
+    /// Rows of C per AVX2 tile, and vectors of 8 columns (16 ymm registers in all).
+    const MR256: usize = 4;
+    const NV256: usize = 2;
+
+    /// Calls `$tile::<MR, NV>` for the runtime `mr ∈ 1..=$maxr`, `nv ∈ 1..=$maxv`.
+    macro_rules! dispatch {
+        ($tile:ident, $mr:expr, $nv:expr, [$($r:literal),*], [$($v:literal),*], $args:tt) => {
+            dispatch!(@rows $tile, $mr, $nv, [$($r),*], [$($v),*], $args)
+        };
+        (@rows $tile:ident, $mr:expr, $nv:expr, [$($r:literal),*], $vs:tt, $args:tt) => {
+            match $mr {
+                $($r => dispatch!(@cols $tile, $r, $nv, $vs, $args),)*
+                _ => unreachable!(),
+            }
+        };
+        (@cols $tile:ident, $r:literal, $nv:expr, [$($v:literal),*], $args:tt) => {
+            match $nv {
+                $($v => $tile::<$r, $v> $args,)*
+                _ => unreachable!(),
+            }
+        };
+    }
+
+    /// AVX-512 [`super::gemm_fma`]. Safety: the caller checked the bounds and the CPU.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn gemm512(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        b: *const f32,
+        rsb: usize,
+        c: *mut f32,
+        rsc: usize,
+        accumulate: bool,
+    ) {
+        let mut j0 = 0;
+        while j0 < n {
+            let w = (n - j0).min(16 * NV512);
+            let nv = w.div_ceil(16);
+            let mut masks = [0u16; NV512];
+            for (v, mask) in masks.iter_mut().enumerate().take(nv) {
+                let lanes = (w - 16 * v).min(16);
+                *mask = if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 };
+            }
+            let mut i0 = 0;
+            while i0 < m {
+                let mr = (m - i0).min(MR512);
+                let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
+                dispatch!(
+                    tile512,
+                    mr,
+                    nv,
+                    [1, 2, 3, 4, 5, 6],
+                    [1, 2, 3, 4],
+                    (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, accumulate)
+                );
+                i0 += mr;
+            }
+            j0 += 16 * NV512;
+        }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    unsafe fn tile512<const MR: usize, const NV: usize>(
+        k: usize,
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        b: *const f32,
+        rsb: usize,
+        c: *mut f32,
+        rsc: usize,
+        masks: [u16; NV512],
+        accumulate: bool,
+    ) {
+        let mut acc = [[_mm512_setzero_ps(); NV]; MR];
+        if accumulate {
+            for (r, row) in acc.iter_mut().enumerate() {
+                for (v, x) in row.iter_mut().enumerate() {
+                    *x = _mm512_maskz_loadu_ps(masks[v], c.add(r * rsc + 16 * v));
+                }
+            }
+        }
+        for p in 0..k {
+            let brow = b.add(p * rsb);
+            let mut bv = [_mm512_setzero_ps(); NV];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = _mm512_maskz_loadu_ps(masks[v], brow.add(16 * v));
+            }
+            for (r, row) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*a.add(r * rsa + p * csa));
+                for (x, &bx) in row.iter_mut().zip(&bv) {
+                    *x = _mm512_fmadd_ps(av, bx, *x);
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            for (v, &x) in row.iter().enumerate() {
+                _mm512_mask_storeu_ps(c.add(r * rsc + 16 * v), masks[v], x);
+            }
+        }
+    }
+
+    /// AVX2 + FMA [`super::gemm_fma`]. Safety: the caller checked the bounds and the CPU.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn gemm256(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        b: *const f32,
+        rsb: usize,
+        c: *mut f32,
+        rsc: usize,
+        accumulate: bool,
+    ) {
+        let mut j0 = 0;
+        while j0 < n {
+            let w = (n - j0).min(8 * NV256);
+            let nv = w.div_ceil(8);
+            let mut masks = [_mm256_setzero_si256(); NV256];
+            for (v, mask) in masks.iter_mut().enumerate().take(nv) {
+                let lanes = (w - 8 * v).min(8) as i32;
+                *mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+            }
+            let mut i0 = 0;
+            while i0 < m {
+                let mr = (m - i0).min(MR256);
+                let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
+                dispatch!(
+                    tile256,
+                    mr,
+                    nv,
+                    [1, 2, 3, 4],
+                    [1, 2],
+                    (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, accumulate)
+                );
+                i0 += mr;
+            }
+            j0 += 8 * NV256;
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    unsafe fn tile256<const MR: usize, const NV: usize>(
+        k: usize,
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        b: *const f32,
+        rsb: usize,
+        c: *mut f32,
+        rsc: usize,
+        masks: [__m256i; NV256],
+        accumulate: bool,
+    ) {
+        let mut acc = [[_mm256_setzero_ps(); NV]; MR];
+        if accumulate {
+            for (r, row) in acc.iter_mut().enumerate() {
+                for (v, x) in row.iter_mut().enumerate() {
+                    *x = _mm256_maskload_ps(c.add(r * rsc + 8 * v), masks[v]);
+                }
+            }
+        }
+        for p in 0..k {
+            let brow = b.add(p * rsb);
+            let mut bv = [_mm256_setzero_ps(); NV];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = _mm256_maskload_ps(brow.add(8 * v), masks[v]);
+            }
+            for (r, row) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*a.add(r * rsa + p * csa));
+                for (x, &bx) in row.iter_mut().zip(&bv) {
+                    *x = _mm256_fmadd_ps(av, bx, *x);
+                }
+            }
+        }
+        for (r, row) in acc.iter().enumerate() {
+            for (v, &x) in row.iter().enumerate() {
+                _mm256_maskstore_ps(c.add(r * rsc + 8 * v), masks[v], x);
+            }
+        }
+    }
+
+    /// One 8 × 8 block: `dst[c·rsd + r] = src[r·rss + c]`. Safety: both blocks in bounds,
+    /// AVX2 present.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn transpose8(src: *const f32, rss: usize, dst: *mut f32, rsd: usize) {
+        let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(src.add(i * rss)));
+        let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+        let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+        let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+        let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+        let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+        let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+        let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+        let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+        let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+        let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+        let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+        let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+        let out = [
+            _mm256_permute2f128_ps::<0x20>(u0, u4),
+            _mm256_permute2f128_ps::<0x20>(u1, u5),
+            _mm256_permute2f128_ps::<0x20>(u2, u6),
+            _mm256_permute2f128_ps::<0x20>(u3, u7),
+            _mm256_permute2f128_ps::<0x31>(u0, u4),
+            _mm256_permute2f128_ps::<0x31>(u1, u5),
+            _mm256_permute2f128_ps::<0x31>(u2, u6),
+            _mm256_permute2f128_ps::<0x31>(u3, u7),
+        ];
+        for (c, v) in out.into_iter().enumerate() {
+            _mm256_storeu_ps(dst.add(c * rsd), v);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,6 +634,73 @@ mod tests {
             let v1 = c.b2 * v0[i] + (1.0 - c.b2) * g[i] * g[i];
             let p1 = p0[i] - c.step * m1 / (v1.sqrt() * c.inv_sqrt_bc2 + c.eps);
             assert_eq!((p[i].to_bits(), m[i].to_bits(), v[i].to_bits()), (p1.to_bits(), m1.to_bits(), v1.to_bits()));
+        }
+    }
+
+    #[test]
+    fn the_matrix_product_tiles_match_the_plain_chain_bit_for_bit() {
+        // Shapes around the tile edges (6 and 4 rows, 16 and 64 columns, masked tails) and
+        // the network's own (64 × 15, 64 × 64, 9 × 64), A read both ways, C with a wider row
+        // stride, overwritten and accumulated into.
+        for &(m, k, n) in &[
+            (1, 1, 1),
+            (5, 3, 7),
+            (6, 15, 64),
+            (7, 64, 9),
+            (13, 9, 17),
+            (64, 15, 64),
+            (9, 64, 64),
+            (64, 64, 15),
+            (3, 0, 5),
+            (11, 70, 130),
+        ] {
+            for &a_row_major in &[true, false] {
+                for &accumulate in &[false, true] {
+                    let a = data(m * k, 7 + m);
+                    let (rsa, csa) = if a_row_major { (k, 1) } else { (1, m) };
+                    let rsb = n + 3;
+                    let b = data(k * rsb, 13 + n);
+                    let rsc = n + 2;
+                    let c0 = data(m * rsc, 29);
+                    let mut c = c0.clone();
+                    gemm_fma(m, k, n, &a, rsa, csa, &b, rsb, &mut c, rsc, accumulate);
+                    let mut r = c0.clone();
+                    gemm_fma_plain(m, k, n, &a, rsa, csa, &b, rsb, &mut r, rsc, accumulate);
+                    assert_eq!(
+                        bits(&c),
+                        bits(&r),
+                        "m {m} k {k} n {n} row-major A {a_row_major} accumulate {accumulate}"
+                    );
+                    // The plain chain is the product: against f64 sums, and padding untouched.
+                    for i in 0..m {
+                        for j in 0..rsc {
+                            if j >= n {
+                                assert_eq!(c[i * rsc + j].to_bits(), c0[i * rsc + j].to_bits());
+                                continue;
+                            }
+                            let mut want = if accumulate { c0[i * rsc + j] as f64 } else { 0.0 };
+                            for p in 0..k {
+                                want += a[i * rsa + p * csa] as f64 * b[p * rsb + j] as f64;
+                            }
+                            assert!((c[i * rsc + j] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()), "({i},{j})");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn transposes_match_the_definition() {
+        for &(rows, cols, rs) in &[(1, 1, 1), (8, 8, 8), (9, 64, 64), (64, 15, 15), (64, 64, 70), (17, 23, 30)] {
+            let src = data(rows * rs, 37);
+            let mut dst = vec![f32::NAN; rows * cols];
+            transpose(&mut dst, &src, rows, cols, rs);
+            for r in 0..rows {
+                for c in 0..cols {
+                    assert_eq!(dst[c * rows + r].to_bits(), src[r * rs + c].to_bits(), "{rows}x{cols} at ({r},{c})");
+                }
+            }
         }
     }
 

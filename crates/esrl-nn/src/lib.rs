@@ -2,8 +2,8 @@
 //!
 //! The networks of esrl are tiny (15-64-64-9 for Racetrack, 385-128-128-3 for MiniGrid) and
 //! trained one batch of 64 per environment step for millions of steps, so per-operation
-//! framework overhead would dominate. This crate is a few hundred lines on the
-//! `matrixmultiply` GEMM: dense layers with ReLU, a linear or dueling head, exact batched
+//! framework overhead would dominate. This crate is a few hundred lines around its
+//! own register-tiled matrix product (`kernels.rs`): dense layers with ReLU, a linear or dueling head, exact batched
 //! backward, Adam, soft target updates, and safetensors files that PyTorch reads and writes.
 //! Everything is single-threaded and allocation-free after warm-up (buffers live in a
 //! [`Workspace`]); parallelism belongs to the callers (regions, runs, seeds).
