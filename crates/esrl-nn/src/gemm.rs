@@ -2,7 +2,7 @@
 //! register-tiled kernel [`kernels::gemm_fma`]: operands with any strides, `B` packed into
 //! rows first when its columns are not contiguous.
 
-use crate::kernels;
+use crate::kernels::{self, Start};
 use std::cell::RefCell;
 
 /// A matrix operand: a slice with row and column strides.
@@ -28,25 +28,35 @@ thread_local! {
     static PACKED: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
-/// `C[m×n] = A[m×k]·B[k×n] + beta·C` for `beta` 0 or 1, `C` with row stride `rsc` and column
-/// stride `csc` (one of them 1). Each element is one fused multiply-add chain over `k` in
-/// order, so the result does not depend on the CPU's vector width. Panics if a slice is too
-/// short for its shape and strides, or on another `beta`.
+/// `C[m×n] = A[m×k]·B[k×n]`, `C` with row stride `rsc` and column stride `csc` (one of them
+/// 1). Each element is one fused multiply-add chain over `k` in order, so the result does not
+/// depend on the CPU's vector width. Panics if a slice is too short for its shape and strides.
 #[allow(clippy::too_many_arguments)] // the BLAS signature: shape, operands, output
-pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f32], rsc: usize, csc: usize) {
-    assert!(beta == 0.0 || beta == 1.0, "gemm: beta must be 0 or 1");
+pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, c: &mut [f32], rsc: usize, csc: usize) {
     if csc != 1 {
         // Column-major C: compute Cᵀ = Bᵀ·Aᵀ into rows instead.
         assert!(rsc == 1, "gemm: C needs one unit stride");
-        return gemm(n, k, m, b.t(), a.t(), beta, c, csc, 1);
+        return product(n, k, m, b.t(), a.t(), Start::Zero, false, c, csc);
     }
-    let accumulate = beta == 1.0;
+    product(m, k, n, a, b, Start::Zero, false, c, rsc)
+}
+
+/// A dense layer: `Y[m×n] = bias + X[m×k]·W[k×n]` row by row (`Y` row-major), then the ReLU
+/// when `relu`; the bias and the ReLU ride on the product's registers.
+#[allow(clippy::too_many_arguments)] // shape, operands, bias, output
+pub fn layer(m: usize, k: usize, n: usize, x: Mat, w: Mat, bias: &[f32], relu: bool, y: &mut [f32]) {
+    product(m, k, n, x, w, Start::Row(bias), relu, y, n)
+}
+
+/// [`kernels::gemm_fma`] on any `B`: packed into contiguous rows first unless they are.
+#[allow(clippy::too_many_arguments)]
+fn product(m: usize, k: usize, n: usize, a: Mat, b: Mat, start: Start, relu: bool, c: &mut [f32], rsc: usize) {
     if m == 0 || n == 0 {
         return;
     }
     // B's rows are already contiguous (a single column, or no rows, counts as such).
     if b.cs == 1 || n == 1 || k == 0 {
-        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, b.data, b.rs, c, rsc, accumulate);
+        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, b.data, b.rs, c, rsc, start, relu);
         return;
     }
     PACKED.with(|buf| {
@@ -63,7 +73,7 @@ pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, beta: f32, c: &mut [f3
                 }
             }
         }
-        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, &buf, n, c, rsc, accumulate);
+        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, &buf, n, c, rsc, start, relu);
     });
 }
 
@@ -97,21 +107,31 @@ mod tests {
         let a = [1., 2., 3., 4., 5., 6.];
         let bt: Vec<f32> = (0..12).map(|v| v as f32 * 0.5).collect();
         let mut c = vec![1.0f32; 8];
-        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, 1.0, &mut c, 4, 1);
+        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, &mut c, 4, 1);
         for i in 0..2 {
             for j in 0..4 {
-                let want: f32 = 1.0 + (0..3).map(|k| a[i * 3 + k] * bt[j * 3 + k]).sum::<f32>();
+                let want: f32 = (0..3).map(|k| a[i * 3 + k] * bt[j * 3 + k]).sum::<f32>();
                 assert_eq!(c[i * 4 + j], want);
             }
         }
         // The same product written column-major (row stride 1, column stride 2).
         let mut ct = vec![1.0f32; 8];
-        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, 1.0, &mut ct, 1, 2);
+        gemm(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, &mut ct, 1, 2);
         for i in 0..2 {
             for j in 0..4 {
                 assert_eq!(ct[j * 2 + i], c[i * 4 + j]);
             }
         }
+        // As a layer: bias added, negative sums cut to zero by the ReLU.
+        let bias = [-20.0f32, 0.5, -3.0, 1.0];
+        let mut y = vec![f32::NAN; 8];
+        layer(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, &bias, true, &mut y);
+        for i in 0..2 {
+            for j in 0..4 {
+                assert_eq!(y[i * 4 + j], (bias[j] + c[i * 4 + j]).max(0.0));
+            }
+        }
+        assert!(y.contains(&0.0) && y.iter().any(|&v| v > 0.0));
     }
 
     #[test]

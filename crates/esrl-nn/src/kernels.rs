@@ -245,11 +245,21 @@ multiversioned! {
     }
 }
 
-/// `C[m×n] = (C if accumulate, else 0) + A[m×k]·B[k×n]`, every element as one chain of fused
-/// multiply-adds over `p = 0..k` in order: `c ← a[i,p]·b[p,j] + c`. `A` has any strides,
-/// `B` rows of `n` contiguous elements `rsb` apart, `C` rows `rsc` apart. The AVX-512 and
-/// AVX2 register tiles compute exactly that chain per element (one lane each), so every
-/// version gives the same bits; only the tiling differs. Panics if a slice is too short.
+/// Where the elements of a product start before its multiply-adds.
+#[derive(Clone, Copy, Debug)]
+pub enum Start<'a> {
+    /// At zero.
+    Zero,
+    /// At `row[j]` in every row `i` (a layer's bias; `row` has `n` elements).
+    Row(&'a [f32]),
+}
+
+/// `C[m×n] = start + A[m×k]·B[k×n]`, then `max(·, 0)` when `relu`, every element as one chain
+/// of fused multiply-adds over `p = 0..k` in order: `c ← a[i,p]·b[p,j] + c`. `A` has any
+/// strides, `B` rows of `n` contiguous elements `rsb` apart, `C` rows `rsc` apart. The
+/// AVX-512 and AVX2 register tiles compute exactly that chain per element (one lane each), so
+/// every version gives the same bits; only the tiling differs. The ReLU maps NaN to 0, as
+/// `if c > 0 { c } else { 0 }`. Panics if a slice is too short.
 #[allow(clippy::too_many_arguments)] // shape, three operands with their strides, the mode
 pub fn gemm_fma(
     m: usize,
@@ -262,7 +272,8 @@ pub fn gemm_fma(
     rsb: usize,
     c: &mut [f32],
     rsc: usize,
-    accumulate: bool,
+    start: Start,
+    relu: bool,
 ) {
     if m == 0 || n == 0 {
         return;
@@ -271,57 +282,59 @@ pub fn gemm_fma(
     assert!(k == 0 || last(m, k, rsa, csa) < a.len(), "gemm_fma: A too short");
     assert!(k == 0 || last(k, n, rsb, 1) < b.len(), "gemm_fma: B too short");
     assert!(last(m, n, rsc, 1) < c.len(), "gemm_fma: C too short");
+    if let Start::Row(row) = start {
+        assert!(row.len() >= n, "gemm_fma: start row too short");
+    }
     #[cfg(target_arch = "x86_64")]
     {
         let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+        let mode = tiles::Mode { row: if let Start::Row(row) = start { row.as_ptr() } else { std::ptr::null() }, relu };
         match level() {
             // SAFETY: the asserts above keep every element the tiles touch inside its slice
             // (the tiles read and write only (i, p), (p, j), (i, j) with i < m, p < k,
             // j < n; masked lanes are not accessed); `c` is an exclusive borrow. The
             // instruction set was detected on this CPU by `level`.
             #[allow(unsafe_code)]
-            3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, c, rsc, accumulate) },
+            3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) },
             #[allow(unsafe_code)]
             2 if std::arch::is_x86_feature_detected!("fma") => {
-                return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, c, rsc, accumulate) }
+                return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) }
             }
             _ => {}
         }
     }
-    gemm_fma_plain(m, k, n, a, rsa, csa, b, rsb, c, rsc, accumulate);
+    gemm_fma_plain(m, k, n, a, rsa, csa, b, rsb, c, rsc, start, relu);
 }
 
 /// `dst[c][r] = src[r][c]` for the `rows × cols` matrix `src` (row stride `rs`): `dst` gets
-/// `cols` rows of `rows` contiguous elements. 8 × 8 blocks go through AVX2 registers; the
-/// rest element by element. Panics if a slice is too short.
+/// `cols` rows of `rows` contiguous elements. Blocks of 8 rows go through AVX2 registers, 8
+/// columns at a time (the last block masked); the rows left over element by element. Panics
+/// if a slice is too short.
 pub fn transpose(dst: &mut [f32], src: &[f32], rows: usize, cols: usize, rs: usize) {
     if rows == 0 || cols == 0 {
         return;
     }
     assert!((rows - 1) * rs + cols <= src.len(), "transpose: source too short");
     assert!(rows * cols <= dst.len(), "transpose: destination too short");
-    let (r8, c8) = (rows / 8 * 8, cols / 8 * 8);
+    let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     if level() >= 2 {
-        for r0 in (0..r8).step_by(8) {
-            for c0 in (0..c8).step_by(8) {
-                // SAFETY: rows r0..r0+8 ≤ rows and columns c0..c0+8 ≤ cols are inside `src`
-                // by the first assert, their transposes inside `dst` by the second; AVX2
-                // was detected by `level`.
+        done = rows / 8 * 8;
+        for r0 in (0..done).step_by(8) {
+            for c0 in (0..cols).step_by(8) {
+                // SAFETY: rows r0..r0+8 ≤ rows and columns c0..c0+cw ≤ cols are inside
+                // `src` by the first assert (the block reads no other column), their
+                // transposes inside `dst` by the second; AVX2 was detected by `level`.
                 #[allow(unsafe_code)]
                 unsafe {
-                    tiles::transpose8(src.as_ptr().add(r0 * rs + c0), rs, dst.as_mut_ptr().add(c0 * rows + r0), rows)
+                    let (from, to) = (src.as_ptr().add(r0 * rs + c0), dst.as_mut_ptr().add(c0 * rows + r0));
+                    tiles::transpose8(from, rs, to, rows, (cols - c0).min(8))
                 };
             }
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    let blocked = level() >= 2;
-    #[cfg(not(target_arch = "x86_64"))]
-    let blocked = false;
-    for r in 0..rows {
-        let from = if blocked && r < r8 { c8 } else { 0 };
-        for c in from..cols {
+    for r in done..rows {
+        for c in 0..cols {
             dst[c * rows + r] = src[r * rs + c];
         }
     }
@@ -340,13 +353,20 @@ fn gemm_fma_plain(
     rsb: usize,
     c: &mut [f32],
     rsc: usize,
-    accumulate: bool,
+    start: Start,
+    relu: bool,
 ) {
     for i in 0..m {
         for j in 0..n {
-            let mut s = if accumulate { c[i * rsc + j] } else { 0.0 };
+            let mut s = match start {
+                Start::Zero => 0.0,
+                Start::Row(row) => row[j],
+            };
             for p in 0..k {
                 s = a[i * rsa + p * csa].mul_add(b[p * rsb + j], s);
+            }
+            if relu {
+                s = if s > 0.0 { s } else { 0.0 };
             }
             c[i * rsc + j] = s;
         }
@@ -361,9 +381,25 @@ fn gemm_fma_plain(
 mod tiles {
     use std::arch::x86_64::*;
 
-    /// Rows of C per AVX-512 tile, and vectors of 16 columns.
-    const MR512: usize = 6;
+    /// How a tile starts (from a row vector when `row` is not null, else zero) and whether
+    /// it ends with a ReLU.
+    #[derive(Clone, Copy)]
+    pub struct Mode {
+        pub row: *const f32,
+        pub relu: bool,
+    }
+
+    /// Vectors of 16 columns per AVX-512 tile, and the rows of C a tile of `nv` vectors takes
+    /// (its accumulators, `nv` vectors of B and a broadcast fit the 32 registers; narrow
+    /// tiles take more rows so that enough independent chains hide the FMA latency).
     const NV512: usize = 4;
+    const fn rows512(nv: usize) -> usize {
+        match nv {
+            1 | 2 => 12,
+            3 => 8,
+            _ => 6,
+        }
+    }
     /// Rows of C per AVX2 tile, and vectors of 8 columns (16 ymm registers in all).
     const MR256: usize = 4;
     const NV256: usize = 2;
@@ -401,7 +437,7 @@ mod tiles {
         rsb: usize,
         c: *mut f32,
         rsc: usize,
-        accumulate: bool,
+        mode: Mode,
     ) {
         let mut j0 = 0;
         while j0 < n {
@@ -414,15 +450,16 @@ mod tiles {
             }
             let mut i0 = 0;
             while i0 < m {
-                let mr = (m - i0).min(MR512);
+                let mr = (m - i0).min(rows512(nv));
                 let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
+                let mode = Mode { row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) }, ..mode };
                 dispatch!(
                     tile512,
                     mr,
                     nv,
-                    [1, 2, 3, 4, 5, 6],
+                    [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
                     [1, 2, 3, 4],
-                    (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, accumulate)
+                    (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode)
                 );
                 i0 += mr;
             }
@@ -443,13 +480,13 @@ mod tiles {
         c: *mut f32,
         rsc: usize,
         masks: [u16; NV512],
-        accumulate: bool,
+        mode: Mode,
     ) {
         let mut acc = [[_mm512_setzero_ps(); NV]; MR];
-        if accumulate {
-            for (r, row) in acc.iter_mut().enumerate() {
+        if !mode.row.is_null() {
+            for row in acc.iter_mut() {
                 for (v, x) in row.iter_mut().enumerate() {
-                    *x = _mm512_maskz_loadu_ps(masks[v], c.add(r * rsc + 16 * v));
+                    *x = _mm512_maskz_loadu_ps(masks[v], mode.row.add(16 * v));
                 }
             }
         }
@@ -468,6 +505,8 @@ mod tiles {
         }
         for (r, row) in acc.iter().enumerate() {
             for (v, &x) in row.iter().enumerate() {
+                // max(x, 0) gives 0 for NaN, as the plain loop's `if x > 0`.
+                let x = if mode.relu { _mm512_max_ps(x, _mm512_setzero_ps()) } else { x };
                 _mm512_mask_storeu_ps(c.add(r * rsc + 16 * v), masks[v], x);
             }
         }
@@ -487,7 +526,7 @@ mod tiles {
         rsb: usize,
         c: *mut f32,
         rsc: usize,
-        accumulate: bool,
+        mode: Mode,
     ) {
         let mut j0 = 0;
         while j0 < n {
@@ -502,14 +541,8 @@ mod tiles {
             while i0 < m {
                 let mr = (m - i0).min(MR256);
                 let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
-                dispatch!(
-                    tile256,
-                    mr,
-                    nv,
-                    [1, 2, 3, 4],
-                    [1, 2],
-                    (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, accumulate)
-                );
+                let mode = Mode { row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) }, ..mode };
+                dispatch!(tile256, mr, nv, [1, 2, 3, 4], [1, 2], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode));
                 i0 += mr;
             }
             j0 += 8 * NV256;
@@ -529,13 +562,13 @@ mod tiles {
         c: *mut f32,
         rsc: usize,
         masks: [__m256i; NV256],
-        accumulate: bool,
+        mode: Mode,
     ) {
         let mut acc = [[_mm256_setzero_ps(); NV]; MR];
-        if accumulate {
-            for (r, row) in acc.iter_mut().enumerate() {
+        if !mode.row.is_null() {
+            for row in acc.iter_mut() {
                 for (v, x) in row.iter_mut().enumerate() {
-                    *x = _mm256_maskload_ps(c.add(r * rsc + 8 * v), masks[v]);
+                    *x = _mm256_maskload_ps(mode.row.add(8 * v), masks[v]);
                 }
             }
         }
@@ -554,16 +587,19 @@ mod tiles {
         }
         for (r, row) in acc.iter().enumerate() {
             for (v, &x) in row.iter().enumerate() {
+                // max(x, 0) gives 0 for NaN, as the plain loop's `if x > 0`.
+                let x = if mode.relu { _mm256_max_ps(x, _mm256_setzero_ps()) } else { x };
                 _mm256_maskstore_ps(c.add(r * rsc + 8 * v), masks[v], x);
             }
         }
     }
 
-    /// One 8 × 8 block: `dst[c·rsd + r] = src[r·rss + c]`. Safety: both blocks in bounds,
-    /// AVX2 present.
+    /// One block of 8 rows and `cw ≤ 8` columns: `dst[c·rsd + r] = src[r·rss + c]`, reading
+    /// and writing nothing else. Safety: both blocks in bounds, AVX2 present.
     #[target_feature(enable = "avx2")]
-    pub unsafe fn transpose8(src: *const f32, rss: usize, dst: *mut f32, rsd: usize) {
-        let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(src.add(i * rss)));
+    pub unsafe fn transpose8(src: *const f32, rss: usize, dst: *mut f32, rsd: usize, cw: usize) {
+        let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(cw as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+        let r: [__m256; 8] = std::array::from_fn(|i| _mm256_maskload_ps(src.add(i * rss), mask));
         let t0 = _mm256_unpacklo_ps(r[0], r[1]);
         let t1 = _mm256_unpackhi_ps(r[0], r[1]);
         let t2 = _mm256_unpacklo_ps(r[2], r[3]);
@@ -590,7 +626,7 @@ mod tiles {
             _mm256_permute2f128_ps::<0x31>(u2, u6),
             _mm256_permute2f128_ps::<0x31>(u3, u7),
         ];
-        for (c, v) in out.into_iter().enumerate() {
+        for (c, v) in out.into_iter().enumerate().take(cw) {
             _mm256_storeu_ps(dst.add(c * rsd), v);
         }
     }
@@ -639,9 +675,10 @@ mod tests {
 
     #[test]
     fn the_matrix_product_tiles_match_the_plain_chain_bit_for_bit() {
-        // Shapes around the tile edges (6 and 4 rows, 16 and 64 columns, masked tails) and
-        // the network's own (64 × 15, 64 × 64, 9 × 64), A read both ways, C with a wider row
-        // stride, overwritten and accumulated into.
+        // Shapes around the tile edges (6, 8, 12 and 4 rows, 16 and 64 columns, masked
+        // tails) and the network's own (64 × 15, 64 × 64, 9 × 64), A read both ways, C with a
+        // wider row stride, starting from zero and from a bias row, with and without the
+        // ReLU.
         for &(m, k, n) in &[
             (1, 1, 1),
             (5, 3, 7),
@@ -655,22 +692,20 @@ mod tests {
             (11, 70, 130),
         ] {
             for &a_row_major in &[true, false] {
-                for &accumulate in &[false, true] {
+                for (mode, relu) in [(0, false), (1, false), (1, true), (0, true)] {
                     let a = data(m * k, 7 + m);
                     let (rsa, csa) = if a_row_major { (k, 1) } else { (1, m) };
                     let rsb = n + 3;
                     let b = data(k * rsb, 13 + n);
                     let rsc = n + 2;
                     let c0 = data(m * rsc, 29);
+                    let bias = data(n, 41);
+                    let start = [Start::Zero, Start::Row(&bias)][mode];
                     let mut c = c0.clone();
-                    gemm_fma(m, k, n, &a, rsa, csa, &b, rsb, &mut c, rsc, accumulate);
+                    gemm_fma(m, k, n, &a, rsa, csa, &b, rsb, &mut c, rsc, start, relu);
                     let mut r = c0.clone();
-                    gemm_fma_plain(m, k, n, &a, rsa, csa, &b, rsb, &mut r, rsc, accumulate);
-                    assert_eq!(
-                        bits(&c),
-                        bits(&r),
-                        "m {m} k {k} n {n} row-major A {a_row_major} accumulate {accumulate}"
-                    );
+                    gemm_fma_plain(m, k, n, &a, rsa, csa, &b, rsb, &mut r, rsc, start, relu);
+                    assert_eq!(bits(&c), bits(&r), "m {m} k {k} n {n} row-major A {a_row_major} {start:?} relu {relu}");
                     // The plain chain is the product: against f64 sums, and padding untouched.
                     for i in 0..m {
                         for j in 0..rsc {
@@ -678,9 +713,12 @@ mod tests {
                                 assert_eq!(c[i * rsc + j].to_bits(), c0[i * rsc + j].to_bits());
                                 continue;
                             }
-                            let mut want = if accumulate { c0[i * rsc + j] as f64 } else { 0.0 };
+                            let mut want = [0.0, bias[j] as f64][mode];
                             for p in 0..k {
                                 want += a[i * rsa + p * csa] as f64 * b[p * rsb + j] as f64;
+                            }
+                            if relu {
+                                want = want.max(0.0);
                             }
                             assert!((c[i * rsc + j] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()), "({i},{j})");
                         }
@@ -692,7 +730,9 @@ mod tests {
 
     #[test]
     fn transposes_match_the_definition() {
-        for &(rows, cols, rs) in &[(1, 1, 1), (8, 8, 8), (9, 64, 64), (64, 15, 15), (64, 64, 70), (17, 23, 30)] {
+        for &(rows, cols, rs) in
+            &[(1, 1, 1), (8, 8, 8), (8, 3, 3), (9, 64, 64), (64, 15, 15), (64, 64, 70), (17, 23, 30)]
+        {
             let src = data(rows * rs, 37);
             let mut dst = vec![f32::NAN; rows * cols];
             transpose(&mut dst, &src, rows, cols, rs);

@@ -18,7 +18,7 @@
 //! value half. [`Mlp::backward`] gives those cross weights zero gradient, so Adam and soft
 //! updates keep them zero, and the function is exactly that of two separate networks.
 
-use crate::gemm::{dot, gemm, Mat};
+use crate::gemm::{dot, gemm, layer, Mat};
 use crate::kernels;
 use esrl_rng::Rng;
 
@@ -333,25 +333,21 @@ impl Mlp {
             let y = &mut rest[0];
             y.resize(batch * s.n_out, 0.0);
             let bias = &self.params[s.b..s.b + s.n_out];
-            let sparse_layer = l == 0 && use_sparse;
-            // The sparse path derives rows 1.. from row 0, so only row 0 needs the bias.
-            let biased = if sparse_layer { 1 } else { batch };
-            for row in y.chunks_exact_mut(s.n_out).take(biased) {
-                row.copy_from_slice(bias);
-            }
-            let w = &self.params[s.w..s.w + s.n_in * s.n_out];
-            if sparse_layer {
-                // Row 0 densely (skipping zero inputs), then each row from row 0.
+            let relu = l + 1 < n_layers;
+            if l == 0 && use_sparse {
+                // Row 0 densely (skipping zero inputs) from the bias, then each row from row 0.
+                y[..s.n_out].copy_from_slice(bias);
+                let w = &self.params[s.w..s.w + s.n_in * s.n_out];
                 kernels::sparse_forward(y, w, &input[..s.n_in], &sparse.start, &sparse.idx, &sparse.val);
-            } else {
-                // Y = X · Wᵀ
-                let x = Mat { data: input, rs: s.n_in, cs: 1 };
-                gemm(batch, s.n_in, s.n_out, x, s.weight_mat(&self.params).t(), 1.0, y, s.n_out, 1);
-            }
-            if l + 1 < n_layers {
-                for v in y.iter_mut() {
-                    *v = v.max(0.0);
+                if relu {
+                    for v in y.iter_mut() {
+                        *v = v.max(0.0);
+                    }
                 }
+            } else {
+                // Y = bias + X · Wᵀ, through the ReLU on hidden layers.
+                let x = Mat { data: input, rs: s.n_in, cs: 1 };
+                layer(batch, s.n_in, s.n_out, x, s.weight_mat(&self.params).t(), bias, relu, y);
             }
         }
         ws.sparse = use_sparse.then_some(sparse);
@@ -394,7 +390,7 @@ impl Mlp {
                 _ => {
                     let (rs, cs) = s.weight_strides();
                     let (dyt, x) = (Mat { data: dy, rs: 1, cs: s.n_out }, Mat { data: input, rs: s.n_in, cs: 1 });
-                    gemm(s.n_out, batch, s.n_in, dyt, x, 0.0, gw, rs, cs)
+                    gemm(s.n_out, batch, s.n_in, dyt, x, gw, rs, cs)
                 }
             }
             if l == 0 {
@@ -403,7 +399,7 @@ impl Mlp {
             // dX = dY · W, then through the ReLU of the previous layer.
             ws.d_next.resize(batch * s.n_in, 0.0);
             let dym = Mat { data: dy, rs: s.n_out, cs: 1 };
-            gemm(batch, s.n_out, s.n_in, dym, s.weight_mat(&self.params), 0.0, &mut ws.d_next, s.n_in, 1);
+            gemm(batch, s.n_out, s.n_in, dym, s.weight_mat(&self.params), &mut ws.d_next, s.n_in, 1);
             kernels::relu_backward(&mut ws.d_next, input);
             std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
         }

@@ -336,6 +336,23 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
         net.spec().describe(),
         median(times) * 1e6
     );
+    // The floor: the step's multiply-adds (two forward passes, the weight gradients, the
+    // input gradients of every layer but the first) at the best rate the matrix product
+    // reaches on this CPU (a 512-512-512 layer pair on a batch of 256).
+    // A first layer stored input-major takes the sparse path on grids: not counted.
+    let sparse_first = net.slots()[0].input_major;
+    let dims = net.spec().layer_dims();
+    let dense: Vec<usize> = dims.iter().skip(sparse_first as usize).map(|&(i, o)| i * o).collect();
+    let step_fma =
+        cfg.batch * (3 * dense.iter().sum::<usize>() + dims.iter().skip(1).map(|&(i, o)| i * o).sum::<usize>());
+    let rate = matmul_rate();
+    println!(
+        "matrix product at its best on this CPU: {:.1} G multiply-adds/s; the learning step's {:.2} M multiply-adds{} alone take {:.1} µs at that rate",
+        rate / 1e9,
+        step_fma as f64 / 1e6,
+        if sparse_first { " in its dense layers (the sparse first layer not counted)" } else { "" },
+        step_fma as f64 / rate * 1e6
+    );
     let pool = 4096;
     let n_in = env.obs_len();
     let mut xs = vec![0f32; pool * n_in];
@@ -365,6 +382,25 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
     let dt = t0.elapsed().as_secs_f64();
     println!("batched inference (batch {batch}): {:.2} M states/s", (reps * batch) as f64 / dt / 1e6);
     Ok(())
+}
+
+/// Multiply-adds per second of the network's matrix product on a large layer (the best of
+/// 20 forward passes of a 512-512-512 network on a batch of 256), the rate small layers can
+/// at most reach.
+fn matmul_rate() -> f64 {
+    use esrl_nn::{Head, Mlp, MlpSpec, Workspace};
+    let spec = MlpSpec { input: 512, hidden: vec![512], output: 512, head: Head::Linear };
+    let net = Mlp::new(spec, &mut Rng::stream(1, Purpose::Other, 0, 0));
+    let batch = 256;
+    let x: Vec<f32> = (0..batch * 512).map(|i| ((i * 7919) % 1009) as f32 / 1009.0 - 0.5).collect();
+    let mut ws = Workspace::default();
+    let mut best = f64::INFINITY;
+    for _ in 0..20 {
+        let t0 = Instant::now();
+        black_box(net.infer(black_box(&x), batch, &mut ws));
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    (2 * batch * 512 * 512) as f64 / best
 }
 
 fn bench_train(a: TrainBenchArgs) -> Result<()> {
