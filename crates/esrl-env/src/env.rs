@@ -146,6 +146,18 @@ pub trait Environment: Send + Sync {
     fn obs_len(&self) -> usize;
     /// Writes the observation of `state` into `obs` (length [`Environment::obs_len`]).
     fn observe(&self, state: &Self::State, obs: &mut [f32]);
+    /// The observation every state's observation differs from in a few entries, when there is
+    /// one (MiniGrid: the static grid without agent or obstacles, step 0); then
+    /// [`Environment::observe_changes`] gives observations as those entries, so a network can
+    /// skip the rest.
+    fn obs_base(&self) -> Option<&[f32]> {
+        None
+    }
+    /// Appends to `idx`/`val` the entries where the observation of `state` differs from
+    /// [`Environment::obs_base`], as (index, observation − base) with each index once, so
+    /// that base + the entries = [`Environment::observe`]. Called only when `obs_base` is
+    /// `Some`.
+    fn observe_changes(&self, _state: &Self::State, _idx: &mut Vec<u32>, _val: &mut Vec<f32>) {}
     /// Samples one step from `state` under `action`.
     fn step(&self, state: &Self::State, action: usize, rng: &mut Rng) -> Transition<Self::State>;
     /// The grid the environment lives on (for pictures and heat maps).

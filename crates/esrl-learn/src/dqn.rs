@@ -17,7 +17,7 @@ use crate::episode::{EpisodeAcc, EpisodeStats};
 use crate::learner::{EpisodeInput, Learner, Streams};
 use crate::replay::{Prioritized, RegionPriorities, ReplayBuffer, Stored};
 use esrl_env::{Environment, Rng, StateCodec};
-use esrl_nn::{ActionRule, Adam, Head, Mlp, MlpSpec, Policy, Scratch, Workspace};
+use esrl_nn::{ActionRule, Adam, Head, Mlp, MlpSpec, Policy, Scratch, SparseBatch, Workspace};
 
 /// A DQN-family agent: online and target networks, optimiser, replay, ε.
 #[derive(Clone, Debug)]
@@ -55,6 +55,10 @@ pub struct Dqn<S> {
     obs: Vec<f32>,
     obs_s: Vec<f32>,
     obs_s2: Vec<f32>,
+    /// The batch's observations as changes from the environment's base observation, when
+    /// it has one (MiniGrid).
+    sparse_s: SparseBatch,
+    sparse_s2: SparseBatch,
     slots: Vec<usize>,
     weights: Vec<f32>,
     d_out: Vec<f32>,
@@ -106,6 +110,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
             obs: vec![0.0; env.obs_len()],
             obs_s: Vec::new(),
             obs_s2: Vec::new(),
+            sparse_s: SparseBatch::default(),
+            sparse_s2: SparseBatch::default(),
             slots: Vec::new(),
             weights: Vec::new(),
             d_out: Vec::new(),
@@ -200,20 +206,38 @@ impl<S: Copy + StateCodec> Dqn<S> {
                 self.weights.resize(b, 1.0);
             }
         }
-        self.obs_s.resize(b * n_in, 0.0);
-        self.obs_s2.resize(b * n_in, 0.0);
+        // The observations: dense rows, or the few entries where each differs from the
+        // environment's base observation (MiniGrid's static grid).
+        let base = env.obs_base();
+        if base.is_some() {
+            self.sparse_s.clear();
+            self.sparse_s2.clear();
+        } else {
+            self.obs_s.resize(b * n_in, 0.0);
+            self.obs_s2.resize(b * n_in, 0.0);
+        }
         for (k, &slot) in self.slots.iter().enumerate() {
             let t = self.buffer.get(slot);
             self.used_per_cell[env.cell_index(&t.s)] += 1;
             self.replay_draws[t.region as usize] += 1;
-            env.observe(&t.s, &mut self.obs_s[k * n_in..(k + 1) * n_in]);
             // A terminal successor is never bootstrapped from (and may lie off the grid).
             let s2 = if t.terminal() { &t.s } else { &t.s2 };
-            env.observe(s2, &mut self.obs_s2[k * n_in..(k + 1) * n_in]);
+            if base.is_some() {
+                env.observe_changes(&t.s, &mut self.sparse_s.idx, &mut self.sparse_s.val);
+                self.sparse_s.end_row();
+                env.observe_changes(s2, &mut self.sparse_s2.idx, &mut self.sparse_s2.val);
+                self.sparse_s2.end_row();
+            } else {
+                env.observe(&t.s, &mut self.obs_s[k * n_in..(k + 1) * n_in]);
+                env.observe(s2, &mut self.obs_s2[k * n_in..(k + 1) * n_in]);
+            }
         }
         // Targets y = r + γ·max_a' Q_θ'(s', a') (eq. 6), no bootstrap at terminal states;
         // truncation is not terminal, so it bootstraps.
-        let q_next = self.target.infer(&self.obs_s2, b, &mut self.ws_target);
+        let q_next = match base {
+            Some(base) => self.target.infer_sparse(base, &self.sparse_s2, &mut self.ws_target),
+            None => self.target.infer(&self.obs_s2, b, &mut self.ws_target),
+        };
         self.y.clear();
         for (k, &slot) in self.slots.iter().enumerate() {
             let t = self.buffer.get(slot);
@@ -222,7 +246,10 @@ impl<S: Copy + StateCodec> Dqn<S> {
             self.y.push(t.reward + if t.terminal() { 0.0 } else { self.gamma * max });
         }
         // Squared TD loss L = mean_k w_k·(y_k − Q_θ(s_k, a_k))² (eq. 5/6) and its gradient.
-        let q = self.online.forward(&self.obs_s, b, &mut self.ws_online);
+        let q = match base {
+            Some(base) => self.online.forward_sparse(base, &self.sparse_s, &mut self.ws_online),
+            None => self.online.forward(&self.obs_s, b, &mut self.ws_online),
+        };
         self.d_out.clear();
         self.d_out.resize(b * n_act, 0.0);
         self.td.clear();

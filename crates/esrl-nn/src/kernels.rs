@@ -89,20 +89,27 @@ multiversioned! {
 }
 
 multiversioned! {
-    /// The first layer of a sparse batch: `y` (`batch × n`, its row 0 prefilled with the bias) gets
-    /// row 0 = bias + Σ_j x0_j w[j] and row b = row 0 + Σ_k val_k w[idx_k] over the entries
-    /// `start[b]..start[b + 1]`.
-    pub fn sparse_forward(y: &mut [f32], w: &[f32], x0: &[f32], start: &[usize], idx: &[u32], val: &[f32]) {
-        let n = y.len() / (start.len() - 1);
-        let (y0, rows) = y.split_at_mut(n);
+    /// The first layer of a sparse batch: `y_base` (prefilled with the bias) gets
+    /// bias + Σ_j x0_j w[j], then every row b of `y` (`batch × n`) y_base + Σ val_k w[idx_k]
+    /// over the entries `start[b]..start[b + 1]`.
+    pub fn sparse_forward(
+        y: &mut [f32],
+        y_base: &mut [f32],
+        w: &[f32],
+        x0: &[f32],
+        start: &[usize],
+        idx: &[u32],
+        val: &[f32],
+    ) {
+        let n = y_base.len();
         for (j, &v) in x0.iter().enumerate() {
             if v != 0.0 {
-                axpy(y0, v, &w[j * n..(j + 1) * n]);
+                axpy(y_base, v, &w[j * n..(j + 1) * n]);
             }
         }
-        for (b, yb) in rows.chunks_exact_mut(n).enumerate() {
-            yb.copy_from_slice(y0);
-            let r = start[b + 1]..start[b + 2];
+        for (b, yb) in y.chunks_exact_mut(n).enumerate() {
+            yb.copy_from_slice(y_base);
+            let r = start[b]..start[b + 1];
             for (&j, &d) in idx[r.clone()].iter().zip(&val[r]) {
                 let j = j as usize;
                 axpy(yb, d, &w[j * n..(j + 1) * n]);
@@ -113,7 +120,8 @@ multiversioned! {
 
 multiversioned! {
     /// The input-major weight gradient of a sparse batch:
-    /// `gw[j] = x0_j · Σ_b dy_b + Σ_b Σ_k val_k dy_b` (rows of length `n = dy_sum.len()`).
+    /// `gw[j] = x0_j · Σ_b dy_b + Σ_b Σ_k val_k dy_b` over the entries `start[b]..start[b + 1]`
+    /// of row b (rows of length `n = dy_sum.len()`).
     pub fn sparse_weight_grad(
         gw: &mut [f32],
         dy_sum: &[f32],
@@ -133,7 +141,7 @@ multiversioned! {
                 }
             }
         }
-        for (b, dyb) in dy.chunks_exact(n).enumerate().skip(1) {
+        for (b, dyb) in dy.chunks_exact(n).enumerate() {
             let r = start[b]..start[b + 1];
             for (&j, &d) in idx[r.clone()].iter().zip(&val[r]) {
                 let j = j as usize;

@@ -17,5 +17,5 @@ pub mod policy;
 
 pub use adam::Adam;
 pub use io::{from_safetensors, to_safetensors, NnFileError};
-pub use mlp::{argmax, Head, Mlp, MlpSpec, Scratch, Workspace};
+pub use mlp::{argmax, Head, Mlp, MlpSpec, Scratch, SparseBatch, Workspace};
 pub use policy::{softmax, ActionRule, Policy};

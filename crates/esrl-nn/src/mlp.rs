@@ -160,23 +160,50 @@ pub struct Workspace {
     /// Gradient buffers of the current and next layer.
     d_cur: Vec<f32>,
     d_next: Vec<f32>,
-    /// When the last forward pass took the sparse path: each row of the input as row 0 plus
-    /// these (input index, difference) entries.
-    sparse: Option<SparseRows>,
+    /// When the last forward pass took the sparse path: each row of the input as `acts[0]`
+    /// (its first row, or the given base) plus these (input index, difference) entries.
+    sparse: Option<SparseBatch>,
+    /// The first layer's output for the base row, on the sparse path.
+    base_out: Vec<f32>,
+    /// A sparse batch written out densely (for a network without an input-major layer).
+    dense: Vec<f32>,
     /// The last pass kept its input (`forward`, not `infer`), so `backward` may follow.
     has_input: bool,
 }
 
-/// The rows of a batch as differences from its first row: `start[b]..start[b + 1]` index
-/// the entries of row `b` in `idx`/`val` (row 0 has none).
+/// A batch as one base row and, per row, the few entries that differ from it: row `b` is the
+/// base plus `val[k]` at input `idx[k]` for `k` in `start[b]..start[b + 1]` (each index at most
+/// once per row). Build it with [`SparseBatch::clear`], pushes to `idx`/`val` and
+/// [`SparseBatch::end_row`].
 #[derive(Clone, Debug, Default)]
-struct SparseRows {
-    start: Vec<usize>,
-    idx: Vec<u32>,
-    val: Vec<f32>,
+pub struct SparseBatch {
+    /// Offsets of the rows' entries, `rows + 1` of them, the first 0.
+    pub start: Vec<usize>,
+    /// Input index of each entry.
+    pub idx: Vec<u32>,
+    /// Input value minus the base's, of each entry.
+    pub val: Vec<f32>,
 }
 
-impl SparseRows {
+impl SparseBatch {
+    /// No rows.
+    pub fn clear(&mut self) {
+        self.start.clear();
+        self.start.push(0);
+        self.idx.clear();
+        self.val.clear();
+    }
+
+    /// Ends the row whose entries were pushed since the last one.
+    pub fn end_row(&mut self) {
+        self.start.push(self.idx.len());
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.start.len().saturating_sub(1)
+    }
+
     /// Fills `self` with the differences of every row of `x` from row 0; `false` (and
     /// `self` unusable) once more than `budget` entries differ.
     fn build(&mut self, x: &[f32], n_in: usize, batch: usize, budget: usize) -> bool {
@@ -184,6 +211,15 @@ impl SparseRows {
         kernels::diff_from_first_row(x, n_in, batch, budget, &mut self.start, &mut self.idx, &mut self.val, &mut ok);
         ok
     }
+}
+
+/// A forward pass's input.
+#[derive(Clone, Copy)]
+enum Input<'a> {
+    /// `batch × input`, row-major.
+    Dense(&'a [f32], usize),
+    /// A base row and the rows' differences from it.
+    Sparse(&'a [f32], &'a SparseBatch),
 }
 
 /// The first layer is stored input-major (and may take the sparse path) from this many
@@ -304,29 +340,74 @@ impl Mlp {
     /// that differ: the same function, rounded differently, and several times faster on
     /// MiniGrid grids. The choice depends on the data only, so results stay reproducible.
     pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
-        self.run(x, batch, ws, true)
+        self.run(Input::Dense(x, batch), ws, true)
     }
 
     /// [`Mlp::forward`] for inference only: the input is not kept in `ws` (a copy saved), so
     /// no [`Mlp::backward`] may follow.
     pub fn infer<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
-        self.run(x, batch, ws, false)
+        self.run(Input::Dense(x, batch), ws, false)
     }
 
-    fn run<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace, keep_input: bool) -> &'w [f32] {
-        assert_eq!(x.len(), batch * self.spec.input, "forward: input has the wrong length");
+    /// [`Mlp::forward`] of a batch given as a base row and each row's differences from it
+    /// (an environment's [`SparseBatch`]): the first layer is then `W·base` once plus, per
+    /// row, the weight rows of its entries, with no dense input and no search for the
+    /// differences. The same function as [`Mlp::forward`] on the dense rows, rounded
+    /// differently.
+    pub fn forward_sparse<'w>(&self, base: &[f32], rows: &SparseBatch, ws: &'w mut Workspace) -> &'w [f32] {
+        self.run(Input::Sparse(base, rows), ws, true)
+    }
+
+    /// [`Mlp::forward_sparse`] for inference only (no [`Mlp::backward`] may follow).
+    pub fn infer_sparse<'w>(&self, base: &[f32], rows: &SparseBatch, ws: &'w mut Workspace) -> &'w [f32] {
+        self.run(Input::Sparse(base, rows), ws, false)
+    }
+
+    fn run<'w>(&self, input: Input, ws: &'w mut Workspace, keep_input: bool) -> &'w [f32] {
+        let first = self.slots[0];
+        let n_in = self.spec.input;
+        let mut sparse = ws.sparse.take().unwrap_or_default();
+        let (x, batch, use_sparse) = match input {
+            Input::Dense(x, batch) => {
+                assert_eq!(x.len(), batch * n_in, "forward: input has the wrong length");
+                let budget = batch * n_in / SPARSE_RATIO;
+                (x, batch, first.input_major && batch > 1 && sparse.build(x, n_in, batch, budget))
+            }
+            Input::Sparse(base, rows) => {
+                assert_eq!(base.len(), n_in, "forward: base row has the wrong length");
+                let batch = rows.rows();
+                assert!(rows.idx.len() == rows.val.len() && rows.start.last() == Some(&rows.idx.len()));
+                assert!(rows.idx.iter().all(|&j| (j as usize) < n_in), "forward: an entry's index is out of range");
+                if first.input_major {
+                    sparse.clone_from(rows);
+                    (base, batch, true)
+                } else {
+                    // Written out densely for a dense first layer.
+                    let mut dense = std::mem::take(&mut ws.dense);
+                    dense.clear();
+                    for b in 0..batch {
+                        dense.extend_from_slice(base);
+                        let row = &mut dense[b * n_in..];
+                        for k in rows.start[b]..rows.start[b + 1] {
+                            row[rows.idx[k] as usize] += rows.val[k];
+                        }
+                    }
+                    ws.sparse = Some(sparse);
+                    self.run(Input::Dense(&dense, batch), ws, keep_input);
+                    ws.dense = dense;
+                    return &ws.out;
+                }
+            }
+        };
         let n_layers = self.slots.len();
         ws.batch = batch;
         ws.acts.resize_with(n_layers + 1, Vec::new);
         ws.acts[0].clear();
         if keep_input {
-            ws.acts[0].extend_from_slice(x);
+            // On the sparse path only the first row (or the base) is needed again.
+            ws.acts[0].extend_from_slice(if use_sparse { &x[..n_in] } else { x });
         }
         ws.has_input = keep_input;
-        let first = self.slots[0];
-        let mut sparse = ws.sparse.take().unwrap_or_default();
-        let use_sparse =
-            first.input_major && batch > 1 && sparse.build(x, first.n_in, batch, batch * first.n_in / SPARSE_RATIO);
         for (l, s) in self.slots.iter().enumerate() {
             let (prev, rest) = ws.acts.split_at_mut(l + 1);
             let input: &[f32] = if l == 0 { x } else { &prev[l] };
@@ -335,10 +416,20 @@ impl Mlp {
             let bias = &self.params[s.b..s.b + s.n_out];
             let relu = l + 1 < n_layers;
             if l == 0 && use_sparse {
-                // Row 0 densely (skipping zero inputs) from the bias, then each row from row 0.
-                y[..s.n_out].copy_from_slice(bias);
+                // The base row (the first row, or the given base) densely from the bias,
+                // skipping zero inputs, then each row from it.
+                ws.base_out.clear();
+                ws.base_out.extend_from_slice(bias);
                 let w = &self.params[s.w..s.w + s.n_in * s.n_out];
-                kernels::sparse_forward(y, w, &input[..s.n_in], &sparse.start, &sparse.idx, &sparse.val);
+                kernels::sparse_forward(
+                    y,
+                    &mut ws.base_out,
+                    w,
+                    &input[..s.n_in],
+                    &sparse.start,
+                    &sparse.idx,
+                    &sparse.val,
+                );
                 if relu {
                     for v in y.iter_mut() {
                         *v = v.max(0.0);
@@ -651,6 +742,51 @@ mod tests {
         }
         for (i, (&g, &s)) in grads.iter().zip(&sum).enumerate() {
             assert!((g as f64 - s).abs() < 1e-3 * (1.0 + s.abs()), "parameter {i}: {g} vs {s}");
+        }
+    }
+
+    #[test]
+    fn a_batch_given_as_changes_from_a_base_computes_the_dense_batch() {
+        // Grid-like rows as changes from a base row (every row changed, the first too):
+        // outputs and gradients as for the same rows written out densely, on a network with
+        // an input-major (sparse) first layer and on one without hidden layers (dense).
+        let n_in = 73;
+        let base: Vec<f32> = (0..n_in).map(|i| [1.0, 0.0, 0.0][i % 3]).collect();
+        let mut rng = Rng::seed_from_u64(5);
+        let batch = 64;
+        let (mut rows, mut x) = (SparseBatch::default(), Vec::new());
+        rows.clear();
+        for _ in 0..batch {
+            let mut row = base.clone();
+            let cell = rng.index(24);
+            for (i, v) in [(cell * 3, 10.0), (cell * 3 + 2, rng.index(4) as f32), (n_in - 1, rng.index(100) as f32)] {
+                if v != base[i] {
+                    rows.idx.push(i as u32);
+                    rows.val.push(v - base[i]);
+                }
+                row[i] = v;
+            }
+            rows.end_row();
+            x.extend(row);
+        }
+        for hidden in [vec![32, 32], vec![]] {
+            let spec = MlpSpec { input: n_in, hidden: hidden.clone(), output: 3, head: Head::Linear };
+            let m = Mlp::new(spec, &mut rng);
+            let c: Vec<f32> = (0..batch * 3).map(|_| (rng.uniform() * 2.0 - 1.0) as f32).collect();
+            let (mut ws, mut wd) = (Workspace::default(), Workspace::default());
+            let sparse = m.forward_sparse(&base, &rows, &mut ws).to_vec();
+            assert_eq!(ws.sparse.is_some(), !hidden.is_empty(), "the sparse path is taken when the layer allows");
+            let dense = m.forward(&x, batch, &mut wd).to_vec();
+            for (i, (&a, &b)) in sparse.iter().zip(&dense).enumerate() {
+                assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "output {i}: {a} vs {b}");
+            }
+            let (mut gs, mut gd) = (vec![0.0; m.params.len()], vec![0.0; m.params.len()]);
+            m.backward(&mut ws, &c, &mut gs);
+            m.backward(&mut wd, &c, &mut gd);
+            for (i, (&a, &b)) in gs.iter().zip(&gd).enumerate() {
+                assert!((a - b).abs() < 1e-3 * (1.0 + b.abs()), "parameter {i}: {a} vs {b}");
+            }
+            assert_eq!(m.infer_sparse(&base, &rows, &mut ws), &sparse[..]);
         }
     }
 

@@ -121,7 +121,8 @@ pub struct MiniGrid {
     neighbours: Vec<([Neighbour; 8], u8)>,
     region_cells: Vec<(u16, u16)>,
     selected: Vec<bool>,
-    /// Observation of the empty grid (walls, goal, empty cells), x-major, without the counter.
+    /// Observation of the empty grid (walls, goal, empty cells), x-major, then the step
+    /// counter at 0.
     base_obs: Vec<f32>,
 }
 
@@ -193,7 +194,7 @@ impl MiniGrid {
             .collect();
         let region_cells = free.iter().map(|&i| ((i / layout.width) as u16, (i % layout.width) as u16)).collect();
         let (w, h) = (layout.width, layout.height);
-        let mut base_obs = vec![0.0; w * h * 3];
+        let mut base_obs = vec![0.0; w * h * 3 + 1];
         for x in 0..w {
             for y in 0..h {
                 let enc = match layout.cells[y * w + x] {
@@ -337,7 +338,7 @@ impl Environment for MiniGrid {
     }
 
     fn obs_len(&self) -> usize {
-        self.base_obs.len() + 1
+        self.base_obs.len()
     }
 
     fn observe(&self, s: &MgState, obs: &mut [f32]) {
@@ -350,7 +351,32 @@ impl Environment for MiniGrid {
         }
         let i = (s.x as usize * h + s.y as usize) * 3;
         obs[i..i + 3].copy_from_slice(&[AGENT_TYPE, 0.0, s.dir as f32]);
-        obs[n] = s.steps as f32;
+        obs[n - 1] = s.steps as f32;
+    }
+
+    fn obs_base(&self) -> Option<&[f32]> {
+        Some(&self.base_obs)
+    }
+
+    fn observe_changes(&self, s: &MgState, idx: &mut Vec<u32>, val: &mut Vec<f32>) {
+        let (h, base) = (self.layout.height, &self.base_obs);
+        let mut put = |i: usize, v: f32| {
+            if v != base[i] {
+                idx.push(i as u32);
+                val.push(v - base[i]);
+            }
+        };
+        // As `observe`: obstacles, then the agent over any obstacle on its cell, then the
+        // counter; every index once.
+        for &(x, y) in s.obstacles() {
+            if (x, y) != (s.x, s.y) {
+                let i = (x as usize * h + y as usize) * 3;
+                OBSTACLE.iter().enumerate().for_each(|(k, &v)| put(i + k, v));
+            }
+        }
+        let i = (s.x as usize * h + s.y as usize) * 3;
+        [AGENT_TYPE, 0.0, s.dir as f32].iter().enumerate().for_each(|(k, &v)| put(i + k, v));
+        put(base.len() - 1, s.steps as f32);
     }
 
     fn step(&self, s: &MgState, action: usize, rng: &mut Rng) -> Transition<MgState> {

@@ -118,6 +118,52 @@ fn observation_layout_is_the_fully_observable_encoding_plus_counter() {
 }
 
 #[test]
+fn the_changes_from_the_base_rebuild_every_observation() {
+    // States along random episodes, and an agent on an obstacle's cell (a collision): the
+    // base plus the entries is `observe`, bit for bit, with each index once and none equal
+    // to the base.
+    let g = MiniGrid::load(None, 6).unwrap();
+    let base = g.obs_base().unwrap().to_vec();
+    let mut rng = Rng::seed_from_u64(3);
+    let mut states = vec![];
+    for region in 0..g.n_regions() {
+        let mut s = g.sample_initial(region, &mut rng);
+        for _ in 0..20 {
+            states.push(s);
+            let t = g.step(&s, rng.index(N_ACTIONS), &mut rng);
+            if t.status.is_terminal() {
+                break;
+            }
+            s = t.state;
+        }
+    }
+    let mut collided = states[0];
+    collided.obstacles[0] = (collided.x, collided.y);
+    states.push(collided);
+    let (mut obs, mut idx, mut val) = (vec![0.0; g.obs_len()], vec![], vec![]);
+    for s in &states {
+        g.observe(s, &mut obs);
+        idx.clear();
+        val.clear();
+        g.observe_changes(s, &mut idx, &mut val);
+        let mut rebuilt = base.clone();
+        for (&i, &d) in idx.iter().zip(&val) {
+            assert_ne!(d, 0.0);
+            rebuilt[i as usize] += d;
+        }
+        let mut seen = idx.clone();
+        seen.sort();
+        seen.dedup();
+        assert_eq!(seen.len(), idx.len(), "an index twice");
+        assert_eq!(
+            rebuilt.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            obs.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+    assert!(states.len() > 500);
+}
+
+#[test]
 fn zigzag_layout_regions_and_selection() {
     let g = MiniGrid::load(None, 6).unwrap();
     let l = g.layout();
