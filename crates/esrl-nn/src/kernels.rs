@@ -397,10 +397,72 @@ mod tiles {
         pub relu: bool,
     }
 
-    /// Vectors of 16 columns per AVX-512 tile, and the rows of C a tile of `nv` vectors takes
-    /// (its accumulators, `nv` vectors of B and a broadcast fit the 32 registers; narrow
-    /// tiles take more rows so that enough independent chains hide the FMA latency).
-    const NV512: usize = 4;
+    /// The vector operations a tile needs, with one signature for both instruction sets.
+    macro_rules! vector_ops {
+        ($name:ident, $feature:literal, $v:ty, $m:ty, $lanes:literal,
+         mask: |$n:ident| $mask:expr, load: |$lm:ident, $lp:ident| $load:expr,
+         store: |$sp:ident, $sm:ident, $sx:ident| $store:expr, splat: $splat:ident,
+         fma: $fma:ident, max: $max:ident, zero: $zero:ident) => {
+            pub mod $name {
+                use std::arch::x86_64::*;
+                pub type V = $v;
+                pub type M = $m;
+                pub const LANES: usize = $lanes;
+                /// The mask of the first `n ≤ LANES` lanes.
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub fn mask($n: usize) -> M {
+                    $mask
+                }
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub unsafe fn load($lm: M, $lp: *const f32) -> V {
+                    $load
+                }
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub unsafe fn store($sp: *mut f32, $sm: M, $sx: V) {
+                    $store
+                }
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub fn splat(x: f32) -> V {
+                    $splat(x)
+                }
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub fn fma(a: V, b: V, c: V) -> V {
+                    $fma(a, b, c)
+                }
+                /// `max(x, 0)`: 0 for NaN, as the plain loop's `if x > 0`.
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub fn relu(x: V) -> V {
+                    $max(x, $zero())
+                }
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub fn zero() -> V {
+                    $zero()
+                }
+            }
+        };
+    }
+
+    vector_ops!(v512, "avx512f", __m512, u16, 16,
+        mask: |n| if n >= 16 { u16::MAX } else { (1u16 << n) - 1 },
+        load: |m, p| _mm512_maskz_loadu_ps(m, p),
+        store: |p, m, x| _mm512_mask_storeu_ps(p, m, x),
+        splat: _mm512_set1_ps, fma: _mm512_fmadd_ps, max: _mm512_max_ps, zero: _mm512_setzero_ps);
+    vector_ops!(v256, "avx2,fma", __m256, __m256i, 8,
+        mask: |n| _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)),
+        load: |m, p| _mm256_maskload_ps(p, m),
+        store: |p, m, x| _mm256_maskstore_ps(p, m, x),
+        splat: _mm256_set1_ps, fma: _mm256_fmadd_ps, max: _mm256_max_ps, zero: _mm256_setzero_ps);
+
+    /// Rows of C a tile of `nv` vectors takes: its accumulators, `nv` vectors of B and a
+    /// broadcast fit the registers (32 with AVX-512, 16 with AVX2), and narrow tiles take more
+    /// rows so that enough independent chains hide the FMA latency.
     const fn rows512(nv: usize) -> usize {
         match nv {
             1 | 2 => 12,
@@ -408,11 +470,11 @@ mod tiles {
             _ => 6,
         }
     }
-    /// Rows of C per AVX2 tile, and vectors of 8 columns (16 ymm registers in all).
-    const MR256: usize = 4;
-    const NV256: usize = 2;
+    const fn rows256(_nv: usize) -> usize {
+        4
+    }
 
-    /// Calls `$tile::<MR, NV>` for the runtime `mr ∈ 1..=$maxr`, `nv ∈ 1..=$maxv`.
+    /// Calls `$tile::<MR, NV>` for the runtime `mr` and `nv`, each one of the listed values.
     macro_rules! dispatch {
         ($tile:ident, $mr:expr, $nv:expr, [$($r:literal),*], [$($v:literal),*], $args:tt) => {
             dispatch!(@rows $tile, $mr, $nv, [$($r),*], [$($v),*], $args)
@@ -431,176 +493,99 @@ mod tiles {
         };
     }
 
-    /// AVX-512 [`super::gemm_fma`]. Safety: the caller checked the bounds and the CPU.
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    pub unsafe fn gemm512(
-        m: usize,
-        k: usize,
-        n: usize,
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        b: *const f32,
-        rsb: usize,
-        c: *mut f32,
-        rsc: usize,
-        mode: Mode,
-    ) {
-        let mut j0 = 0;
-        while j0 < n {
-            let w = (n - j0).min(16 * NV512);
-            let nv = w.div_ceil(16);
-            let mut masks = [0u16; NV512];
-            for (v, mask) in masks.iter_mut().enumerate().take(nv) {
-                let lanes = (w - 16 * v).min(16);
-                *mask = if lanes == 16 { u16::MAX } else { (1u16 << lanes) - 1 };
+    /// Defines the driver `$gemm` of [`super::gemm_fma`] for one instruction set (vector
+    /// operations `$v`, at most `$nv` vectors of columns per tile) and its tile `$tile`.
+    macro_rules! tiled_gemm {
+        ($feature:literal, $v:ident, $gemm:ident, $tile:ident, $nv:literal, $rows:ident,
+         [$($r:literal),*], [$($vv:literal),*]) => {
+            /// [`super::gemm_fma`] in registers. Safety: the caller checked the bounds and the
+            /// CPU.
+            #[target_feature(enable = $feature)]
+            #[allow(clippy::too_many_arguments)]
+            pub unsafe fn $gemm(
+                m: usize,
+                k: usize,
+                n: usize,
+                a: *const f32,
+                rsa: usize,
+                csa: usize,
+                b: *const f32,
+                rsb: usize,
+                c: *mut f32,
+                rsc: usize,
+                mode: Mode,
+            ) {
+                let lanes = $v::LANES;
+                let mut j0 = 0;
+                while j0 < n {
+                    let w = (n - j0).min(lanes * $nv);
+                    let nv = w.div_ceil(lanes);
+                    let mut masks = [$v::mask(0); $nv];
+                    for (v, mask) in masks.iter_mut().enumerate().take(nv) {
+                        *mask = $v::mask((w - lanes * v).min(lanes));
+                    }
+                    let mut i0 = 0;
+                    while i0 < m {
+                        let mr = (m - i0).min($rows(nv));
+                        let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
+                        let mode = Mode { row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) }, ..mode };
+                        dispatch!($tile, mr, nv, [$($r),*], [$($vv),*], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode));
+                        i0 += mr;
+                    }
+                    j0 += lanes * $nv;
+                }
             }
-            let mut i0 = 0;
-            while i0 < m {
-                let mr = (m - i0).min(rows512(nv));
-                let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
-                let mode = Mode { row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) }, ..mode };
-                dispatch!(
-                    tile512,
-                    mr,
-                    nv,
-                    [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
-                    [1, 2, 3, 4],
-                    (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode)
-                );
-                i0 += mr;
+
+            /// `MR` rows by `NV` vectors of C in registers while `p` runs over `k`.
+            #[target_feature(enable = $feature)]
+            #[allow(clippy::too_many_arguments)]
+            #[inline]
+            unsafe fn $tile<const MR: usize, const NV: usize>(
+                k: usize,
+                a: *const f32,
+                rsa: usize,
+                csa: usize,
+                b: *const f32,
+                rsb: usize,
+                c: *mut f32,
+                rsc: usize,
+                masks: [$v::M; $nv],
+                mode: Mode,
+            ) {
+                let lanes = $v::LANES;
+                let mut acc = [[$v::zero(); NV]; MR];
+                if !mode.row.is_null() {
+                    for row in acc.iter_mut() {
+                        for (v, x) in row.iter_mut().enumerate() {
+                            *x = $v::load(masks[v], mode.row.add(lanes * v));
+                        }
+                    }
+                }
+                for p in 0..k {
+                    let brow = b.add(p * rsb);
+                    let mut bv = [$v::zero(); NV];
+                    for (v, x) in bv.iter_mut().enumerate() {
+                        *x = $v::load(masks[v], brow.add(lanes * v));
+                    }
+                    for (r, row) in acc.iter_mut().enumerate() {
+                        let av = $v::splat(*a.add(r * rsa + p * csa));
+                        for (x, &bx) in row.iter_mut().zip(&bv) {
+                            *x = $v::fma(av, bx, *x);
+                        }
+                    }
+                }
+                for (r, row) in acc.iter().enumerate() {
+                    for (v, &x) in row.iter().enumerate() {
+                        let x = if mode.relu { $v::relu(x) } else { x };
+                        $v::store(c.add(r * rsc + lanes * v), masks[v], x);
+                    }
+                }
             }
-            j0 += 16 * NV512;
-        }
+        };
     }
 
-    #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    #[inline]
-    unsafe fn tile512<const MR: usize, const NV: usize>(
-        k: usize,
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        b: *const f32,
-        rsb: usize,
-        c: *mut f32,
-        rsc: usize,
-        masks: [u16; NV512],
-        mode: Mode,
-    ) {
-        let mut acc = [[_mm512_setzero_ps(); NV]; MR];
-        if !mode.row.is_null() {
-            for row in acc.iter_mut() {
-                for (v, x) in row.iter_mut().enumerate() {
-                    *x = _mm512_maskz_loadu_ps(masks[v], mode.row.add(16 * v));
-                }
-            }
-        }
-        for p in 0..k {
-            let brow = b.add(p * rsb);
-            let mut bv = [_mm512_setzero_ps(); NV];
-            for (v, x) in bv.iter_mut().enumerate() {
-                *x = _mm512_maskz_loadu_ps(masks[v], brow.add(16 * v));
-            }
-            for (r, row) in acc.iter_mut().enumerate() {
-                let av = _mm512_set1_ps(*a.add(r * rsa + p * csa));
-                for (x, &bx) in row.iter_mut().zip(&bv) {
-                    *x = _mm512_fmadd_ps(av, bx, *x);
-                }
-            }
-        }
-        for (r, row) in acc.iter().enumerate() {
-            for (v, &x) in row.iter().enumerate() {
-                // max(x, 0) gives 0 for NaN, as the plain loop's `if x > 0`.
-                let x = if mode.relu { _mm512_max_ps(x, _mm512_setzero_ps()) } else { x };
-                _mm512_mask_storeu_ps(c.add(r * rsc + 16 * v), masks[v], x);
-            }
-        }
-    }
-
-    /// AVX2 + FMA [`super::gemm_fma`]. Safety: the caller checked the bounds and the CPU.
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub unsafe fn gemm256(
-        m: usize,
-        k: usize,
-        n: usize,
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        b: *const f32,
-        rsb: usize,
-        c: *mut f32,
-        rsc: usize,
-        mode: Mode,
-    ) {
-        let mut j0 = 0;
-        while j0 < n {
-            let w = (n - j0).min(8 * NV256);
-            let nv = w.div_ceil(8);
-            let mut masks = [_mm256_setzero_si256(); NV256];
-            for (v, mask) in masks.iter_mut().enumerate().take(nv) {
-                let lanes = (w - 8 * v).min(8) as i32;
-                *mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(lanes), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-            }
-            let mut i0 = 0;
-            while i0 < m {
-                let mr = (m - i0).min(MR256);
-                let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
-                let mode = Mode { row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) }, ..mode };
-                dispatch!(tile256, mr, nv, [1, 2, 3, 4], [1, 2], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode));
-                i0 += mr;
-            }
-            j0 += 8 * NV256;
-        }
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    #[inline]
-    unsafe fn tile256<const MR: usize, const NV: usize>(
-        k: usize,
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        b: *const f32,
-        rsb: usize,
-        c: *mut f32,
-        rsc: usize,
-        masks: [__m256i; NV256],
-        mode: Mode,
-    ) {
-        let mut acc = [[_mm256_setzero_ps(); NV]; MR];
-        if !mode.row.is_null() {
-            for row in acc.iter_mut() {
-                for (v, x) in row.iter_mut().enumerate() {
-                    *x = _mm256_maskload_ps(mode.row.add(8 * v), masks[v]);
-                }
-            }
-        }
-        for p in 0..k {
-            let brow = b.add(p * rsb);
-            let mut bv = [_mm256_setzero_ps(); NV];
-            for (v, x) in bv.iter_mut().enumerate() {
-                *x = _mm256_maskload_ps(brow.add(8 * v), masks[v]);
-            }
-            for (r, row) in acc.iter_mut().enumerate() {
-                let av = _mm256_set1_ps(*a.add(r * rsa + p * csa));
-                for (x, &bx) in row.iter_mut().zip(&bv) {
-                    *x = _mm256_fmadd_ps(av, bx, *x);
-                }
-            }
-        }
-        for (r, row) in acc.iter().enumerate() {
-            for (v, &x) in row.iter().enumerate() {
-                // max(x, 0) gives 0 for NaN, as the plain loop's `if x > 0`.
-                let x = if mode.relu { _mm256_max_ps(x, _mm256_setzero_ps()) } else { x };
-                _mm256_maskstore_ps(c.add(r * rsc + 8 * v), masks[v], x);
-            }
-        }
-    }
+    tiled_gemm!("avx512f", v512, gemm512, tile512, 4, rows512, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12], [1, 2, 3, 4]);
+    tiled_gemm!("avx2,fma", v256, gemm256, tile256, 2, rows256, [1, 2, 3, 4], [1, 2]);
 
     /// One block of 8 rows and `cw ≤ 8` columns: `dst[c·rsd + r] = src[r·rss + c]`, reading
     /// and writing nothing else. Safety: both blocks in bounds, AVX2 present.
@@ -714,6 +699,20 @@ mod tests {
                     let mut r = c0.clone();
                     gemm_fma_plain(m, k, n, &a, rsa, csa, &b, rsb, &mut r, rsc, start, relu);
                     assert_eq!(bits(&c), bits(&r), "m {m} k {k} n {n} row-major A {a_row_major} {start:?} relu {relu}");
+                    // The AVX2 tiles too, which an AVX-512 CPU would not dispatch to.
+                    #[cfg(target_arch = "x86_64")]
+                    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                        let mut c2 = c0.clone();
+                        let row = if let Start::Row(row) = start { row.as_ptr() } else { std::ptr::null() };
+                        let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c2.as_mut_ptr());
+                        // SAFETY: the shapes fit the slices (as gemm_fma asserts); AVX2 and
+                        // FMA were detected.
+                        #[allow(unsafe_code)]
+                        unsafe {
+                            tiles::gemm256(m, k, n, ap, rsa, csa, bp, rsb, cp, rsc, tiles::Mode { row, relu })
+                        };
+                        assert_eq!(bits(&c2), bits(&r), "AVX2: m {m} k {k} n {n} {start:?} relu {relu}");
+                    }
                     // The plain chain is the product: against f64 sums, and padding untouched.
                     for i in 0..m {
                         for j in 0..rsc {
