@@ -142,6 +142,21 @@ struct Neighbour {
 }
 
 impl MiniGrid {
+    /// The entries where a state's observation departs from the base (the empty grid, step 0),
+    /// each index once: the obstacles, the agent (over an obstacle on its cell), the counter.
+    fn state_entries(&self, s: &MgState, mut put: impl FnMut(usize, f32)) {
+        let h = self.layout.height;
+        for &(x, y) in s.obstacles() {
+            if (x, y) != (s.x, s.y) {
+                let i = (x as usize * h + y as usize) * 3;
+                OBSTACLE.iter().enumerate().for_each(|(k, &v)| put(i + k, v));
+            }
+        }
+        let i = (s.x as usize * h + s.y as usize) * 3;
+        [AGENT_TYPE, 0.0, s.dir as f32].iter().enumerate().for_each(|(k, &v)| put(i + k, v));
+        put(self.base_obs.len() - 1, s.steps as f32);
+    }
+
     /// Builds the environment from a layout (`x` wall, `.` free, `g` goal; `s` counts as free)
     /// with `n_obstacles` obstacles.
     pub fn new(name: &str, layout: GridLayout, n_obstacles: usize) -> Result<Self, MiniGridError> {
@@ -342,16 +357,8 @@ impl Environment for MiniGrid {
     }
 
     fn observe(&self, s: &MgState, obs: &mut [f32]) {
-        let h = self.layout.height;
-        let n = self.base_obs.len();
-        obs[..n].copy_from_slice(&self.base_obs);
-        for &(x, y) in s.obstacles() {
-            let i = (x as usize * h + y as usize) * 3;
-            obs[i..i + 3].copy_from_slice(&OBSTACLE);
-        }
-        let i = (s.x as usize * h + s.y as usize) * 3;
-        obs[i..i + 3].copy_from_slice(&[AGENT_TYPE, 0.0, s.dir as f32]);
-        obs[n - 1] = s.steps as f32;
+        obs[..self.base_obs.len()].copy_from_slice(&self.base_obs);
+        self.state_entries(s, |i, v| obs[i] = v);
     }
 
     fn obs_base(&self) -> Option<&[f32]> {
@@ -359,24 +366,13 @@ impl Environment for MiniGrid {
     }
 
     fn observe_changes(&self, s: &MgState, idx: &mut Vec<u32>, val: &mut Vec<f32>) {
-        let (h, base) = (self.layout.height, &self.base_obs);
-        let mut put = |i: usize, v: f32| {
+        let base = &self.base_obs;
+        self.state_entries(s, |i, v| {
             if v != base[i] {
                 idx.push(i as u32);
                 val.push(v - base[i]);
             }
-        };
-        // As `observe`: obstacles, then the agent over any obstacle on its cell, then the
-        // counter; every index once.
-        for &(x, y) in s.obstacles() {
-            if (x, y) != (s.x, s.y) {
-                let i = (x as usize * h + y as usize) * 3;
-                OBSTACLE.iter().enumerate().for_each(|(k, &v)| put(i + k, v));
-            }
-        }
-        let i = (s.x as usize * h + s.y as usize) * 3;
-        [AGENT_TYPE, 0.0, s.dir as f32].iter().enumerate().for_each(|(k, &v)| put(i + k, v));
-        put(base.len() - 1, s.steps as f32);
+        });
     }
 
     fn step(&self, s: &MgState, action: usize, rng: &mut Rng) -> Transition<MgState> {
