@@ -15,7 +15,8 @@ use std::time::Instant;
 pub enum BenchCommand {
     /// Environment step and observation rates, and `esrl env transitions` through a pipe.
     Env(EnvBenchArgs),
-    /// Network: DQN learning step, greedy action for one state, batched inference.
+    /// Network: DQN learning step, the matrix product's best rate on this CPU and the step's
+    /// floor at that rate, greedy action for one state, batched inference.
     Nn(NnBenchArgs),
     /// The whole DQN training loop on a map: environment steps per second.
     Train(TrainBenchArgs),
@@ -59,12 +60,12 @@ pub struct NnBenchArgs {
     /// The environment whose observations feed the network (Racetrack: 15 inputs, 9 actions).
     #[command(flatten)]
     env: EnvArgs,
-    /// Hidden layer sizes.
-    #[arg(long, value_delimiter = ',', default_value = "64,64")]
-    hidden: Vec<usize>,
-    /// Learning steps to time.
-    #[arg(long, default_value_t = 20_000)]
-    steps: usize,
+    /// Hidden layer sizes, 1 to 65,536 each.
+    #[arg(long, value_delimiter = ',', default_value = "64,64", value_parser = clap::value_parser!(u64).range(1..=65_536))]
+    hidden: Vec<u64>,
+    /// Learning steps to time (at least 1).
+    #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
+    steps: u64,
 }
 
 /// Arguments of `esrl bench train`.
@@ -88,11 +89,11 @@ pub struct EnvBenchArgs {
     /// The environment (MiniGrid: the zig-zag layout with six obstacles).
     #[command(flatten)]
     env: EnvArgs,
-    /// Steps (and observations) to time.
-    #[arg(long, default_value_t = 50_000_000)]
+    /// Steps (and observations) to time (at least 1).
+    #[arg(long, default_value_t = 50_000_000, value_parser = clap::value_parser!(u64).range(1..))]
     steps: u64,
-    /// Queries sent through the `esrl env transitions` pipe.
-    #[arg(long, default_value_t = 2_000_000)]
+    /// Queries sent through the `esrl env transitions` pipe (at least 1).
+    #[arg(long, default_value_t = 2_000_000, value_parser = clap::value_parser!(u64).range(1..))]
     queries: u64,
 }
 
@@ -296,7 +297,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn bench_nn(a: NnBenchArgs) -> Result<()> {
     let env = a.env.load()?;
-    with_env!(&env, e => bench_nn_on(e, &a.hidden, a.steps))
+    let hidden: Vec<usize> = a.hidden.iter().map(|&h| h as usize).collect();
+    with_env!(&env, e => bench_nn_on(e, &hidden, a.steps as usize))
 }
 
 /// The real DQN learning step ([`Dqn::learn`]: replay sampling, observations, targets,
