@@ -15,6 +15,11 @@ mod kernels;
 pub mod mlp;
 pub mod policy;
 
+/// The arithmetic generation of the networks: raised whenever a change makes training or
+/// inference round differently (2: esrl's own fused multiply-add matrix product), so that
+/// results computed by another generation are not taken as this one's (the check cache).
+pub const NUMERICS: u32 = 2;
+
 pub use adam::Adam;
 pub use io::{from_safetensors, to_safetensors, NnFileError};
 pub use mlp::{argmax, Head, Mlp, MlpSpec, Scratch, SparseBatch, Workspace};

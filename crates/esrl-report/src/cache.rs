@@ -1,5 +1,5 @@
 //! Per-run cache of statistical check results (`RUN/compare-cache/KEY.json`), keyed by the
-//! esrl version, the check task, the policy file's bytes and the environment (name, noise,
+//! esrl version and the networks' arithmetic generation ([`esrl_nn::NUMERICS`]), the check task, the policy file's bytes and the environment (name, noise,
 //! fingerprint), so a comparison re-run as more
 //! seeds arrive checks only the new runs.
 
@@ -18,13 +18,17 @@ struct CachedCheck {
     results: Vec<RegionResult>,
 }
 
-const VERSION: &str = env!("CARGO_PKG_VERSION");
+/// The esrl version and the networks' arithmetic generation: a policy checked with other
+/// arithmetic may act differently where two actions' values nearly tie.
+fn version() -> String {
+    format!("{}+numerics{}", env!("CARGO_PKG_VERSION"), esrl_nn::NUMERICS)
+}
 
 fn key(policy: &[u8], task: &CheckTask, env: &str) -> (String, PathBuf) {
     let policy_hash = format!("{:016x}", Fnv::hash(policy));
     let task_json = serde_json::to_string(task).expect("a task serialises");
     let mut h = Fnv::default();
-    for part in [VERSION.as_bytes(), task_json.as_bytes(), policy_hash.as_bytes(), env.as_bytes()] {
+    for part in [version().as_bytes(), task_json.as_bytes(), policy_hash.as_bytes(), env.as_bytes()] {
         h.write(part);
     }
     (policy_hash, PathBuf::from("compare-cache").join(format!("{:016x}.json", h.0)))
@@ -41,13 +45,13 @@ pub fn lookup(dir: &Path, policy: &[u8], task: &CheckTask, env: &str) -> Option<
     let (policy_hash, file) = key(policy, task, env);
     let text = esrl_env::files::read_text_limited(&dir.join(file), 1 << 30, "cache file").ok()?;
     let c: CachedCheck = serde_json::from_str(&text).ok()?;
-    (c.esrl_version == VERSION && c.policy_hash == policy_hash && &c.task == task).then_some(c.results)
+    (c.esrl_version == version() && c.policy_hash == policy_hash && &c.task == task).then_some(c.results)
 }
 
 /// Stores results for [`lookup`].
 pub fn store(dir: &Path, policy: &[u8], task: &CheckTask, env: &str, results: &[RegionResult]) -> std::io::Result<()> {
     let (policy_hash, file) = key(policy, task, env);
-    let c = CachedCheck { esrl_version: VERSION.into(), policy_hash, task: task.clone(), results: results.to_vec() };
+    let c = CachedCheck { esrl_version: version(), policy_hash, task: task.clone(), results: results.to_vec() };
     let path = dir.join(file);
     std::fs::create_dir_all(path.parent().expect("a parent")).map_err(|e| {
         std::io::Error::new(e.kind(), format!("cannot create {}: {e}", dir.join("compare-cache").display()))

@@ -178,18 +178,55 @@ pub fn same_values(cfg: &RunConfig, stored: &str) -> bool {
     old == new
 }
 
-/// The resolved configuration as TOML, with a header naming the esrl version.
+/// The resolved configuration as TOML, with a header naming the esrl version and the
+/// networks' arithmetic generation ([`arithmetic_marker`]).
 pub fn to_toml(cfg: &RunConfig) -> Result<String> {
     let body = toml::to_string_pretty(cfg).context("serialising the configuration")?;
     Ok(format!(
-        "# esrl {} — resolved training configuration (every hyperparameter; edit and pass back as CONFIG)\n{body}",
-        env!("CARGO_PKG_VERSION")
+        "# esrl {} {} — resolved training configuration (every hyperparameter; edit and pass back as CONFIG)\n{body}",
+        env!("CARGO_PKG_VERSION"),
+        arithmetic_marker()
     ))
+}
+
+/// `(network arithmetic N)`, as config.toml's header records it ([`esrl_nn::NUMERICS`]).
+pub fn arithmetic_marker() -> String {
+    format!("(network arithmetic {})", esrl_nn::NUMERICS)
+}
+
+/// A warning when a run's config.toml was written by esrl with other network arithmetic
+/// (a header without the marker is generation 1): resumed from a checkpoint, the rest of the
+/// run rounds differently from its start, so it is not the run either version trains alone.
+pub fn arithmetic_warning(dir: &Path, text: &str) -> Option<String> {
+    let header = text.lines().next().unwrap_or("");
+    (!header.contains(&arithmetic_marker())).then(|| {
+        format!(
+            "warning: {} was begun by esrl with other network arithmetic than this esrl's {}; resuming from its checkpoint continues it, but not bit for bit as either version would train it from the start (train it again with --force for that)",
+            dir.display(),
+            arithmetic_marker()
+        )
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_begun_with_other_network_arithmetic_is_named_on_resume() {
+        let text = to_toml(&RunConfig::default()).unwrap();
+        let dir = Path::new("runs/x");
+        assert_eq!(arithmetic_warning(dir, &text), None, "this esrl's own header");
+        // The header esrl wrote before the marker existed (its own matrix product).
+        let old = text.lines().skip(1).fold(
+            "# esrl 0.1.0 — resolved training configuration (every hyperparameter; edit and pass back as CONFIG)"
+                .to_string(),
+            |acc, l| acc + "\n" + l,
+        );
+        let w = arithmetic_warning(dir, &old).expect("a warning");
+        assert!(w.contains("runs/x") && w.contains("--force"), "{w}");
+        assert!(same_values(&RunConfig::default(), &old), "the settings themselves still match");
+    }
 
     #[test]
     fn set_overrides_nested_fields_and_errors_name_the_field() {

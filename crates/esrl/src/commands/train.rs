@@ -191,6 +191,9 @@ impl TrainArgs {
         let (cfg, text, dir) = match &self.resume {
             Some(dir) => {
                 let (cfg, text) = read_run_config(dir)?;
+                if let Some(w) = crate::runconfig::arithmetic_warning(dir, &text) {
+                    eprintln!("{w}");
+                }
                 (cfg, text, dir.clone())
             }
             None => {
