@@ -189,6 +189,44 @@ impl CheckTask {
         Ok(())
     }
 
+    /// Whether `results`, read back from a file, can be this task's answer: one result per
+    /// task region, in order, with an estimate for exactly the task's properties, each finite
+    /// with `lo ≤ value ≤ hi`, goal probabilities in [0, 1]. The error says what is wrong.
+    pub fn accepts(&self, results: &[RegionResult]) -> Result<(), String> {
+        if results.len() != self.regions.len() {
+            return Err(format!("{} region results for a task of {} regions", results.len(), self.regions.len()));
+        }
+        let tol = 1e-9;
+        for (r, &want) in results.iter().zip(&self.regions) {
+            if r.region != want {
+                return Err(format!("region {} where the task has region {want}", r.region));
+            }
+            for (p, e) in [(Property::Goal, &r.goal), (Property::Return, &r.ret)] {
+                match (self.properties.contains(&p), e) {
+                    (true, None) => return Err(format!("region {want} has no {} estimate", p.as_str())),
+                    (false, Some(_)) => {
+                        return Err(format!("region {want} has a {} estimate the task did not ask for", p.as_str()))
+                    }
+                    (true, Some(e)) => {
+                        let ordered = e.lo <= e.value + tol && e.value <= e.hi + tol;
+                        let in_range = p != Property::Goal || (-tol..=1.0 + tol).contains(&e.value);
+                        if !(e.value.is_finite() && e.lo.is_finite() && e.hi.is_finite() && ordered && in_range) {
+                            return Err(format!(
+                                "region {want}: {} estimate {} in [{}, {}] is not a possible result",
+                                p.as_str(),
+                                e.value,
+                                e.lo,
+                                e.hi
+                            ));
+                        }
+                    }
+                    (false, None) => {}
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Refuses a statistical task whose worst case (every region needs the most runs its
     /// rules allow, every run lasts T steps) exceeds `max_steps` simulated steps.
     pub fn check_work<E: Environment>(&self, env: &E, max_steps: f64) -> Result<(), TaskError> {

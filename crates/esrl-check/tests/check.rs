@@ -2,7 +2,7 @@
 //! must contain the exact value at the promised rate, results must not depend on threads.
 
 use esrl_check::exact::build_chain;
-use esrl_check::{check_exact, check_statistical, CheckTask, Method, Property};
+use esrl_check::{check_exact, check_statistical, CheckTask, Method, Property, RegionResult};
 use esrl_env::racetrack::parse_track;
 use esrl_env::{Environment, Racetrack, Rng};
 use esrl_nn::{ActionRule, Head, Mlp, MlpSpec, Policy};
@@ -102,6 +102,7 @@ fn every_method_covers_the_exact_value_at_the_promised_rate() {
             let mut t = task(method, 20, regions.clone());
             t.seed = 1000 + seed;
             let res = check_statistical(&env, &policy, &t, &|| {}).unwrap();
+            assert_eq!(t.accepts(&res), Ok(()), "{method:?}: a real answer is accepted");
             for (r, e) in res.iter().zip(&exact) {
                 total += 1;
                 for (k, (est, ex)) in [(&r.goal, &e.goal), (&r.ret, &e.ret)].into_iter().enumerate() {
@@ -126,6 +127,29 @@ fn every_method_covers_the_exact_value_at_the_promised_rate() {
             "{method:?}: {misses:?} of {total} (limit {limit:.1})"
         );
     }
+}
+
+#[test]
+fn results_read_back_are_refused_when_they_cannot_be_the_tasks_answer() {
+    let (env, policy) = tiny_setup();
+    let t = task(Method::Exact, 20, (0..env.n_regions()).collect());
+    let (res, _) = check_exact(&env, &policy, &t).unwrap();
+    assert_eq!(t.accepts(&res), Ok(()));
+    let damaged = |f: &dyn Fn(&mut Vec<RegionResult>)| {
+        let mut r = res.clone();
+        f(&mut r);
+        t.accepts(&r).unwrap_err()
+    };
+    assert!(damaged(&|r| r.truncate(1)).contains("1 region results"));
+    assert!(damaged(&|r| r.swap(0, 1)).contains("region 1 where the task has region 0"));
+    assert!(damaged(&|r| r[0].goal.as_mut().unwrap().value = 1.5).contains("goal estimate 1.5"));
+    assert!(damaged(&|r| r[0].ret.as_mut().unwrap().lo = f64::NAN).contains("return estimate"));
+    assert!(damaged(&|r| {
+        let e = r[0].ret.as_mut().unwrap();
+        (e.lo, e.hi) = (e.value + 1.0, e.value + 2.0);
+    })
+    .contains("not a possible result"));
+    assert!(damaged(&|r| r[1].goal = None).contains("no goal estimate"));
 }
 
 #[test]

@@ -45,7 +45,9 @@ pub fn lookup(dir: &Path, policy: &[u8], task: &CheckTask, env: &str) -> Option<
     let (policy_hash, file) = key(policy, task, env);
     let text = esrl_env::files::read_text_limited(&dir.join(file), 1 << 30, "cache file").ok()?;
     let c: CachedCheck = serde_json::from_str(&text).ok()?;
-    (c.esrl_version == version() && c.policy_hash == policy_hash && &c.task == task).then_some(c.results)
+    // A damaged cache file is a miss: the check is made again.
+    let fits = c.esrl_version == version() && c.policy_hash == policy_hash && &c.task == task;
+    (fits && task.accepts(&c.results).is_ok()).then_some(c.results)
 }
 
 /// Stores results for [`lookup`].
