@@ -105,6 +105,13 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     assert!(text.contains("left out of the report") && text.contains("maze-dqn-seed2"), "{text}");
     let report = std::fs::read_to_string(moved.join("report/report.md")).unwrap();
     assert!(report.contains("11 runs found") && report.contains("**Left out:** 1 finished runs"), "{report}");
+    // So is one whose values no check can give (a goal probability of 2).
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["regions"][0]["goal"]["value"] = 2.0.into();
+    std::fs::write(&results, v.to_string()).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert_eq!(code, 0, "{text}");
+    assert!(text.contains("goal estimate 2") && text.contains("maze-dqn-seed2"), "{text}");
     std::fs::write(&results, json).unwrap();
     std::fs::rename(&moved, &out).unwrap();
     // Other flags on the same directory are refused, before anything changes, for training

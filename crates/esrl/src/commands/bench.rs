@@ -60,8 +60,8 @@ pub struct NnBenchArgs {
     /// The environment whose observations feed the network (Racetrack: 15 inputs, 9 actions).
     #[command(flatten)]
     env: EnvArgs,
-    /// Hidden layer sizes, 1 to 65,536 each.
-    #[arg(long, value_delimiter = ',', default_value = "64,64", value_parser = clap::value_parser!(u64).range(1..=65_536))]
+    /// Hidden layer sizes, within `esrl train`'s limits (at most 8,192 units a layer).
+    #[arg(long, value_delimiter = ',', default_value = "64,64", value_parser = clap::value_parser!(u64).range(1..=8192))]
     hidden: Vec<u64>,
     /// Learning steps to time (at least 1).
     #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
@@ -298,6 +298,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn bench_nn(a: NnBenchArgs) -> Result<()> {
     let env = a.env.load()?;
     let hidden: Vec<usize> = a.hidden.iter().map(|&h| h as usize).collect();
+    // The layer limits of `esrl train`.
+    esrl_learn::TrainConfig { hidden: hidden.clone(), ..Default::default() }
+        .validate()
+        .map_err(|e| anyhow::anyhow!("bench nn --hidden: {e}"))?;
     with_env!(&env, e => bench_nn_on(e, &hidden, a.steps as usize))
 }
 
@@ -508,6 +512,8 @@ fn stage_and_sequential<E: Environment>(env: &E, policy: &esrl_nn::Policy, eps_r
         clamp_return: None,
     };
     let stage = task(Method::Okamoto, 0.05, vec![Property::Goal]);
+    // A policy of another environment is refused before the first simulated step.
+    stage.validate(env, policy)?;
     let steps = stage_steps(env, policy, &all);
     let mut one = 0.0;
     for threads in [1usize, 2] {

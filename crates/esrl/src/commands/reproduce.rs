@@ -37,6 +37,10 @@ pub struct ReproduceArgs {
     /// same flags once they are done).
     #[arg(long)]
     slurm: bool,
+    /// Train the runs that failed before again (killed, out of memory, ...); by default they
+    /// are named and skipped.
+    #[arg(long, conflicts_with = "report_only")]
+    retry_failed: bool,
     /// Slurm time limit per task.
     #[arg(long, default_value = "04:00:00", requires = "slurm")]
     time: String,
@@ -349,6 +353,27 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         esrl(&args)?;
     }
     let res = esrl_report::results::read_results(&results).map_err(|e| anyhow!("{e}"))?;
+    let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+    // Results of another environment, or values no check can give, are not this run's.
+    let mismatch = if res.env_kind != cfg.train.env || res.map != map {
+        Some(format!(
+            "they are of {} {}, the run is on {} {map}",
+            res.env_kind.as_str(),
+            res.map,
+            cfg.train.env.as_str()
+        ))
+    } else if cfg.train.noise.is_some_and(|n| res.noise != Some(n)) {
+        Some(format!("their noise {:?} is not the run's {:?}", res.noise, cfg.train.noise))
+    } else {
+        res.task.accepts(&res.regions).err()
+    };
+    if let Some(why) = mismatch {
+        bail!(
+            "{} cannot be this run's final check: {why}; check the run again (esrl check {})",
+            results.display(),
+            dir.display()
+        );
+    }
     let how = if res.task.method == esrl_check::Method::Exact {
         "exact (the policy-induced Markov chain solved, no sampling error)".to_string()
     } else {
@@ -360,7 +385,6 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
             res.task.kappa
         )
     };
-    let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
     if !maps.contains_key(&map) {
         let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
         maps.insert(map.clone(), map_info(&env));
@@ -420,11 +444,17 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                 if let Some(p) = &a.partition {
                     args.extend(["--partition".into(), p.clone()]);
                 }
+                if a.retry_failed {
+                    args.push("--retry-failed".into());
+                }
                 esrl(&args)?;
             } else {
                 let mut args = vec!["sweep".to_string(), "run".into(), file];
                 if let Some(j) = a.jobs {
                     args.extend(["--jobs".into(), j.to_string()]);
+                }
+                if a.retry_failed {
+                    args.push("--retry-failed".into());
                 }
                 esrl(&args)?;
             }
