@@ -95,12 +95,19 @@ fn stages_write_their_files_and_compare_tabulates_variants() {
     let first = stat(&[]);
     let cache: Vec<_> = std::fs::read_dir(dirs[0].join("compare-cache")).unwrap().map(|e| e.unwrap().path()).collect();
     assert_eq!(cache.len(), 1);
-    let mut c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cache[0]).unwrap()).unwrap();
-    for r in c["results"].as_array_mut().unwrap() {
-        r["goal"]["value"] = serde_json::json!(0.123);
-    }
-    std::fs::write(&cache[0], c.to_string()).unwrap();
+    let original = std::fs::read_to_string(&cache[0]).unwrap();
+    let doctored = |value: f64, lo: f64, hi: f64| {
+        let mut c: serde_json::Value = serde_json::from_str(&original).unwrap();
+        for r in c["results"].as_array_mut().unwrap() {
+            r["goal"] = serde_json::json!({"value": value, "lo": lo, "hi": hi, "runs": 100});
+        }
+        std::fs::write(&cache[0], c.to_string()).unwrap();
+    };
+    doctored(0.123, 0.05, 0.2);
     assert!(stat(&[]).contains("| 0.1230 |"), "the cached results were not used");
+    // An entry no check can give (a value outside its interval) is a miss: checked afresh.
+    doctored(0.123, 0.5, 0.6);
+    assert_eq!(stat(&[]), first, "an impossible cache entry was used");
     assert_eq!(stat(&["--no-cache"]), first, "--no-cache checks afresh, with the same seed");
     assert!(!stat(&["--kappa", "0.1"]).contains("| 0.1230 |"), "another task must not hit the cache");
     assert_eq!(std::fs::read_dir(dirs[0].join("compare-cache")).unwrap().count(), 2);
