@@ -262,9 +262,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
             self.d_out[k * n_act + a] = -2.0 * self.weights[k] * delta / b as f32;
         }
         self.online.backward(&mut self.ws_online, &self.d_out, &mut self.grads);
-        self.adam.step(&mut self.online.params, &self.grads);
-        // Soft target update after every learning step.
-        self.target.soft_update_from(&self.online, self.cfg.tau as f32);
+        // Adam, then the soft target update, after every learning step (one pass).
+        self.adam.step_tracking(&mut self.online.params, &self.grads, &mut self.target.params, self.cfg.tau as f32);
         // DQNPR: refresh the priorities of the sampled batch (eq. 7, Schaul's form).
         if let Some(p) = &mut self.per {
             p.update_batch(&self.slots, &self.td);

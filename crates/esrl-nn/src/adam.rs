@@ -1,6 +1,6 @@
 //! Adam (Kingma and Ba) over a flat parameter vector, in PyTorch's formulation.
 
-use crate::kernels::{adam_update, AdamStep};
+use crate::kernels::{adam_update, adam_update_tracking, AdamStep};
 
 /// Moments below this are set to zero (far below any value that moves a parameter).
 const TINY: f32 = 1e-30;
@@ -32,6 +32,20 @@ impl Adam {
 
     /// One update: `p -= lr · m̂ / (√v̂ + eps)` with bias-corrected moments.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
+        let c = self.next_step(params, grads);
+        adam_update(params, grads, &mut self.m, &mut self.v, c);
+    }
+
+    /// [`Adam::step`], then the soft update `target ← τ·params + (1 − τ)·target` in the same
+    /// pass over the parameters (the bits of the two one after the other).
+    pub fn step_tracking(&mut self, params: &mut [f32], grads: &[f32], target: &mut [f32], tau: f32) {
+        assert_eq!(target.len(), params.len());
+        let c = self.next_step(params, grads);
+        adam_update_tracking(params, grads, &mut self.m, &mut self.v, c, target, tau);
+    }
+
+    /// Counts the step and gives its constants.
+    fn next_step(&mut self, params: &[f32], grads: &[f32]) -> AdamStep {
         assert_eq!(params.len(), self.m.len());
         assert_eq!(grads.len(), self.m.len());
         self.t += 1;
@@ -41,8 +55,7 @@ impl Adam {
         let inv_sqrt_bc2 = (1.0 / bc2.sqrt()) as f32;
         // Moments that decay into the subnormal range (dead units) are flushed to zero:
         // subnormal arithmetic is ~100x slower on x86 and would slow training over time.
-        let c = AdamStep { step, inv_sqrt_bc2, b1: self.beta1, b2: self.beta2, eps: self.eps, tiny: TINY };
-        adam_update(params, grads, &mut self.m, &mut self.v, c);
+        AdamStep { step, inv_sqrt_bc2, b1: self.beta1, b2: self.beta2, eps: self.eps, tiny: TINY }
     }
 }
 
@@ -59,6 +72,24 @@ mod tests {
         assert!((p[0] - 0.99).abs() < 1e-6);
         assert!((p[1] - 1.01).abs() < 1e-6);
         assert_eq!(p[2], 1.0);
+    }
+
+    #[test]
+    fn a_tracking_step_is_a_step_then_a_soft_update() {
+        let (mut a, mut b) = (Adam::new(4, 0.01), Adam::new(4, 0.01));
+        let (mut p, mut q) = (vec![1.0f32, -0.5, 0.25, 2.0], vec![1.0f32, -0.5, 0.25, 2.0]);
+        let (mut t, mut u) = (vec![0.3f32, 0.1, -0.7, 1.5], vec![0.3f32, 0.1, -0.7, 1.5]);
+        for k in 0..5 {
+            let g: Vec<f32> = (0..4).map(|i| ((i + k) as f32 - 1.5) * 0.3).collect();
+            a.step_tracking(&mut p, &g, &mut t, 0.05);
+            b.step(&mut q, &g);
+            crate::kernels::soft_update(&mut u, &q, 0.05);
+        }
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!((bits(&p), bits(&t)), (bits(&q), bits(&u)));
+        assert_eq!((bits(&a.m), bits(&a.v)), (bits(&b.m), bits(&b.v)));
+        // The target moved towards the parameters by 5 % of the gap each step.
+        assert!((t[3] - 1.5).abs() > 1e-3);
     }
 
     #[test]

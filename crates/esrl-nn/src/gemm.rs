@@ -77,26 +77,6 @@ fn product(m: usize, k: usize, n: usize, a: Mat, b: Mat, start: Start, relu: boo
     });
 }
 
-/// Dot product with eight independent accumulators (vectorises well; used for batch 1).
-#[inline]
-pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0f32; 8];
-    let chunks = n / 8;
-    for c in 0..chunks {
-        let (x, y) = (&a[c * 8..c * 8 + 8], &b[c * 8..c * 8 + 8]);
-        for j in 0..8 {
-            acc[j] += x[j] * y[j];
-        }
-    }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for i in chunks * 8..n {
-        s += a[i] * b[i];
-    }
-    s
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -132,12 +112,5 @@ mod tests {
             }
         }
         assert!(y.contains(&0.0) && y.iter().any(|&v| v > 0.0));
-    }
-
-    #[test]
-    fn dot_matches_naive() {
-        let a: Vec<f32> = (0..19).map(|v| v as f32).collect();
-        let b: Vec<f32> = (0..19).map(|v| (v % 3) as f32).collect();
-        assert_eq!(dot(&a, &b), a.iter().zip(&b).map(|(x, y)| x * y).sum::<f32>());
     }
 }

@@ -10,7 +10,7 @@
 #[cfg(target_arch = "x86_64")]
 use std::sync::atomic::{AtomicU8, Ordering};
 
-/// 0 = not yet detected, 1 = baseline, 2 = AVX2, 3 = AVX-512F.
+/// 0 = not yet detected, 1 = baseline, 2 = AVX2 with FMA, 3 = AVX-512F.
 #[cfg(target_arch = "x86_64")]
 static LEVEL: AtomicU8 = AtomicU8::new(0);
 
@@ -22,7 +22,7 @@ fn level() -> u8 {
         0 => {
             let l = if std::arch::is_x86_feature_detected!("avx512f") {
                 3
-            } else if std::arch::is_x86_feature_detected!("avx2") {
+            } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                 2
             } else {
                 1
@@ -34,22 +34,25 @@ fn level() -> u8 {
     }
 }
 
-/// Defines a public function whose body is compiled three times (AVX-512F, AVX2, baseline)
-/// and dispatched on [`level`].
+/// Defines a public function whose body is compiled three times (AVX-512F, AVX2 with FMA,
+/// baseline) and dispatched on [`level`].
 macro_rules! multiversioned {
     ($(#[$meta:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        multiversioned! { $(#[$meta])* pub fn $name($($arg: $ty),*) -> () $body }
+    };
+    ($(#[$meta:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
         $(#[$meta])*
-        pub fn $name($($arg: $ty),*) {
+        pub fn $name($($arg: $ty),*) -> $ret {
             #[inline(always)]
-            fn generic($($arg: $ty),*) $body
+            fn generic($($arg: $ty),*) -> $ret $body
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f")]
-                fn wide512($($arg: $ty),*) {
+                fn wide512($($arg: $ty),*) -> $ret {
                     generic($($arg),*)
                 }
-                #[target_feature(enable = "avx2")]
-                fn wide256($($arg: $ty),*) {
+                #[target_feature(enable = "avx2,fma")]
+                fn wide256($($arg: $ty),*) -> $ret {
                     generic($($arg),*)
                 }
                 match level() {
@@ -169,6 +172,48 @@ multiversioned! {
     }
 }
 
+multiversioned! {
+    /// `sum[j] = Σ_r rows[r][j]` over the rows (length `sum.len()`) of `rows`, in order.
+    pub fn sum_rows(sum: &mut [f32], rows: &[f32]) {
+        sum.fill(0.0);
+        for row in rows.chunks_exact(sum.len()) {
+            for (s, &v) in sum.iter_mut().zip(row) {
+                *s += v;
+            }
+        }
+    }
+}
+
+/// Dot product with eight interleaved partial sums (lane `j` takes the elements `j` mod 8),
+/// combined pairwise, then the tail in order: the same bits at every vector width.
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0f32; 8];
+    for (x, y) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for j in 0..8 {
+            acc[j] += x[j] * y[j];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for i in n / 8 * 8..n {
+        s += a[i] * b[i];
+    }
+    s
+}
+
+multiversioned! {
+    /// One input through a dense layer of `[out × in]` weights `w`: `y[o] = bias[o] +
+    /// dot(w[o], x)` (eight partial sums, see [`dot`]), then the ReLU when `relu`.
+    pub fn layer_one(y: &mut [f32], w: &[f32], x: &[f32], bias: &[f32], relu: bool) {
+        for ((y, row), &b) in y.iter_mut().zip(w.chunks_exact(x.len())).zip(bias) {
+            let v = b + dot(row, x);
+            *y = if relu { v.max(0.0) } else { v };
+        }
+    }
+}
+
 /// Entries compared at once when looking for differences.
 const CHUNK: usize = 16;
 
@@ -240,15 +285,42 @@ pub struct AdamStep {
     pub tiny: f32,
 }
 
+/// One parameter's Adam update (see `adam.rs`).
+#[inline(always)]
+fn adam_one(p: &mut f32, g: f32, m: &mut f32, v: &mut f32, c: AdamStep) {
+    let m1 = c.b1 * *m + (1.0 - c.b1) * g;
+    let v1 = c.b2 * *v + (1.0 - c.b2) * g * g;
+    *m = if m1.abs() < c.tiny { 0.0 } else { m1 };
+    *v = if v1 < c.tiny { 0.0 } else { v1 };
+    *p -= c.step * *m / (v.sqrt() * c.inv_sqrt_bc2 + c.eps);
+}
+
 multiversioned! {
     /// One Adam update of every parameter (see `adam.rs`).
     pub fn adam_update(params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
         for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {
-            let m1 = c.b1 * *m + (1.0 - c.b1) * g;
-            let v1 = c.b2 * *v + (1.0 - c.b2) * g * g;
-            *m = if m1.abs() < c.tiny { 0.0 } else { m1 };
-            *v = if v1 < c.tiny { 0.0 } else { v1 };
-            *p -= c.step * *m / (v.sqrt() * c.inv_sqrt_bc2 + c.eps);
+            adam_one(p, g, m, v, c);
+        }
+    }
+}
+
+multiversioned! {
+    /// [`adam_update`], then [`soft_update`] of `target` towards the new parameters, in one
+    /// pass: the bits of the two passes one after the other.
+    #[allow(clippy::too_many_arguments)] // Adam's operands, the target and its rate
+    pub fn adam_update_tracking(
+        params: &mut [f32],
+        grads: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        c: AdamStep,
+        target: &mut [f32],
+        tau: f32,
+    ) {
+        let moments = m.iter_mut().zip(v.iter_mut());
+        for (((p, &g), (m, v)), t) in params.iter_mut().zip(grads).zip(moments).zip(target.iter_mut()) {
+            adam_one(p, g, m, v, c);
+            *t = tau * *p + (1.0 - tau) * *t;
         }
     }
 }
@@ -305,9 +377,7 @@ pub fn gemm_fma(
             #[allow(unsafe_code)]
             3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) },
             #[allow(unsafe_code)]
-            2 if std::arch::is_x86_feature_detected!("fma") => {
-                return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) }
-            }
+            2 => return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) },
             _ => {}
         }
     }
@@ -663,6 +733,36 @@ mod tests {
             let v1 = c.b2 * v0[i] + (1.0 - c.b2) * g[i] * g[i];
             let p1 = p0[i] - c.step * m1 / (v1.sqrt() * c.inv_sqrt_bc2 + c.eps);
             assert_eq!((p[i].to_bits(), m[i].to_bits(), v[i].to_bits()), (p1.to_bits(), m1.to_bits(), v1.to_bits()));
+        }
+    }
+
+    #[test]
+    fn dot_layer_and_row_sums_match_their_definitions() {
+        let (a, b) = (data(37, 7919), data(37, 31));
+        let mut acc = [0f32; 8];
+        for i in 0..32 {
+            acc[i % 8] += a[i] * b[i];
+        }
+        let mut want = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+        for i in 32..37 {
+            want += a[i] * b[i];
+        }
+        assert_eq!(dot(&a, &b).to_bits(), want.to_bits());
+        // A layer of two rows: bias + dot, the ReLU cutting the negative one.
+        let w: Vec<f32> = a.iter().chain(a.iter().map(|v| -v).collect::<Vec<_>>().iter()).copied().collect();
+        let mut y = [f32::NAN; 2];
+        layer_one(&mut y, &w, &a, &[0.5, -0.25], true);
+        assert_eq!(y[0].to_bits(), (0.5 + dot(&a, &a)).to_bits());
+        assert_eq!(y[1], 0.0);
+        layer_one(&mut y, &w, &a, &[0.5, -0.25], false);
+        assert_eq!(y[1].to_bits(), (-0.25 + dot(&w[37..], &a)).to_bits());
+        assert!(y[1] < 0.0);
+        let rows = data(5 * 19, 13);
+        let mut sum = [f32::NAN; 19];
+        sum_rows(&mut sum, &rows);
+        for j in 0..19 {
+            let want = (0..5).fold(0.0f32, |s, r| s + rows[r * 19 + j]);
+            assert_eq!(sum[j].to_bits(), want.to_bits());
         }
     }
 

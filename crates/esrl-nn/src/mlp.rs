@@ -18,7 +18,7 @@
 //! value half. [`Mlp::backward`] gives those cross weights zero gradient, so Adam and soft
 //! updates keep them zero, and the function is exactly that of two separate networks.
 
-use crate::gemm::{dot, gemm, layer, Mat};
+use crate::gemm::{gemm, layer, Mat};
 use crate::kernels;
 use esrl_rng::Rng;
 
@@ -466,12 +466,7 @@ impl Mlp {
             let input = &ws.acts[l];
             let dy = &ws.d_cur;
             let (gw, gb) = grads[s.w..s.b + s.n_out].split_at_mut(s.n_in * s.n_out);
-            gb.fill(0.0);
-            for row in dy.chunks_exact(s.n_out) {
-                for (g, v) in gb.iter_mut().zip(row) {
-                    *g += v;
-                }
-            }
+            kernels::sum_rows(gb, dy);
             match &ws.sparse {
                 // dWᵀ = x₀ ⊗ Σ_b dY_b + Σ_b Σ_j Δ_bj ⊗ dY_b (input-major rows).
                 Some(sp) if l == 0 && s.input_major => {
@@ -521,10 +516,8 @@ impl Mlp {
                 std::mem::swap(&mut scratch.a, &mut scratch.b);
                 continue;
             }
-            for o in 0..s.n_out {
-                let v = self.params[s.b + o] + dot(&w[o * s.n_in..(o + 1) * s.n_in], &scratch.a);
-                scratch.b.push(if l + 1 < n_layers { v.max(0.0) } else { v });
-            }
+            scratch.b.resize(s.n_out, 0.0);
+            kernels::layer_one(&mut scratch.b, w, &scratch.a, &self.params[s.b..s.b + s.n_out], l + 1 < n_layers);
             std::mem::swap(&mut scratch.a, &mut scratch.b);
         }
         scratch.b.resize(self.spec.output, 0.0);
