@@ -39,6 +39,7 @@ def sb3_rate(steps):
     """Steps per second of SB3's DQN on esrl's Racetrack maze, after a warm-up."""
     import torch
     from stable_baselines3 import DQN
+    from stable_baselines3.common.logger import Logger
 
     import esrl
 
@@ -62,6 +63,8 @@ def sb3_rate(steps):
         seed=1,
         verbose=0,
     )
+    # A logger that writes nowhere (SB3's default makes an empty SB3-* folder in /tmp per call).
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=500)
     t = time.perf_counter()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)

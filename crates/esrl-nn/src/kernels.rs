@@ -757,12 +757,14 @@ mod tests {
         layer_one(&mut y, &w, &a, &[0.5, -0.25], false);
         assert_eq!(y[1].to_bits(), (-0.25 + dot(&w[37..], &a)).to_bits());
         assert!(y[1] < 0.0);
-        let rows = data(5 * 19, 13);
-        let mut sum = [f32::NAN; 19];
-        sum_rows(&mut sum, &rows);
-        for j in 0..19 {
-            let want = (0..5).fold(0.0f32, |s, r| s + rows[r * 19 + j]);
-            assert_eq!(sum[j].to_bits(), want.to_bits());
+        for n in [19, 64, 150] {
+            let rows = data(5 * n, 13);
+            let mut sum = vec![f32::NAN; n];
+            sum_rows(&mut sum, &rows);
+            for j in 0..n {
+                let want = (0..5).fold(0.0f32, |s, r| s + rows[r * n + j]);
+                assert_eq!(sum[j].to_bits(), want.to_bits(), "{n} columns, column {j}");
+            }
         }
     }
 

@@ -16,7 +16,7 @@ pub enum BenchCommand {
     /// Environment step and observation rates, and `esrl env transitions` through a pipe.
     Env(EnvBenchArgs),
     /// Network: DQN learning step, the matrix product's best rate on this CPU and the step's
-    /// floor at that rate, greedy action for one state, batched inference.
+    /// floor at that rate, Adam alone, greedy action for one state, batched inference.
     Nn(NnBenchArgs),
     /// The whole DQN training loop on a map: environment steps per second.
     Train(TrainBenchArgs),
@@ -358,6 +358,22 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
         step_fma as f64 / 1e6,
         if sparse_first { " in its dense layers (the sparse first layer not counted)" } else { "" },
         step_fma as f64 / rate * 1e6
+    );
+    // Adam with the soft target update, alone: per parameter one square root and one
+    // division, which the vector units take several cycles each for.
+    let n_params = net.params.len();
+    let mut adam = esrl_nn::Adam::new(n_params, cfg.lr as f32);
+    let (mut params, mut target) = (net.params.clone(), net.params.clone());
+    let grads: Vec<f32> = (0..n_params).map(|i| ((i * 7919) % 1009) as f32 * 1e-5 - 5e-3).collect();
+    let mut adam_times = Vec::with_capacity(steps);
+    for _ in 0..steps + 200 {
+        let t0 = Instant::now();
+        adam.step_tracking(black_box(&mut params), &grads, &mut target, cfg.tau as f32);
+        adam_times.push(t0.elapsed().as_secs_f64());
+    }
+    println!(
+        "Adam and the soft target update over its {n_params} parameters: median {:.1} µs",
+        median(adam_times.split_off(200)) * 1e6
     );
     let pool = 4096;
     let n_in = env.obs_len();
