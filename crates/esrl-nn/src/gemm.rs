@@ -2,7 +2,7 @@
 //! register-tiled kernel [`kernels::gemm_fma`]: operands with any strides, `B` packed into
 //! rows first when its columns are not contiguous.
 
-use crate::kernels::{self, Start};
+use crate::kernels::{self, End, Start};
 use std::cell::RefCell;
 
 /// A matrix operand: a slice with row and column strides.
@@ -36,35 +36,48 @@ pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, c: &mut [f32], rsc: us
     if csc != 1 {
         // Column-major C: compute Cᵀ = Bᵀ·Aᵀ into rows instead.
         assert!(rsc == 1, "gemm: C needs one unit stride");
-        return product(n, k, m, b.t(), a.t(), Start::Zero, false, c, csc);
+        return product(n, k, m, b.t(), a.t(), Start::Zero, End::Plain, c, csc);
     }
-    product(m, k, n, a, b, Start::Zero, false, c, rsc)
+    product(m, k, n, a, b, Start::Zero, End::Plain, c, rsc)
+}
+
+/// The input gradient of a layer below a ReLU: `C[m×n] = A[m×k]·B[k×n]` (`C` row-major),
+/// then 0 wherever the layer's output `gate` (laid out as `C`) was not positive; the mask
+/// rides on the product's registers.
+#[allow(clippy::too_many_arguments)] // shape, operands, gate, output
+pub fn gemm_gated(m: usize, k: usize, n: usize, a: Mat, b: Mat, gate: &[f32], c: &mut [f32]) {
+    product(m, k, n, a, b, Start::Zero, End::Gate(gate), c, n)
 }
 
 /// A dense layer: `Y[m×n] = bias + X[m×k]·W[k×n]` row by row (`Y` row-major), then the ReLU
 /// when `relu`; the bias and the ReLU ride on the product's registers.
 #[allow(clippy::too_many_arguments)] // shape, operands, bias, output
 pub fn layer(m: usize, k: usize, n: usize, x: Mat, w: Mat, bias: &[f32], relu: bool, y: &mut [f32]) {
-    product(m, k, n, x, w, Start::Row(bias), relu, y, n)
+    product(m, k, n, x, w, Start::Row(bias), if relu { End::Relu } else { End::Plain }, y, n)
 }
 
 /// [`kernels::gemm_fma`] on any `B`: packed into contiguous rows first unless they are.
 #[allow(clippy::too_many_arguments)]
-fn product(m: usize, k: usize, n: usize, a: Mat, b: Mat, start: Start, relu: bool, c: &mut [f32], rsc: usize) {
+fn product(m: usize, k: usize, n: usize, a: Mat, b: Mat, start: Start, end: End, c: &mut [f32], rsc: usize) {
     if m == 0 || n == 0 {
         return;
     }
     // B's rows are already contiguous (a single column, or no rows, counts as such).
     if b.cs == 1 || n == 1 || k == 0 {
-        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, b.data, b.rs, c, rsc, start, relu);
+        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, b.data, b.rs, c, rsc, start, end);
         return;
     }
     PACKED.with(|buf| {
         let mut buf = buf.borrow_mut();
-        buf.resize(k * n, 0.0);
+        // Grown once to the largest operand, never shrunk (refilling it for every
+        // layer cost a memset per product).
+        if buf.len() < k * n {
+            buf.resize(k * n, 0.0);
+        }
+        let buf = &mut buf[..k * n];
         if b.rs == 1 {
             // Column-major B (a weight seen transposed): its columns are the rows we need.
-            kernels::transpose(&mut buf, b.data, n, k, b.cs);
+            kernels::transpose(buf, b.data, n, k, b.cs);
         } else {
             assert!((k - 1) * b.rs + (n - 1) * b.cs < b.data.len(), "gemm: B too short");
             for p in 0..k {
@@ -73,7 +86,7 @@ fn product(m: usize, k: usize, n: usize, a: Mat, b: Mat, start: Start, relu: boo
                 }
             }
         }
-        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, &buf, n, c, rsc, start, relu);
+        kernels::gemm_fma(m, k, n, a.data, a.rs, a.cs, buf, n, c, rsc, start, end);
     });
 }
 

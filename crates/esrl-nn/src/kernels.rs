@@ -164,15 +164,6 @@ multiversioned! {
 }
 
 multiversioned! {
-    /// Through a ReLU backwards: `d = 0` where the layer's output `a` was not positive.
-    pub fn relu_backward(d: &mut [f32], a: &[f32]) {
-        for (d, &a) in d.iter_mut().zip(a) {
-            *d = if a > 0.0 { *d } else { 0.0 };
-        }
-    }
-}
-
-multiversioned! {
     /// `sum[j] = Σ_r rows[r][j]` over the rows (length `sum.len()`) of `rows`, in order.
     pub fn sum_rows(sum: &mut [f32], rows: &[f32]) {
         sum.fill(0.0);
@@ -334,12 +325,23 @@ pub enum Start<'a> {
     Row(&'a [f32]),
 }
 
-/// `C[m×n] = start + A[m×k]·B[k×n]`, then `max(·, 0)` when `relu`, every element as one chain
+/// What happens to the elements of a product after their multiply-adds.
+#[derive(Clone, Copy, Debug)]
+pub enum End<'a> {
+    /// Nothing: the sums are the result.
+    Plain,
+    /// `max(·, 0)`, the ReLU of a layer (NaN becomes 0, as `if c > 0 { c } else { 0 }`).
+    Relu,
+    /// Through a ReLU backwards: element `(i, j)` becomes 0 unless `gate[i·rsc + j] > 0`
+    /// (`gate`, the layer's output, laid out as `C`; NaN counts as not positive).
+    Gate(&'a [f32]),
+}
+
+/// `C[m×n] = start + A[m×k]·B[k×n]`, then `end`, every element as one chain
 /// of fused multiply-adds over `p = 0..k` in order: `c ← a[i,p]·b[p,j] + c`. `A` has any
 /// strides, `B` rows of `n` contiguous elements `rsb` apart, `C` rows `rsc` apart. The
 /// AVX-512 and AVX2 register tiles compute exactly that chain per element (one lane each), so
-/// every version gives the same bits; only the tiling differs. The ReLU maps NaN to 0, as
-/// `if c > 0 { c } else { 0 }`. Panics if a slice is too short.
+/// every version gives the same bits; only the tiling differs. Panics if a slice is too short.
 #[allow(clippy::too_many_arguments)] // shape, three operands with their strides, the mode
 pub fn gemm_fma(
     m: usize,
@@ -353,7 +355,7 @@ pub fn gemm_fma(
     c: &mut [f32],
     rsc: usize,
     start: Start,
-    relu: bool,
+    end: End,
 ) {
     if m == 0 || n == 0 {
         return;
@@ -365,10 +367,17 @@ pub fn gemm_fma(
     if let Start::Row(row) = start {
         assert!(row.len() >= n, "gemm_fma: start row too short");
     }
+    if let End::Gate(gate) = end {
+        assert!(last(m, n, rsc, 1) < gate.len(), "gemm_fma: gate too short");
+    }
     #[cfg(target_arch = "x86_64")]
     {
         let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
-        let mode = tiles::Mode { row: if let Start::Row(row) = start { row.as_ptr() } else { std::ptr::null() }, relu };
+        let mode = tiles::Mode {
+            row: if let Start::Row(row) = start { row.as_ptr() } else { std::ptr::null() },
+            relu: matches!(end, End::Relu),
+            gate: if let End::Gate(gate) = end { gate.as_ptr() } else { std::ptr::null() },
+        };
         match level() {
             // SAFETY: the asserts above keep every element the tiles touch inside its slice
             // (the tiles read and write only (i, p), (p, j), (i, j) with i < m, p < k,
@@ -381,7 +390,7 @@ pub fn gemm_fma(
             _ => {}
         }
     }
-    gemm_fma_plain(m, k, n, a, rsa, csa, b, rsb, c, rsc, start, relu);
+    gemm_fma_plain(m, k, n, a, rsa, csa, b, rsb, c, rsc, start, end);
 }
 
 /// `dst[c][r] = src[r][c]` for the `rows × cols` matrix `src` (row stride `rs`): `dst` gets
@@ -432,7 +441,7 @@ fn gemm_fma_plain(
     c: &mut [f32],
     rsc: usize,
     start: Start,
-    relu: bool,
+    end: End,
 ) {
     for i in 0..m {
         for j in 0..n {
@@ -443,8 +452,10 @@ fn gemm_fma_plain(
             for p in 0..k {
                 s = a[i * rsa + p * csa].mul_add(b[p * rsb + j], s);
             }
-            if relu {
-                s = if s > 0.0 { s } else { 0.0 };
+            match end {
+                End::Plain => {}
+                End::Relu => s = if s > 0.0 { s } else { 0.0 },
+                End::Gate(gate) => s = if gate[i * rsc + j] > 0.0 { s } else { 0.0 },
             }
             c[i * rsc + j] = s;
         }
@@ -459,12 +470,14 @@ fn gemm_fma_plain(
 mod tiles {
     use std::arch::x86_64::*;
 
-    /// How a tile starts (from a row vector when `row` is not null, else zero) and whether
-    /// it ends with a ReLU.
+    /// How a tile starts (from a row vector when `row` is not null, else zero) and ends
+    /// (with a ReLU when `relu`; gated by the elements `gate` points at, laid out as C, when
+    /// not null).
     #[derive(Clone, Copy)]
     pub struct Mode {
         pub row: *const f32,
         pub relu: bool,
+        pub gate: *const f32,
     }
 
     /// The vector operations a tile needs, with one signature for both instruction sets.
@@ -472,7 +485,8 @@ mod tiles {
         ($name:ident, $feature:literal, $v:ty, $m:ty, $lanes:literal,
          mask: |$n:ident| $mask:expr, load: |$lm:ident, $lp:ident| $load:expr,
          store: |$sp:ident, $sm:ident, $sx:ident| $store:expr, splat: $splat:ident,
-         fma: $fma:ident, max: $max:ident, zero: $zero:ident) => {
+         fma: $fma:ident, max: $max:ident, zero: $zero:ident,
+         gate: |$gx:ident, $gg:ident| $gate:expr) => {
             pub mod $name {
                 use std::arch::x86_64::*;
                 pub type V = $v;
@@ -515,6 +529,13 @@ mod tiles {
                 pub fn zero() -> V {
                     $zero()
                 }
+                /// `x` where `g > 0`, else 0 (NaN in `g` gives 0), as the plain loop's
+                /// `if g > 0 { x } else { 0 }`.
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub fn gate($gx: V, $gg: V) -> V {
+                    $gate
+                }
             }
         };
     }
@@ -523,12 +544,14 @@ mod tiles {
         mask: |n| if n >= 16 { u16::MAX } else { (1u16 << n) - 1 },
         load: |m, p| _mm512_maskz_loadu_ps(m, p),
         store: |p, m, x| _mm512_mask_storeu_ps(p, m, x),
-        splat: _mm512_set1_ps, fma: _mm512_fmadd_ps, max: _mm512_max_ps, zero: _mm512_setzero_ps);
+        splat: _mm512_set1_ps, fma: _mm512_fmadd_ps, max: _mm512_max_ps, zero: _mm512_setzero_ps,
+        gate: |x, g| _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(g, _mm512_setzero_ps()), x));
     vector_ops!(v256, "avx2,fma", __m256, __m256i, 8,
         mask: |n| _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)),
         load: |m, p| _mm256_maskload_ps(p, m),
         store: |p, m, x| _mm256_maskstore_ps(p, m, x),
-        splat: _mm256_set1_ps, fma: _mm256_fmadd_ps, max: _mm256_max_ps, zero: _mm256_setzero_ps);
+        splat: _mm256_set1_ps, fma: _mm256_fmadd_ps, max: _mm256_max_ps, zero: _mm256_setzero_ps,
+        gate: |x, g| _mm256_and_ps(x, _mm256_cmp_ps::<_CMP_GT_OQ>(g, _mm256_setzero_ps())));
 
     /// Rows of C a tile of `nv` vectors takes: its accumulators, `nv` vectors of B and a
     /// broadcast fit the registers (32 with AVX-512, 16 with AVX2), and narrow tiles take more
@@ -598,7 +621,11 @@ mod tiles {
                     while i0 < m {
                         let mr = (m - i0).min($rows(nv));
                         let (ap, bp, cp) = (a.add(i0 * rsa), b.add(j0), c.add(i0 * rsc + j0));
-                        let mode = Mode { row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) }, ..mode };
+                        let mode = Mode {
+                            row: if mode.row.is_null() { mode.row } else { mode.row.add(j0) },
+                            gate: if mode.gate.is_null() { mode.gate } else { mode.gate.add(i0 * rsc + j0) },
+                            ..mode
+                        };
                         dispatch!($tile, mr, nv, [$($r),*], [$($vv),*], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode));
                         i0 += mr;
                     }
@@ -647,6 +674,11 @@ mod tiles {
                 for (r, row) in acc.iter().enumerate() {
                     for (v, &x) in row.iter().enumerate() {
                         let x = if mode.relu { $v::relu(x) } else { x };
+                        let x = if mode.gate.is_null() {
+                            x
+                        } else {
+                            $v::gate(x, $v::load(masks[v], mode.gate.add(r * rsc + lanes * v)))
+                        };
                         $v::store(c.add(r * rsc + lanes * v), masks[v], x);
                     }
                 }
@@ -757,6 +789,16 @@ mod tests {
         layer_one(&mut y, &w, &a, &[0.5, -0.25], false);
         assert_eq!(y[1].to_bits(), (-0.25 + dot(&w[37..], &a)).to_bits());
         assert!(y[1] < 0.0);
+        // Layers of several shapes: every row bias + dot, bit for bit.
+        for (n_in, n_out) in [(15, 64), (64, 9), (37, 6), (8, 3)] {
+            let (w, x, bias) = (data(n_in * n_out, 7919), data(n_in, 31), data(n_out, 13));
+            let mut y = vec![f32::NAN; n_out];
+            layer_one(&mut y, &w, &x, &bias, false);
+            for o in 0..n_out {
+                let want = bias[o] + dot(&w[o * n_in..(o + 1) * n_in], &x);
+                assert_eq!(y[o].to_bits(), want.to_bits(), "{n_in}x{n_out}, row {o}");
+            }
+        }
         for n in [19, 64, 150] {
             let rows = data(5 * n, 13);
             let mut sum = vec![f32::NAN; n];
@@ -787,7 +829,7 @@ mod tests {
             (11, 70, 130),
         ] {
             for &a_row_major in &[true, false] {
-                for (mode, relu) in [(0, false), (1, false), (1, true), (0, true)] {
+                for (mode, e) in [(0, 0), (1, 0), (1, 1), (0, 1), (0, 2), (1, 2)] {
                     let a = data(m * k, 7 + m);
                     let (rsa, csa) = if a_row_major { (k, 1) } else { (1, m) };
                     let rsb = n + 3;
@@ -796,24 +838,30 @@ mod tests {
                     let c0 = data(m * rsc, 29);
                     let bias = data(n, 41);
                     let start = [Start::Zero, Start::Row(&bias)][mode];
+                    // A gate with positive, zero, negative and NaN elements.
+                    let gate: Vec<f32> =
+                        (0..m * rsc).map(|i| [1.0, 0.0, -2.0, f32::NAN, 0.5, 3.0][(i * 7 + i / 5) % 6]).collect();
+                    let end = [End::Plain, End::Relu, End::Gate(&gate)][e];
                     let mut c = c0.clone();
-                    gemm_fma(m, k, n, &a, rsa, csa, &b, rsb, &mut c, rsc, start, relu);
+                    gemm_fma(m, k, n, &a, rsa, csa, &b, rsb, &mut c, rsc, start, end);
                     let mut r = c0.clone();
-                    gemm_fma_plain(m, k, n, &a, rsa, csa, &b, rsb, &mut r, rsc, start, relu);
-                    assert_eq!(bits(&c), bits(&r), "m {m} k {k} n {n} row-major A {a_row_major} {start:?} relu {relu}");
+                    gemm_fma_plain(m, k, n, &a, rsa, csa, &b, rsb, &mut r, rsc, start, end);
+                    assert_eq!(bits(&c), bits(&r), "m {m} k {k} n {n} row-major A {a_row_major} {start:?} {end:?}");
                     // The AVX2 tiles too, which an AVX-512 CPU would not dispatch to.
                     #[cfg(target_arch = "x86_64")]
                     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
                         let mut c2 = c0.clone();
                         let row = if let Start::Row(row) = start { row.as_ptr() } else { std::ptr::null() };
+                        let gate = if let End::Gate(g) = end { g.as_ptr() } else { std::ptr::null() };
+                        let relu = matches!(end, End::Relu);
                         let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c2.as_mut_ptr());
                         // SAFETY: the shapes fit the slices (as gemm_fma asserts); AVX2 and
                         // FMA were detected.
                         #[allow(unsafe_code)]
                         unsafe {
-                            tiles::gemm256(m, k, n, ap, rsa, csa, bp, rsb, cp, rsc, tiles::Mode { row, relu })
+                            tiles::gemm256(m, k, n, ap, rsa, csa, bp, rsb, cp, rsc, tiles::Mode { row, relu, gate })
                         };
-                        assert_eq!(bits(&c2), bits(&r), "AVX2: m {m} k {k} n {n} {start:?} relu {relu}");
+                        assert_eq!(bits(&c2), bits(&r), "AVX2: m {m} k {k} n {n} {start:?} {end:?}");
                     }
                     // The plain chain is the product: against f64 sums, and padding untouched.
                     for i in 0..m {
@@ -826,8 +874,10 @@ mod tests {
                             for p in 0..k {
                                 want += a[i * rsa + p * csa] as f64 * b[p * rsb + j] as f64;
                             }
-                            if relu {
-                                want = want.max(0.0);
+                            match end {
+                                End::Plain => {}
+                                End::Relu => want = want.max(0.0),
+                                End::Gate(g) => want = if g[i * rsc + j] > 0.0 { want } else { 0.0 },
                             }
                             assert!((c[i * rsc + j] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()), "({i},{j})");
                         }

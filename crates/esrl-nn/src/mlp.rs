@@ -18,7 +18,7 @@
 //! value half. [`Mlp::backward`] gives those cross weights zero gradient, so Adam and soft
 //! updates keep them zero, and the function is exactly that of two separate networks.
 
-use crate::gemm::{gemm, layer, Mat};
+use crate::gemm::{gemm, gemm_gated, layer, Mat};
 use crate::kernels;
 use esrl_rng::Rng;
 
@@ -485,8 +485,7 @@ impl Mlp {
             // dX = dY · W, then through the ReLU of the previous layer.
             ws.d_next.resize(batch * s.n_in, 0.0);
             let dym = Mat { data: dy, rs: s.n_out, cs: 1 };
-            gemm(batch, s.n_out, s.n_in, dym, s.weight_mat(&self.params), &mut ws.d_next, s.n_in, 1);
-            kernels::relu_backward(&mut ws.d_next, input);
+            gemm_gated(batch, s.n_out, s.n_in, dym, s.weight_mat(&self.params), input, &mut ws.d_next);
             std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
         }
         for &(a, b) in &self.fixed_zero {
