@@ -61,6 +61,8 @@ pub struct Dqn<S> {
     sparse_s2: SparseBatch,
     slots: Vec<usize>,
     weights: Vec<f32>,
+    /// The sampled actions, and ∂L/∂Q at each (the loss's only nonzero gradient entries).
+    actions: Vec<usize>,
     d_out: Vec<f32>,
     td: Vec<f64>,
     y: Vec<f32>,
@@ -114,6 +116,7 @@ impl<S: Copy + StateCodec> Dqn<S> {
             sparse_s2: SparseBatch::default(),
             slots: Vec::new(),
             weights: Vec::new(),
+            actions: Vec::new(),
             d_out: Vec::new(),
             td: Vec::new(),
             y: Vec::new(),
@@ -250,8 +253,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
             Some(base) => self.online.forward_sparse(base, &self.sparse_s, &mut self.ws_online),
             None => self.online.forward(&self.obs_s, b, &mut self.ws_online),
         };
+        self.actions.clear();
         self.d_out.clear();
-        self.d_out.resize(b * n_act, 0.0);
         self.td.clear();
         let mut loss = 0.0f64;
         for (k, &slot) in self.slots.iter().enumerate() {
@@ -259,9 +262,11 @@ impl<S: Copy + StateCodec> Dqn<S> {
             let delta = self.y[k] - q[k * n_act + a];
             self.td.push(delta as f64);
             loss += (delta * delta) as f64;
-            self.d_out[k * n_act + a] = -2.0 * self.weights[k] * delta / b as f32;
+            // ∂L/∂Q(s_k, a_k); the loss reaches no other output.
+            self.actions.push(a);
+            self.d_out.push(-2.0 * self.weights[k] * delta / b as f32);
         }
-        self.online.backward(&mut self.ws_online, &self.d_out, &mut self.grads);
+        self.online.backward_one_hot(&mut self.ws_online, &self.actions, &self.d_out, &mut self.grads);
         // Adam, then the soft target update, after every learning step (one pass).
         self.adam.step_tracking(&mut self.online.params, &self.grads, &mut self.target.params, self.cfg.tau as f32);
         // DQNPR: refresh the priorities of the sampled batch (eq. 7, Schaul's form).

@@ -164,6 +164,46 @@ multiversioned! {
 }
 
 multiversioned! {
+    /// The head's backward pass for a gradient with one entry per row (`value[b]` at output
+    /// `index[b]`): the bias gradient `gb`, the weight gradient `gw` (`[out × in]`, row `o`
+    /// the fused sum of `value[b]·x[b]` over the rows with `index[b] = o`, in order) and the
+    /// input gradient `dx[b] = value[b]·w[index[b]]` through the ReLU of the layer below
+    /// (0 where `x[b]` is not positive), as the products' chains less their zero terms.
+    #[allow(clippy::too_many_arguments)] // three outputs, the gradient's two parts, x and w
+    pub fn one_hot_backward(
+        gw: &mut [f32],
+        gb: &mut [f32],
+        dx: &mut [f32],
+        index: &[usize],
+        value: &[f32],
+        x: &[f32],
+        w: &[f32],
+    ) {
+        let n_in = gw.len() / gb.len();
+        gw.fill(0.0);
+        gb.fill(0.0);
+        for (b, (&o, &v)) in index.iter().zip(value).enumerate() {
+            gb[o] += v;
+            let xb = &x[b * n_in..(b + 1) * n_in];
+            for (g, &xv) in gw[o * n_in..(o + 1) * n_in].iter_mut().zip(xb) {
+                *g = v.mul_add(xv, *g);
+            }
+            let wo = &w[o * n_in..(o + 1) * n_in];
+            for ((d, &wv), &xv) in dx[b * n_in..(b + 1) * n_in].iter_mut().zip(wo).zip(xb) {
+                *d = if xv > 0.0 { v.mul_add(wv, 0.0) } else { 0.0 };
+            }
+        }
+    }
+}
+
+multiversioned! {
+    /// No infinity and no NaN in `v` (one branch-free pass).
+    pub fn all_finite(v: &[f32]) -> bool {
+        v.iter().fold(0u32, |top, x| top.max(x.to_bits() & 0x7fff_ffff)) < 0x7f80_0000
+    }
+}
+
+multiversioned! {
     /// `sum[j] = Σ_r rows[r][j]` over the rows (length `sum.len()`) of `rows`, in order.
     pub fn sum_rows(sum: &mut [f32], rows: &[f32]) {
         sum.fill(0.0);
@@ -765,6 +805,41 @@ mod tests {
             let v1 = c.b2 * v0[i] + (1.0 - c.b2) * g[i] * g[i];
             let p1 = p0[i] - c.step * m1 / (v1.sqrt() * c.inv_sqrt_bc2 + c.eps);
             assert_eq!((p[i].to_bits(), m[i].to_bits(), v[i].to_bits()), (p1.to_bits(), m1.to_bits(), v1.to_bits()));
+        }
+    }
+
+    #[test]
+    fn the_one_hot_backward_gives_the_bits_of_the_dense_products() {
+        // The head of a batch of 13 rows, 21 inputs (post-ReLU, some exactly zero), 9
+        // outputs, one gradient entry per row (one of them an exact zero), against the
+        // plain chains of the dense products and row sums.
+        let (batch, n_in, n_out) = (13, 21, 9);
+        let x: Vec<f32> = data(batch * n_in, 7919).iter().map(|v| v.max(0.0)).collect();
+        let w = data(n_out * n_in, 104_729);
+        let index: Vec<usize> = (0..batch).map(|b| (b * 5) % n_out).collect();
+        let value: Vec<f32> = (0..batch).map(|b| if b == 3 { 0.0 } else { (b as f32 - 6.5) * 0.037 }).collect();
+        let mut dy = vec![0.0f32; batch * n_out];
+        for b in 0..batch {
+            dy[b * n_out + index[b]] = value[b];
+        }
+        let (mut gw, mut gb, mut dx) =
+            (vec![f32::NAN; n_out * n_in], vec![f32::NAN; n_out], vec![f32::NAN; batch * n_in]);
+        one_hot_backward(&mut gw, &mut gb, &mut dx, &index, &value, &x, &w);
+        let (mut gw_ref, mut gb_ref, mut dx_ref) = (vec![0.0; n_out * n_in], vec![0.0; n_out], vec![0.0; batch * n_in]);
+        // dW = dyᵀ·x (A = dyᵀ: row stride 1, column stride n_out), db = Σ rows, dX = dy·w gated.
+        gemm_fma_plain(n_out, batch, n_in, &dy, 1, n_out, &x, n_in, &mut gw_ref, n_in, Start::Zero, End::Plain);
+        sum_rows(&mut gb_ref, &dy);
+        gemm_fma_plain(batch, n_out, n_in, &dy, n_out, 1, &w, n_in, &mut dx_ref, n_in, Start::Zero, End::Gate(&x));
+        assert_eq!(bits(&gw), bits(&gw_ref));
+        assert_eq!(bits(&gb), bits(&gb_ref));
+        assert_eq!(bits(&dx), bits(&dx_ref));
+        assert!(gw.iter().any(|&v| v != 0.0) && dx.iter().any(|&v| v != 0.0) && x.contains(&0.0));
+        // Finiteness, as the backward pass decides its path.
+        assert!(all_finite(&w));
+        for bad in [f32::INFINITY, f32::NEG_INFINITY, f32::NAN] {
+            let mut v = w.clone();
+            v[100] = bad;
+            assert!(!all_finite(&v), "{bad}");
         }
     }
 

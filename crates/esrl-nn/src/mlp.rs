@@ -461,7 +461,52 @@ impl Mlp {
         let head = self.slots[n_layers - 1];
         ws.d_cur.resize(batch * head.n_out, 0.0);
         head_backward(self.spec.head, self.spec.output, d_out, &mut ws.d_cur);
-        for l in (0..n_layers).rev() {
+        self.backward_below(ws, n_layers, grads);
+    }
+
+    /// [`Mlp::backward`] for a loss that reaches one output per row, as DQN's TD loss: row
+    /// `b`'s gradient is `value[b]` at output `index[b]` and zero elsewhere. The head's
+    /// weight and input gradients then cost one row of multiply-adds each instead of two
+    /// products. Each element is the chain [`Mlp::backward`] computes on the dense gradient
+    /// less its zero terms, which add nothing to it: the same bits (at most the sign of a
+    /// zero could differ, after a product underflows below 1e-45). A dueling head, a network
+    /// without hidden layers, or outputs of the forward pass that are not all finite (a
+    /// zero term would then be NaN) take [`Mlp::backward`] itself.
+    pub fn backward_one_hot(&self, ws: &mut Workspace, index: &[usize], value: &[f32], grads: &mut [f32]) {
+        let batch = ws.batch;
+        let n_layers = self.slots.len();
+        let head = self.slots[n_layers - 1];
+        assert!(ws.has_input, "backward needs a forward pass (not infer) before it");
+        assert!(index.len() == batch && value.len() == batch, "backward_one_hot: one entry per row");
+        assert!(index.iter().all(|&o| o < self.spec.output), "backward_one_hot: output index out of range");
+        assert_eq!(grads.len(), self.params.len());
+        // Finite outputs mean finite head inputs and weights: an infinite or NaN one would
+        // have made a term of some output infinite or NaN.
+        let fast = self.spec.head == Head::Linear && n_layers >= 2 && kernels::all_finite(&ws.out);
+        if !fast {
+            let mut d_out = std::mem::take(&mut ws.dense);
+            d_out.clear();
+            d_out.resize(batch * self.spec.output, 0.0);
+            for (b, (&o, &v)) in index.iter().zip(value).enumerate() {
+                d_out[b * self.spec.output + o] = v;
+            }
+            self.backward(ws, &d_out, grads);
+            ws.dense = d_out;
+            return;
+        }
+        let l = n_layers - 1;
+        let (gw, gb) = grads[head.w..head.b + head.n_out].split_at_mut(head.n_in * head.n_out);
+        ws.d_cur.resize(batch * head.n_in, 0.0);
+        let w = &self.params[head.w..head.b];
+        kernels::one_hot_backward(gw, gb, &mut ws.d_cur, index, value, &ws.acts[l], w);
+        self.backward_below(ws, l, grads);
+    }
+
+    /// The backward pass through layers `top − 1` down to 0, given ∂L/∂(output of layer
+    /// `top − 1`) in `ws.d_cur`.
+    fn backward_below(&self, ws: &mut Workspace, top: usize, grads: &mut [f32]) {
+        let batch = ws.batch;
+        for l in (0..top).rev() {
             let s = self.slots[l];
             let input = &ws.acts[l];
             let dy = &ws.d_cur;
@@ -683,6 +728,40 @@ mod tests {
             worst = worst.max(err);
         }
         assert!(worst < 1e-3, "worst relative gradient error {worst} for {head:?}");
+    }
+
+    #[test]
+    fn the_one_hot_backward_pass_gives_the_bits_of_the_dense_one() {
+        // DQN's shape and batch; one gradient entry per row; a linear head takes the one-hot
+        // path, a dueling head and non-finite outputs the dense pass, all bit for bit.
+        let heads = [Head::Linear, Head::Dueling { mean_subtract: true, separate: true }];
+        for (head, poison) in [(heads[0], false), (heads[1], false), (heads[0], true)] {
+            let spec = MlpSpec { input: 15, hidden: vec![64, 64], output: 9, head };
+            let mut rng = Rng::seed_from_u64(11);
+            let mut m = Mlp::new(spec, &mut rng);
+            if poison {
+                let s = m.slots()[2];
+                m.params[s.w + 5] = f32::INFINITY;
+            }
+            let batch = 64;
+            let x = batch_rows(&mut rng, 15, batch, None);
+            let index: Vec<usize> = (0..batch).map(|b| (b * 7 + b / 9) % 9).collect();
+            let value: Vec<f32> = (0..batch).map(|_| (rng.uniform() * 2.0 - 1.0) as f32 * 0.1).collect();
+            let mut dense = vec![0.0f32; batch * 9];
+            for b in 0..batch {
+                dense[b * 9 + index[b]] = value[b];
+            }
+            let (mut ws, mut g1, mut g2) = (Workspace::default(), vec![0.0; m.params.len()], vec![1.0; m.params.len()]);
+            m.forward(&x, batch, &mut ws);
+            m.backward(&mut ws, &dense, &mut g1);
+            m.forward(&x, batch, &mut ws);
+            m.backward_one_hot(&mut ws, &index, &value, &mut g2);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&g1), bits(&g2), "{head:?}, poisoned {poison}");
+            assert_eq!(g1.iter().any(|v| !v.is_finite()), poison);
+            // The ReLUs cut some units, and the gradient reaches every layer.
+            assert!(ws.acts[1].contains(&0.0) && m.slots().iter().all(|s| g1[s.w..s.b].iter().any(|&v| v != 0.0)));
+        }
     }
 
     #[test]
