@@ -344,13 +344,17 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
     );
     // The floor: the step's multiply-adds (two forward passes, the weight gradients, the
     // input gradients of every layer but the first) at the best rate the matrix product
-    // reaches on this CPU (a 512-512-512 layer pair on a batch of 256).
-    // A first layer stored input-major takes the sparse path on grids: not counted.
+    // reaches on this CPU (a 512-512-512 layer pair on a batch of 256). A first layer stored
+    // input-major takes the sparse path on grids: not counted. The linear head's gradients
+    // (the loss reaches one output per row) cost one row of its inputs each, per sample.
     let sparse_first = net.slots()[0].input_major;
     let dims = net.spec().layer_dims();
-    let dense: Vec<usize> = dims.iter().skip(sparse_first as usize).map(|&(i, o)| i * o).collect();
-    let step_fma =
-        cfg.batch * (3 * dense.iter().sum::<usize>() + dims.iter().skip(1).map(|&(i, o)| i * o).sum::<usize>());
+    let (head_in, _) = dims[dims.len() - 1];
+    let below = &dims[..dims.len() - 1];
+    let dense: usize = below.iter().skip(sparse_first as usize).map(|&(i, o)| i * o).sum();
+    let input_grads: usize = below.iter().skip(1).map(|&(i, o)| i * o).sum();
+    let head: usize = dims[dims.len() - 1..].iter().map(|&(i, o)| i * o).sum();
+    let step_fma = cfg.batch * (2 * (dense + head) + dense + input_grads + 2 * head_in);
     let rate = matmul_rate();
     println!(
         "matrix product at its best on this CPU: {:.1} G multiply-adds/s; the learning step's {:.2} M multiply-adds{} alone take {:.1} µs at that rate",
