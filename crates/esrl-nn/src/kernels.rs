@@ -1,11 +1,11 @@
-//! The vector loops of the networks (the dense matrix product, the sparse first layer, Adam,
-//! soft update), each compiled for AVX-512, AVX2 and the baseline, the widest one the CPU
-//! has chosen at run time.
+//! The vector loops of the networks (the dense matrix product, the sparse first layer, the
+//! one-hot head backward, Adam, soft update), each compiled for AVX-512, AVX2 with FMA and the
+//! baseline, the widest one the CPU has chosen at run time.
 //!
 //! Every kernel is elementwise or accumulates in a fixed order, and Rust never fuses a
-//! multiply and an add on its own (the matrix product fuses every one, explicitly, in all
-//! versions), so all three versions give bit-identical results: the choice changes speed
-//! only.
+//! multiply and an add on its own (the matrix product and the one-hot head backward fuse
+//! every one, explicitly, in all versions), so all three versions give bit-identical
+//! results: the choice changes speed only.
 
 #[cfg(target_arch = "x86_64")]
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -180,6 +180,8 @@ multiversioned! {
         w: &[f32],
     ) {
         let n_in = gw.len() / gb.len();
+        debug_assert!(gw.len() == gb.len() * n_in && w.len() == gw.len(), "one_hot_backward: head shape");
+        debug_assert!(x.len() == index.len() * n_in && dx.len() == x.len(), "one_hot_backward: batch shape");
         gw.fill(0.0);
         gb.fill(0.0);
         for (b, (&o, &v)) in index.iter().zip(value).enumerate() {
@@ -421,7 +423,8 @@ pub fn gemm_fma(
         match level() {
             // SAFETY: the asserts above keep every element the tiles touch inside its slice
             // (the tiles read and write only (i, p), (p, j), (i, j) with i < m, p < k,
-            // j < n; masked lanes are not accessed); `c` is an exclusive borrow. The
+            // j < n, and read (i, j) of the start row and the gate; masked lanes are not
+            // accessed); `c` is an exclusive borrow. The
             // instruction set was detected on this CPU by `level`.
             #[allow(unsafe_code)]
             3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) },

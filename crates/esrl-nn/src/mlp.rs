@@ -165,7 +165,8 @@ pub struct Workspace {
     sparse: Option<SparseBatch>,
     /// The first layer's output for the base row, on the sparse path.
     base_out: Vec<f32>,
-    /// A sparse batch written out densely (for a network without an input-major layer).
+    /// A sparse batch written out densely (for a network without an input-major layer), or
+    /// the dense output gradient of [`Mlp::backward_one_hot`]'s fallback.
     dense: Vec<f32>,
     /// The last pass kept its input (`forward`, not `infer`), so `backward` may follow.
     has_input: bool,
@@ -482,8 +483,7 @@ impl Mlp {
         assert_eq!(grads.len(), self.params.len());
         // Finite outputs mean finite head inputs and weights: an infinite or NaN one would
         // have made a term of some output infinite or NaN.
-        let fast = self.spec.head == Head::Linear && n_layers >= 2 && kernels::all_finite(&ws.out);
-        if !fast {
+        if !self.one_hot_applies(ws) {
             let mut d_out = std::mem::take(&mut ws.dense);
             d_out.clear();
             d_out.resize(batch * self.spec.output, 0.0);
@@ -500,6 +500,13 @@ impl Mlp {
         let w = &self.params[head.w..head.b];
         kernels::one_hot_backward(gw, gb, &mut ws.d_cur, index, value, &ws.acts[l], w);
         self.backward_below(ws, l, grads);
+    }
+
+    /// Whether [`Mlp::backward_one_hot`] may take its one-row path after the forward pass in
+    /// `ws`: a linear head stored `[out × in]` above hidden layers, and finite outputs.
+    pub(crate) fn one_hot_applies(&self, ws: &Workspace) -> bool {
+        let head = self.slots[self.slots.len() - 1];
+        self.spec.head == Head::Linear && self.slots.len() >= 2 && !head.input_major && kernels::all_finite(&ws.out)
     }
 
     /// The backward pass through layers `top − 1` down to 0, given ∂L/∂(output of layer
@@ -755,6 +762,7 @@ mod tests {
             m.forward(&x, batch, &mut ws);
             m.backward(&mut ws, &dense, &mut g1);
             m.forward(&x, batch, &mut ws);
+            assert_eq!(m.one_hot_applies(&ws), head == Head::Linear && !poison, "{head:?}, poisoned {poison}: path");
             m.backward_one_hot(&mut ws, &index, &value, &mut g2);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&g1), bits(&g2), "{head:?}, poisoned {poison}");
