@@ -44,7 +44,6 @@ pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, c: &mut [f32], rsc: us
 /// The input gradient of a layer below a ReLU: `C[m×n] = A[m×k]·B[k×n]` (`C` row-major),
 /// then 0 wherever the layer's output `gate` (laid out as `C`) was not positive; the mask
 /// rides on the product's registers.
-#[allow(clippy::too_many_arguments)] // shape, operands, gate, output
 pub fn gemm_gated(m: usize, k: usize, n: usize, a: Mat, b: Mat, gate: &[f32], c: &mut [f32]) {
     product(m, k, n, a, b, Start::Zero, End::Gate(gate), c, n)
 }

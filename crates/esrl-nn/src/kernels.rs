@@ -158,7 +158,7 @@ multiversioned! {
     /// `t ← tau · o + (1 − tau) · t`.
     pub fn soft_update(t: &mut [f32], o: &[f32], tau: f32) {
         for (t, &o) in t.iter_mut().zip(o) {
-            *t = tau * o + (1.0 - tau) * *t;
+            soft_one(t, o, tau);
         }
     }
 }
@@ -318,6 +318,12 @@ pub struct AdamStep {
     pub tiny: f32,
 }
 
+/// One target parameter's soft update towards `o`.
+#[inline(always)]
+fn soft_one(t: &mut f32, o: f32, tau: f32) {
+    *t = tau * o + (1.0 - tau) * *t;
+}
+
 /// One parameter's Adam update (see `adam.rs`).
 #[inline(always)]
 fn adam_one(p: &mut f32, g: f32, m: &mut f32, v: &mut f32, c: AdamStep) {
@@ -353,7 +359,7 @@ multiversioned! {
         let moments = m.iter_mut().zip(v.iter_mut());
         for (((p, &g), (m, v)), t) in params.iter_mut().zip(grads).zip(moments).zip(target.iter_mut()) {
             adam_one(p, g, m, v, c);
-            *t = tau * *p + (1.0 - tau) * *t;
+            soft_one(t, *p, tau);
         }
     }
 }

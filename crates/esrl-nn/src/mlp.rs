@@ -380,7 +380,10 @@ impl Mlp {
                 assert!(rows.idx.len() == rows.val.len() && rows.start.last() == Some(&rows.idx.len()));
                 assert!(rows.idx.iter().all(|&j| (j as usize) < n_in), "forward: an entry's index is out of range");
                 if first.input_major {
-                    sparse.clone_from(rows);
+                    // Kept for the backward pass; inference reads the caller's rows.
+                    if keep_input {
+                        sparse.clone_from(rows);
+                    }
                     (base, batch, true)
                 } else {
                     // Written out densely for a dense first layer.
@@ -409,6 +412,10 @@ impl Mlp {
             ws.acts[0].extend_from_slice(if use_sparse { &x[..n_in] } else { x });
         }
         ws.has_input = keep_input;
+        let entries = match input {
+            Input::Sparse(_, rows) if !keep_input => rows,
+            _ => &sparse,
+        };
         for (l, s) in self.slots.iter().enumerate() {
             let (prev, rest) = ws.acts.split_at_mut(l + 1);
             let input: &[f32] = if l == 0 { x } else { &prev[l] };
@@ -427,9 +434,9 @@ impl Mlp {
                     &mut ws.base_out,
                     w,
                     &input[..s.n_in],
-                    &sparse.start,
-                    &sparse.idx,
-                    &sparse.val,
+                    &entries.start,
+                    &entries.idx,
+                    &entries.val,
                 );
                 if relu {
                     for v in y.iter_mut() {
