@@ -78,7 +78,8 @@ pub struct TrainBenchArgs {
     /// Algorithm.
     #[arg(long, value_enum, default_value_t = Algo::Dqn)]
     algo: Algo,
-    /// Episodes to time.
+    /// Episodes to time: the default is early training (short episodes, a small buffer);
+    /// 110000 is the paper's whole schedule (about 2 minutes for DQN on maze).
     #[arg(long, default_value_t = 3000)]
     episodes: u64,
 }
