@@ -52,6 +52,18 @@ pub enum ReplayKind {
     Prioritized,
 }
 
+/// The TD loss the DQN family descends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Loss {
+    /// Squared TD error, mean over the batch (the paper's eq. 5).
+    Mse,
+    /// Huber loss with threshold 1 (PyTorch's `smooth_l1_loss`, Stable-Baselines3's DQN
+    /// default): quadratic for |δ| ≤ 1, linear beyond, so a large TD error's gradient is
+    /// clipped to ±1.
+    Huber,
+}
+
 /// How a dueling network computes V and A.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -82,8 +94,10 @@ pub struct DqnConfig {
     pub buffer_capacity: usize,
     /// Learning starts once the buffer holds this many transitions (default: one batch).
     pub learn_start: usize,
-    /// Learning steps per environment step (1).
+    /// One learning step every this many environment steps (1: after every step).
     pub train_every: usize,
+    /// The TD loss: `mse` (the paper's eq. 5) or `huber`.
+    pub loss: Loss,
     /// Replay sampling: `uniform`, or `prioritized` (set by `--algo dqnpr`).
     pub replay: ReplayKind,
     /// Prioritisation exponent α (1).
@@ -117,6 +131,7 @@ impl Default for DqnConfig {
             buffer_capacity: 100_000_000,
             learn_start: 64,
             train_every: 1,
+            loss: Loss::Mse,
             replay: ReplayKind::Uniform,
             per_alpha: 1.0,
             per_eps: 1e-6,

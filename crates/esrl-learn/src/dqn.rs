@@ -12,7 +12,7 @@
 //! (#exploration-schedule).
 
 use crate::codec::{CheckpointError, Reader, Writer};
-use crate::config::{DqnConfig, ReplayKind};
+use crate::config::{DqnConfig, Loss, ReplayKind};
 use crate::episode::{EpisodeAcc, EpisodeStats};
 use crate::learner::{EpisodeInput, Learner, Streams};
 use crate::replay::{Prioritized, RegionPriorities, ReplayBuffer, Stored};
@@ -248,7 +248,8 @@ impl<S: Copy + StateCodec> Dqn<S> {
             let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
             self.y.push(t.reward + if t.terminal() { 0.0 } else { self.gamma * max });
         }
-        // Squared TD loss L = mean_k w_k·(y_k − Q_θ(s_k, a_k))² (eq. 5/6) and its gradient.
+        // TD loss L = mean_k w_k·ℓ(y_k − Q_θ(s_k, a_k)) and its gradient: squared (eq. 5/6,
+        // ℓ(δ) = δ², ℓ' = 2δ) or Huber (ℓ(δ) = δ²/2 for |δ| ≤ 1, |δ| − 1/2 beyond; ℓ' = clip(δ)).
         let q = match base {
             Some(base) => self.online.forward_sparse(base, &self.sparse_s, &mut self.ws_online),
             None => self.online.forward(&self.obs_s, b, &mut self.ws_online),
@@ -264,7 +265,11 @@ impl<S: Copy + StateCodec> Dqn<S> {
             loss += (delta * delta) as f64;
             // ∂L/∂Q(s_k, a_k); the loss reaches no other output.
             self.actions.push(a);
-            self.d_out.push(-2.0 * self.weights[k] * delta / b as f32);
+            let slope = match self.cfg.loss {
+                Loss::Mse => 2.0 * delta,
+                Loss::Huber => delta.clamp(-1.0, 1.0),
+            };
+            self.d_out.push(-self.weights[k] * slope / b as f32);
         }
         self.online.backward_one_hot(&mut self.ws_online, &self.actions, &self.d_out, &mut self.grads);
         // Adam, then the soft target update, after every learning step (one pass).

@@ -67,6 +67,23 @@ pub struct EpisodeRecord {
     pub elapsed: f64,
 }
 
+/// Episodes in the training window that picks [`BestPolicy`]: the mean undiscounted return
+/// of the last this many training episodes, as the paper's authors' later code keeps its
+/// `_best` network (see docs/decisions.md#best-window-policy).
+pub const BEST_WINDOW: usize = 100;
+
+/// The network whose last [`BEST_WINDOW`] training episodes had the highest mean return so
+/// far (the first such, on ties), kept beside the final one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BestPolicy {
+    /// The mean training return of the window that ended with it.
+    pub score: f64,
+    /// Episodes completed when it was taken.
+    pub episode: u64,
+    /// Its parameters (the shape is the learner's policy network's).
+    pub params: Vec<f32>,
+}
+
 /// A training run in progress.
 pub struct Trainer<'e, E: Environment> {
     env: &'e E,
@@ -85,17 +102,21 @@ pub struct Trainer<'e, E: Environment> {
     start_weights: Option<Vec<f64>>,
     /// Episodes started per region.
     pub start_counts: Vec<u64>,
+    /// The best network by the training window so far (None before [`BEST_WINDOW`] episodes).
+    pub best: Option<BestPolicy>,
     elapsed_before: f64,
     clock: std::time::Instant,
 }
 
-/// Checkpoint file layout (versions 2 and 3): `ESRLCKPT`, version (u32), payload length
+/// Checkpoint file layout (versions 2 to 4): `ESRLCKPT`, version (u32), payload length
 /// (u64), CRC-32 of the payload (u32), payload. The payload starts with the resolved
 /// configuration and the environment's [`esrl_env::fingerprint`]. Version 3 adds the DQN
-/// family's replay draw counters; version 1 files (no length, checksum or environment
-/// fingerprint) and version 2 files are still read (their counters start at zero).
+/// family's replay draw counters, version 4 the best network by the training window;
+/// version 1 files (no length, checksum or environment fingerprint) and versions 2 and 3
+/// are still read (their counters start at zero, and the best network is tracked from the
+/// resumed episode on).
 const MAGIC: &[u8; 8] = b"ESRLCKPT";
-const VERSION: u32 = 3;
+const VERSION: u32 = 4;
 
 impl<'e, E: Environment> Trainer<'e, E> {
     /// A fresh run of `cfg` (which must be validated, with [`TrainConfig::apply_algo`] applied).
@@ -115,6 +136,7 @@ impl<'e, E: Environment> Trainer<'e, E> {
             records: Vec::new(),
             start_weights: None,
             start_counts: vec![0; env.n_regions()],
+            best: None,
             elapsed_before: 0.0,
             clock: std::time::Instant::now(),
         }
@@ -203,7 +225,33 @@ impl<'e, E: Environment> Trainer<'e, E> {
         };
         self.records.push(rec);
         self.episode += 1;
+        self.track_best();
         rec
+    }
+
+    /// Keeps the network if the last [`BEST_WINDOW`] training returns have the highest mean
+    /// so far. The mean is summed afresh over the window (in episode order), so it does not
+    /// depend on where a run was resumed.
+    fn track_best(&mut self) {
+        let n = self.records.len();
+        if n < BEST_WINDOW {
+            return;
+        }
+        let score = self.records[n - BEST_WINDOW..].iter().map(|r| r.stats.ret).sum::<f64>() / BEST_WINDOW as f64;
+        if self.best.as_ref().is_none_or(|b| score > b.score) {
+            let params = self.learner.policy().net.params;
+            self.best = Some(BestPolicy { score, episode: self.episode, params });
+        }
+    }
+
+    /// The best policy by the training window ([`BestPolicy`]), with the network's shape
+    /// and action rule.
+    pub fn best_policy(&self) -> Option<(Policy, &BestPolicy)> {
+        self.best.as_ref().map(|b| {
+            let mut p = self.learner.policy();
+            p.net.params.clone_from(&b.params);
+            (p, b)
+        })
     }
 
     /// `metrics.csv`: one row per episode.
@@ -263,6 +311,15 @@ impl<'e, E: Environment> Trainer<'e, E> {
             w.f64(r.stats.mean_loss);
             w.f64(r.epsilon);
             w.f64(r.elapsed);
+        }
+        match &self.best {
+            None => w.u8(0),
+            Some(b) => {
+                w.u8(1);
+                w.f64(b.score);
+                w.u64(b.episode);
+                w.f32s(&b.params);
+            }
         }
         w.u8(self.learner.checkpoint_tag());
         self.learner.write(&mut w);
@@ -353,6 +410,18 @@ impl<'e, E: Environment> Trainer<'e, E> {
                 elapsed,
             });
         }
+        if v >= 4 {
+            t.best = match r.u8("best policy")? {
+                0 => None,
+                1 => {
+                    let score = r.f64("best policy score")?;
+                    let episode = r.u64("best policy episode")?;
+                    let params = r.f32s("best policy")?;
+                    Some(BestPolicy { score, episode, params })
+                }
+                _ => return Err(CheckpointError::Format("bad best-policy flag".into())),
+            };
+        }
         if r.u8("learner")? != t.learner.checkpoint_tag() {
             return Err(CheckpointError::Mismatch("the checkpoint holds another algorithm".into()));
         }
@@ -392,6 +461,21 @@ impl<'e, E: Environment> Trainer<'e, E> {
         }
         if !(self.elapsed_before.is_finite() && self.elapsed_before >= 0.0) {
             return bad("elapsed time is not a non-negative number".into());
+        }
+        if let Some(b) = &self.best {
+            let n = self.learner.policy().net.params.len();
+            if b.params.len() != n
+                || b.params.iter().any(|v| !v.is_finite())
+                || !b.score.is_finite()
+                || b.episode < BEST_WINDOW as u64
+                || b.episode > self.episode
+            {
+                return bad(format!(
+                    "the best network by the training window ({} values, episode {}) does not fit the run",
+                    b.params.len(),
+                    b.episode
+                ));
+            }
         }
         self.learner.validate(self.env)
     }

@@ -124,7 +124,8 @@ pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
 
 /// Whether `name` (a direct child of a run directory) is one of the files esrl writes there.
 fn is_run_file(name: &str) -> bool {
-    const FILES: [&str; 4] = ["config.toml", "metrics.csv", "checkpoint.bin", "policy.safetensors"];
+    const FILES: [&str; 5] =
+        ["config.toml", "metrics.csv", "checkpoint.bin", "policy.safetensors", "policy-best.safetensors"];
     const DIRS: [&str; 4] = ["checkpoints", "stages", "check", "compare-cache"];
     FILES.contains(&name)
         || DIRS.contains(&name)

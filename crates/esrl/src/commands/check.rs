@@ -199,10 +199,11 @@ pub fn run(a: CheckArgs) -> Result<()> {
     execute(a.plan()?)
 }
 
-/// The check a finished run gets, into RUN/check: exact where the environment is finite
+/// The check a finished run gets, into RUN/`out` (`check`, or `check-best` for the best
+/// network by the training window): exact where the environment is finite
 /// (both properties, ε 0.01 if it came to that); else the goal probability by sequential
 /// Clopper–Pearson at ε = 0.05. A chain too large to enumerate skips the check with a note.
-pub fn check_finished_run(subject: Subject, threads: usize) -> Result<()> {
+pub fn check_finished_run(subject: Subject, threads: usize, out: &str) -> Result<()> {
     let finite = subject.env.kind().is_finite();
     let m = MethodArgs {
         method: crate::args::MethodFlag::Auto,
@@ -222,7 +223,7 @@ pub fn check_finished_run(subject: Subject, threads: usize) -> Result<()> {
         max_states: m.max_states,
         max_steps: m.max_steps,
         lock: false,
-        out: dir.join("check"),
+        out: dir.join(out),
         quiet: true,
     };
     match execute(plan) {

@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use esrl_check::{Method, Property};
 use esrl_env::{with_env, with_finite_env, AnyEnv, Environment};
-use esrl_learn::{Algo, EpisodeEnd, Trainer};
+use esrl_learn::{Algo, EpisodeEnd, Trainer, BEST_WINDOW};
 use esrl_nn::Policy;
 use esrl_report::write_atomic;
 use esrl_stages::{Evaluator, RunConfig, StageKind};
@@ -307,11 +307,20 @@ pub fn execute_locked(plan: TrainPlan, _lock: esrl_report::rundir::RunLock) -> R
         with_env!(&plan.env, e => train(e, &plan, &statistical)?)
     };
     // The final check is part of finishing a run: a resumed finished run without it gets it.
-    let (end, policy) = outcome;
-    if let Some(policy) = policy {
-        if !plan.no_check && !plan.dir.join("check").join("results.json").exists() {
-            let TrainPlan { cfg, env, dir, threads, .. } = plan;
-            crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir), threads)?;
+    // The best network by the training window is checked the same way, into check-best/.
+    let (end, policies) = outcome;
+    if let Some((policy, best)) = policies {
+        if plan.no_check {
+            return Ok(end);
+        }
+        let TrainPlan { cfg, env, dir, threads, .. } = plan;
+        if let Some(best) = best.filter(|_| !dir.join(BEST_CHECK_DIR).join("results.json").exists()) {
+            let mut subject = Subject::of_run(&cfg, load_env(&cfg)?, best, &dir);
+            subject.policy_file = dir.join(BEST_POLICY_FILE);
+            crate::commands::check::check_finished_run(subject, threads, BEST_CHECK_DIR)?;
+        }
+        if !dir.join("check").join("results.json").exists() {
+            crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir), threads, "check")?;
         }
     }
     Ok(end)
@@ -348,8 +357,17 @@ fn start<'e, E: Environment>(env: &'e E, p: &TrainPlan) -> Result<Trainer<'e, E>
     Ok(Trainer::new(env, &p.cfg.train))
 }
 
-/// Trains; returns how it ended, with the final policy once the run is complete.
-fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V) -> Result<(TrainEnd, Option<Policy>)> {
+/// The final policy of a complete run, and the best one by the training window if there is one.
+type FinalPolicies = Option<(Policy, Option<Policy>)>;
+
+/// The best network by the training window, beside `policy.safetensors`.
+pub const BEST_POLICY_FILE: &str = "policy-best.safetensors";
+
+/// Where the final check of [`BEST_POLICY_FILE`] writes.
+pub const BEST_CHECK_DIR: &str = "check-best";
+
+/// Trains; returns how it ended, with the final policies once the run is complete.
+fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V) -> Result<(TrainEnd, FinalPolicies)> {
     let (cfg, dir, text) = (&p.cfg, p.dir.as_path(), p.text.as_str());
     let mut trainer = start(env, p)?;
     let episodes = cfg.train.episodes;
@@ -357,7 +375,7 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
         // Finishing is idempotent: a run killed while writing its final files gets them now.
         finish(&trainer, cfg, dir, text)?;
         eprintln!("run {} is complete ({} episodes); its final files are in place", dir.display(), trainer.episode);
-        return Ok((TrainEnd::Complete, Some(trainer.policy())));
+        return Ok((TrainEnd::Complete, Some(final_policies(&trainer))));
     }
     let bar = progress_bar(&format!("{} {}", cfg.variant_name(), env.name()), episodes, trainer.episode, p.quiet);
     let mut recent = std::collections::VecDeque::with_capacity(100);
@@ -465,7 +483,12 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
         recent.len()
     );
     eprintln!("run directory: {}", dir.display());
-    Ok((end, complete.then(|| trainer.policy())))
+    Ok((end, complete.then(|| final_policies(&trainer))))
+}
+
+/// The final policy and the best one by the training window.
+fn final_policies<E: Environment>(t: &Trainer<E>) -> (Policy, Option<Policy>) {
+    (t.policy(), t.best_policy().map(|(p, _)| p))
 }
 
 /// EPR: the replay shares of the interval that ends now (after stage `index − 1`), and the
@@ -530,6 +553,14 @@ fn save<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str,
     let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
     write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
     if last {
+        // The best network by the training window, beside the final one (written first: the
+        // final policy marks a finished run's files as in place).
+        if let Some((best, b)) = t.best_policy() {
+            let mut meta = policy_metadata(t.env(), cfg, best.rule.as_str(), b.episode);
+            meta.insert("selected_by".into(), format!("best mean training return of {BEST_WINDOW} episodes"));
+            meta.insert("window_mean_return".into(), format!("{}", b.score));
+            write_atomic(&dir.join(BEST_POLICY_FILE), &esrl_nn::to_safetensors(&best.net, &meta))?;
+        }
         write_atomic(&dir.join("policy.safetensors"), &bytes)?;
     }
     save_state(t, dir, text)
