@@ -5,9 +5,13 @@
     esrl check RUN --method exact --out check/
     python3 scripts/storm_check.py chain/chain.drn check/results.json [--horizon 100]
 
-Builds the DTMC from Storm's DRN file, checks P=? [F<=T "goal"] in every state, and compares
-the value in each region's start state (label start_<x>_<y>) with results.json. Exits 1 if
-any differs by more than --tolerance. Needs `pip install stormpy`.
+    esrl optimal --map maze --drn --out opt/
+    python3 scripts/storm_check.py opt/mdp.drn opt/results.json --pmax
+
+Builds the model from Storm's DRN file (the policy's DTMC, or with --pmax the MDP of all
+policies), checks P=? [F<=T "goal"] (Pmax=? for the MDP) in every state, and compares the
+value in each region's start state (label start_<x>_<y>) with results.json. Exits 1 if any
+differs by more than --tolerance. Needs `pip install stormpy`.
 """
 import argparse
 import json
@@ -22,9 +26,13 @@ def main():
     ap.add_argument("results")
     ap.add_argument("--horizon", type=int, default=100)
     ap.add_argument("--tolerance", type=float, default=1e-9)
+    ap.add_argument("--pmax", action="store_true", help="the DRN is an MDP (esrl optimal --drn): check Pmax")
     args = ap.parse_args()
     model = stormpy.build_model_from_drn(args.drn)
-    prop = stormpy.parse_properties(f'P=? [F<={args.horizon} "goal"]')[0]
+    if args.pmax != (model.model_type.name == "MDP"):
+        sys.exit(f"{args.drn} holds a {model.model_type}: use --pmax exactly for an MDP")
+    op = "Pmax" if args.pmax else "P"
+    prop = stormpy.parse_properties(f'{op}=? [F<={args.horizon} "goal"]')[0]
     values = stormpy.model_checking(model, prop, only_initial_states=False).get_value_vector()
     results = json.load(open(args.results))
     worst = 0.0

@@ -5,13 +5,15 @@
 //! *sampler* ([`sim`]: lockstep simulation with the network evaluating whole batches) is
 //! separate from the *method* ([`method`]: how many runs, and what they guarantee). For
 //! finite environments [`exact`] builds the policy-induced chain and solves it by backward
-//! induction, and [`export`] writes it for Storm and PRISM. The checker knows nothing about
+//! induction, and [`export`] writes it for Storm and PRISM. [`optimal`] solves the full MDP
+//! for the best any policy can do, the yardstick beside every result. The checker knows nothing about
 //! learners: it checks any [`Controller`], such as an [`esrl_nn::Policy`].
 
 pub mod controller;
 pub mod exact;
 pub mod export;
 pub mod method;
+pub mod optimal;
 pub mod sim;
 pub mod stats;
 pub mod task;

@@ -67,6 +67,9 @@ pub enum Command {
     Plot(commands::check::PlotCommand),
     /// Write a policy's induced Markov chain for Storm (DRN) and PRISM (explicit files).
     ExportChain(commands::check::ExportArgs),
+    /// The best any policy can do per start region (finite environments): value iteration
+    /// on the full MDP, written as results.json/CSV/heat maps, and the MDP for Storm.
+    Optimal(commands::optimal::OptimalArgs),
     /// Compare runs: check each final policy and tabulate the paper's measures per variant.
     Compare(commands::compare::CompareArgs),
     /// Experiment grids: plan, run on all cores, submit to Slurm, follow, collect.
@@ -121,6 +124,7 @@ where
         Command::Reproduce(a) => commands::reproduce::run(a),
         Command::Plot(c) => commands::check::plot(c),
         Command::ExportChain(a) => commands::check::export(a),
+        Command::Optimal(a) => commands::optimal::run(a),
     };
     result.map_err(|e| match e.downcast_ref::<interrupt::Exit>() {
         Some(exit) => Failure { code: exit.code, message: exit.message.clone() },

@@ -1,4 +1,4 @@
-//! `esrl check`, `esrl plot heatmap` and `esrl export-chain` end to end, and checking a
+//! `esrl check`, `esrl optimal`, `esrl plot heatmap` and `esrl export-chain` end to end, and checking a
 //! policy written the way PyTorch writes an `nn.Sequential`.
 
 mod common;
@@ -233,4 +233,74 @@ fn a_two_stream_dueling_network_from_pytorch_computes_what_numpy_computes() {
     assert_eq!(esrl_nn::from_safetensors(&again).unwrap().0, net);
     let (ok, err) = esrl(&["check", s(&conv), "--quiet", "--out", s(&d.join("check"))]);
     assert!(ok, "{err}");
+}
+
+/// Per region: (goal value, return value) of a results.json.
+fn values(v: &serde_json::Value) -> Vec<(f64, f64)> {
+    v["regions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r["goal"]["value"].as_f64().unwrap(), r["ret"]["value"].as_f64().unwrap()))
+        .collect()
+}
+
+#[test]
+fn the_optimum_bounds_every_policy_and_grows_with_the_step_limit() {
+    // A trained policy's exact values never exceed the optimum (value iteration over all
+    // policies), region by region, for both properties; the optimal goal probability is
+    // nondecreasing in T, and on the shipped Maze it is what an independent computation gave.
+    let run = dir("opt-run");
+    let (ok, err) = esrl(&["train", "--map", "tiny", "--episodes", "300", "--out", s(&run), "--quiet"]);
+    assert!(ok, "{err}");
+    let (opt, short) = (dir("opt"), dir("opt-short"));
+    let (ok, err) = esrl(&["optimal", "--map", "tiny", "--out", s(&opt)]);
+    assert!(ok, "{err}");
+    let (ok, err) = esrl(&["optimal", "--map", "tiny", "--horizon", "5", "--out", s(&short)]);
+    assert!(ok, "{err}");
+    let policy = values(&results(&run.join("check/results.json")));
+    let best = values(&results(&opt.join("results.json")));
+    let best5 = values(&results(&short.join("results.json")));
+    assert_eq!(policy.len(), best.len());
+    for ((p, o), o5) in policy.iter().zip(&best).zip(&best5) {
+        assert!(p.0 <= o.0 + 1e-12 && p.1 <= o.1 + 1e-9, "policy {p:?} above the optimum {o:?}");
+        assert!(o5.0 <= o.0 + 1e-12, "goal within 5 steps {} above within 100 {}", o5.0, o.0);
+    }
+    assert!(best.iter().any(|o| o.0 > 0.5), "the tiny map's goal is reachable");
+    // Maze: an independent value iteration (the baseline issue's) gave 0.974 and 77.3 on
+    // average over the 606 regions, 0.969 and 75.3 over the 141 selected ones.
+    let maze = dir("opt-maze");
+    let (ok, err) = esrl(&["optimal", "--out", s(&maze)]);
+    assert!(ok, "{err}");
+    let m = results(&maze.join("results.json"));
+    let (g, r) = (&m["goal_summary"], &m["return_summary"]);
+    assert_eq!(g["regions"].as_u64(), Some(606));
+    for (got, want, tol) in [
+        (g["mean"].as_f64().unwrap(), 0.974, 5e-4),
+        (g["mean_selected"].as_f64().unwrap(), 0.969, 5e-4),
+        (r["mean"].as_f64().unwrap(), 77.3, 0.05),
+        (r["mean_selected"].as_f64().unwrap(), 75.3, 0.05),
+    ] {
+        assert!((got - want).abs() <= tol, "{got} vs {want}");
+    }
+    let (ok, err) = esrl(&["optimal", "--env", "minigrid", "--out", s(&dir("opt-mg"))]);
+    assert!(!ok && err.contains("finite environment"), "{err}");
+}
+
+#[test]
+fn storm_confirms_the_optimal_goal_probability_of_every_maze_region() {
+    if !common::python_has("stormpy") {
+        return;
+    }
+    let opt = dir("opt-storm");
+    let (ok, err) = esrl(&["optimal", "--map", "maze", "--drn", "--out", s(&opt)]);
+    assert!(ok, "{err}");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/storm_check.py");
+    let out = Command::new("python3")
+        .args([s(&script), s(&opt.join("mdp.drn")), s(&opt.join("results.json")), "--pmax"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("606 regions"), "{text}");
 }
