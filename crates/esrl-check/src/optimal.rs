@@ -199,9 +199,9 @@ pub fn to_drn<E: FiniteEnvironment>(env: &E, mdp: &Mdp<E::State>, header: &str) 
         n + 2
     );
     let mut merged: Vec<(usize, f64)> = Vec::new();
-    for i in 0..n + 2 {
+    for (i, state_labels) in labels.iter().enumerate() {
         let _ = write!(s, "state {i}");
-        for l in &labels[i] {
+        for l in state_labels {
             let _ = write!(s, " {l}");
         }
         s.push('\n');
@@ -230,6 +230,9 @@ pub fn to_drn<E: FiniteEnvironment>(env: &E, mdp: &Mdp<E::State>, header: &str) 
     s
 }
 
+/// The optimum per region, the MDP's size, and the MDP.
+pub type Optimum<S> = (Vec<crate::RegionResult>, crate::ChainSize, Mdp<S>);
+
 /// The optimum per region of `task` (its regions and properties, T and γ; its method is not
 /// read): the MDP of at most `max_states` states, value iteration of at most `max_steps`
 /// choice updates. Results carry the optimum as a point (lo = value = hi, 0 runs), in the
@@ -239,7 +242,7 @@ pub fn optimal_within<E: FiniteEnvironment>(
     task: &crate::CheckTask,
     max_states: usize,
     max_steps: f64,
-) -> Result<(Vec<crate::RegionResult>, crate::ChainSize, Mdp<E::State>), crate::TaskError> {
+) -> Result<Optimum<E::State>, crate::TaskError> {
     use crate::{Estimate, Property, TaskError};
     if let Some(&r) = task.regions.iter().find(|&&r| r >= env.n_regions()) {
         return Err(TaskError::Region(r, env.n_regions()));

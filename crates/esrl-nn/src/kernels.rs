@@ -14,24 +14,95 @@ use std::sync::atomic::{AtomicU8, Ordering};
 #[cfg(target_arch = "x86_64")]
 static LEVEL: AtomicU8 = AtomicU8::new(0);
 
-/// The widest vector extension of this CPU (detected once).
+/// The environment variable that caps the instruction set the kernels dispatch to (`avx512`,
+/// `avx2` or `plain`), for measuring the narrower paths on a wider CPU. Every path gives the
+/// same bits; only the speed changes.
+pub const ISA_VARIABLE: &str = "ESRL_ISA";
+
+/// The widest vector extension of this CPU, capped by [`ISA_VARIABLE`] (detected once).
 #[cfg(target_arch = "x86_64")]
 #[inline]
 fn level() -> u8 {
     match LEVEL.load(Ordering::Relaxed) {
         0 => {
-            let l = if std::arch::is_x86_feature_detected!("avx512f") {
-                3
-            } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                2
-            } else {
-                1
+            let detected = detected_level();
+            let l = match requested_level() {
+                Ok(Some(r)) if r <= detected => r,
+                _ => detected,
             };
             LEVEL.store(l, Ordering::Relaxed);
             l
         }
         l => l,
     }
+}
+
+/// What this CPU has: 1 = baseline, 2 = AVX2 with FMA, 3 = AVX-512F.
+#[cfg(target_arch = "x86_64")]
+fn detected_level() -> u8 {
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        3
+    } else if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        2
+    } else {
+        1
+    }
+}
+
+/// The level [`ISA_VARIABLE`] asks for (None when unset or empty).
+fn requested_level() -> Result<Option<u8>, String> {
+    match std::env::var(ISA_VARIABLE) {
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(std::env::VarError::NotUnicode(_)) => Err(format!("{ISA_VARIABLE} is not valid text")),
+        Ok(v) => match v.trim() {
+            "" => Ok(None),
+            "plain" => Ok(Some(1)),
+            "avx2" => Ok(Some(2)),
+            "avx512" => Ok(Some(3)),
+            other => Err(format!(
+                "{ISA_VARIABLE}={other}: use avx512, avx2 or plain (or leave it unset for the widest this CPU has)"
+            )),
+        },
+    }
+}
+
+/// Checks [`ISA_VARIABLE`]: an unknown value, or an instruction set this CPU lacks, is an
+/// error (front ends call this before any work; the kernels themselves fall back to what
+/// the CPU has).
+pub fn check_isa_request() -> Result<(), String> {
+    let requested = requested_level()?;
+    #[cfg(target_arch = "x86_64")]
+    if let Some(r) = requested {
+        if r > detected_level() {
+            return Err(format!(
+                "{ISA_VARIABLE} asks for {}, which this CPU does not have (it has {}); unset it or ask for less",
+                level_name(r),
+                level_name(detected_level())
+            ));
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    if requested.is_some_and(|r| r > 1) {
+        return Err(format!("{ISA_VARIABLE}: only plain exists on this processor architecture"));
+    }
+    Ok(())
+}
+
+fn level_name(l: u8) -> &'static str {
+    match l {
+        3 => "avx512",
+        2 => "avx2",
+        _ => "plain",
+    }
+}
+
+/// The instruction set the kernels dispatch to in this process: `avx512`, `avx2` (with FMA)
+/// or `plain` (the compiler's baseline).
+pub fn isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    return level_name(level());
+    #[cfg(not(target_arch = "x86_64"))]
+    "plain"
 }
 
 /// Defines a public function whose body is compiled three times (AVX-512F, AVX2 with FMA,
@@ -442,6 +513,30 @@ pub fn gemm_fma(
     gemm_fma_plain(m, k, n, a, rsa, csa, b, rsb, c, rsc, start, end);
 }
 
+/// The processor's own fused multiply-add peak on the dispatched instruction set: `iters`
+/// rounds of 12 independent vector FMA chains (as wide as [`isa`]'s vectors), nothing else.
+/// Returns the multiply-adds done and a value that depends on all of them (so the loop is
+/// not optimised away). Timing it gives the ceiling any matrix product here can reach.
+pub fn fma_peak(iters: usize) -> (u64, f32) {
+    #[cfg(target_arch = "x86_64")]
+    match level() {
+        // SAFETY: the instruction set was detected on this CPU by `level`.
+        #[allow(unsafe_code)]
+        3 => return (iters as u64 * 12 * 16, unsafe { tiles::fma_peak512(iters) }),
+        #[allow(unsafe_code)]
+        2 => return (iters as u64 * 12 * 8, unsafe { tiles::fma_peak256(iters) }),
+        _ => {}
+    }
+    let mut acc = [0.5f32; 12];
+    let (a, b) = (std::hint::black_box(0.999_f32), std::hint::black_box(1e-3_f32));
+    for _ in 0..iters {
+        for x in acc.iter_mut() {
+            *x = x.mul_add(a, b);
+        }
+    }
+    (iters as u64 * 12, acc.iter().sum())
+}
+
 /// `dst[c][r] = src[r][c]` for the `rows × cols` matrix `src` (row stride `rs`): `dst` gets
 /// `cols` rows of `rows` contiguous elements. Blocks of 8 rows go through AVX2 registers, 8
 /// columns at a time (the last block masked); the rows left over element by element. Panics
@@ -533,7 +628,8 @@ mod tiles {
     macro_rules! vector_ops {
         ($name:ident, $feature:literal, $v:ty, $m:ty, $lanes:literal,
          mask: |$n:ident| $mask:expr, load: |$lm:ident, $lp:ident| $load:expr,
-         store: |$sp:ident, $sm:ident, $sx:ident| $store:expr, splat: $splat:ident,
+         store: |$sp:ident, $sm:ident, $sx:ident| $store:expr, loadu: $loadu:ident,
+         storeu: $storeu:ident, splat: $splat:ident,
          fma: $fma:ident, max: $max:ident, zero: $zero:ident,
          gate: |$gx:ident, $gg:ident| $gate:expr) => {
             pub mod $name {
@@ -556,6 +652,18 @@ mod tiles {
                 #[inline]
                 pub unsafe fn store($sp: *mut f32, $sm: M, $sx: V) {
                     $store
+                }
+                /// `LANES` contiguous elements, unmasked.
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub unsafe fn load_full(p: *const f32) -> V {
+                    $loadu(p)
+                }
+                /// `LANES` contiguous elements, unmasked.
+                #[target_feature(enable = $feature)]
+                #[inline]
+                pub unsafe fn store_full(p: *mut f32, x: V) {
+                    $storeu(p, x)
                 }
                 #[target_feature(enable = $feature)]
                 #[inline]
@@ -592,13 +700,13 @@ mod tiles {
     vector_ops!(v512, "avx512f", __m512, u16, 16,
         mask: |n| if n >= 16 { u16::MAX } else { (1u16 << n) - 1 },
         load: |m, p| _mm512_maskz_loadu_ps(m, p),
-        store: |p, m, x| _mm512_mask_storeu_ps(p, m, x),
+        store: |p, m, x| _mm512_mask_storeu_ps(p, m, x), loadu: _mm512_loadu_ps, storeu: _mm512_storeu_ps,
         splat: _mm512_set1_ps, fma: _mm512_fmadd_ps, max: _mm512_max_ps, zero: _mm512_setzero_ps,
         gate: |x, g| _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(g, _mm512_setzero_ps()), x));
     vector_ops!(v256, "avx2,fma", __m256, __m256i, 8,
         mask: |n| _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)),
         load: |m, p| _mm256_maskload_ps(p, m),
-        store: |p, m, x| _mm256_maskstore_ps(p, m, x),
+        store: |p, m, x| _mm256_maskstore_ps(p, m, x), loadu: _mm256_loadu_ps, storeu: _mm256_storeu_ps,
         splat: _mm256_set1_ps, fma: _mm256_fmadd_ps, max: _mm256_max_ps, zero: _mm256_setzero_ps,
         gate: |x, g| _mm256_and_ps(x, _mm256_cmp_ps::<_CMP_GT_OQ>(g, _mm256_setzero_ps())));
 
@@ -612,8 +720,14 @@ mod tiles {
             _ => 6,
         }
     }
-    const fn rows256(_nv: usize) -> usize {
-        4
+    /// AVX2: 16 registers hold 12 accumulators, the vectors of B and a broadcast (the 6×16
+    /// tile; 12×8 for a single vector), enough independent chains to keep two FMA pipes of
+    /// latency 4–5 busy on Zen and Intel cores alike.
+    const fn rows256(nv: usize) -> usize {
+        match nv {
+            1 => 12,
+            _ => 6,
+        }
     }
 
     /// Calls `$tile::<MR, NV>` for the runtime `mr` and `nv`, each one of the listed values.
@@ -675,7 +789,8 @@ mod tiles {
                             gate: if mode.gate.is_null() { mode.gate } else { mode.gate.add(i0 * rsc + j0) },
                             ..mode
                         };
-                        dispatch!($tile, mr, nv, [$($r),*], [$($vv),*], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, mode));
+                        let full = w == lanes * nv;
+                        dispatch!($tile, mr, nv, [$($r),*], [$($vv),*], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, full, mode));
                         i0 += mr;
                     }
                     j0 += lanes * $nv;
@@ -696,14 +811,21 @@ mod tiles {
                 c: *mut f32,
                 rsc: usize,
                 masks: [$v::M; $nv],
+                full: bool,
                 mode: Mode,
             ) {
                 let lanes = $v::LANES;
+                // Vectors before the last are always whole; the last one is whole unless the
+                // columns end inside it (masked loads and stores are slow on some cores).
+                let whole = full;
+                let load = |v: usize, p: *const f32| {
+                    if v + 1 < NV || whole { $v::load_full(p) } else { $v::load(masks[v], p) }
+                };
                 let mut acc = [[$v::zero(); NV]; MR];
                 if !mode.row.is_null() {
                     for row in acc.iter_mut() {
                         for (v, x) in row.iter_mut().enumerate() {
-                            *x = $v::load(masks[v], mode.row.add(lanes * v));
+                            *x = load(v, mode.row.add(lanes * v));
                         }
                     }
                 }
@@ -711,7 +833,7 @@ mod tiles {
                     let brow = b.add(p * rsb);
                     let mut bv = [$v::zero(); NV];
                     for (v, x) in bv.iter_mut().enumerate() {
-                        *x = $v::load(masks[v], brow.add(lanes * v));
+                        *x = load(v, brow.add(lanes * v));
                     }
                     for (r, row) in acc.iter_mut().enumerate() {
                         let av = $v::splat(*a.add(r * rsa + p * csa));
@@ -726,9 +848,14 @@ mod tiles {
                         let x = if mode.gate.is_null() {
                             x
                         } else {
-                            $v::gate(x, $v::load(masks[v], mode.gate.add(r * rsc + lanes * v)))
+                            $v::gate(x, load(v, mode.gate.add(r * rsc + lanes * v)))
                         };
-                        $v::store(c.add(r * rsc + lanes * v), masks[v], x);
+                        let at = c.add(r * rsc + lanes * v);
+                        if v + 1 < NV || whole {
+                            $v::store_full(at, x)
+                        } else {
+                            $v::store(at, masks[v], x)
+                        }
                     }
                 }
             }
@@ -736,7 +863,33 @@ mod tiles {
     }
 
     tiled_gemm!("avx512f", v512, gemm512, tile512, 4, rows512, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12], [1, 2, 3, 4]);
-    tiled_gemm!("avx2,fma", v256, gemm256, tile256, 2, rows256, [1, 2, 3, 4], [1, 2]);
+    tiled_gemm!("avx2,fma", v256, gemm256, tile256, 2, rows256, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12], [1, 2]);
+
+    /// Defines the FMA-peak loop `$name` for one instruction set: 12 independent chains.
+    macro_rules! fma_peak {
+        ($name:ident, $feature:literal, $v:ident) => {
+            /// Safety: the instruction set is present.
+            #[target_feature(enable = $feature)]
+            pub unsafe fn $name(iters: usize) -> f32 {
+                let (a, b) = ($v::splat(std::hint::black_box(0.999)), $v::splat(std::hint::black_box(1e-3)));
+                let mut acc = [$v::splat(0.5); 12];
+                for _ in 0..iters {
+                    for x in acc.iter_mut() {
+                        *x = $v::fma(*x, a, b);
+                    }
+                }
+                let mut out = [0f32; 16];
+                let mut total = 0.0;
+                for x in acc {
+                    $v::store_full(out.as_mut_ptr(), x);
+                    total += out[..$v::LANES].iter().sum::<f32>();
+                }
+                total
+            }
+        };
+    }
+    fma_peak!(fma_peak512, "avx512f", v512);
+    fma_peak!(fma_peak256, "avx2,fma", v256);
 
     /// One block of 8 rows and `cw ≤ 8` columns: `dst[c·rsd + r] = src[r·rss + c]`, reading
     /// and writing nothing else. Safety: both blocks in bounds, AVX2 present.

@@ -112,6 +112,9 @@ where
             return Err(Failure { code, message: e.render().to_string() });
         }
     };
+    if let Err(e) = esrl_nn::check_isa_request() {
+        return Err(Failure { code: 2, message: format!("error: {e}") });
+    }
     let result = match cli.command {
         Command::Maps(a) => commands::maps::list(a),
         Command::Map(c) => commands::maps::run(c),

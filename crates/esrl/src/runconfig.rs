@@ -178,14 +178,16 @@ pub fn same_values(cfg: &RunConfig, stored: &str) -> bool {
     old == new
 }
 
-/// The resolved configuration as TOML, with a header naming the esrl version and the
-/// networks' arithmetic generation ([`arithmetic_marker`]).
+/// The resolved configuration as TOML, with a header naming the esrl version, the
+/// networks' arithmetic generation ([`arithmetic_marker`]) and the instruction set the
+/// kernels dispatched to (every one gives the same bits; recorded for speed figures).
 pub fn to_toml(cfg: &RunConfig) -> Result<String> {
     let body = toml::to_string_pretty(cfg).context("serialising the configuration")?;
     Ok(format!(
-        "# esrl {} {} — resolved training configuration (every hyperparameter; edit and pass back as CONFIG)\n{body}",
+        "# esrl {} {} [kernels: {}] — resolved training configuration (every hyperparameter; edit and pass back as CONFIG)\n{body}",
         env!("CARGO_PKG_VERSION"),
-        arithmetic_marker()
+        arithmetic_marker(),
+        esrl_nn::isa()
     ))
 }
 

@@ -115,3 +115,43 @@ fn bad_configuration_names_the_field() {
     let (ok, err) = esrl(&["train", "--resume", s(&d.join("nothing")), "--quiet"]);
     assert!(!ok && err.contains("not a run directory"), "{err}");
 }
+
+#[test]
+fn every_instruction_set_trains_the_same_bits_and_a_bad_request_is_refused() {
+    // DQN and dueling DQN (both heads, the gated backward, Adam) on the widest instruction set
+    // this CPU has, on AVX2 where it has it, and on the plain loops: the same policy bytes.
+    let run = |algo: &str, isa: Option<&str>| {
+        let d = dir(&format!("isa-{algo}-{}", isa.unwrap_or("default")));
+        let mut c = Command::new(env!("CARGO_BIN_EXE_esrl"));
+        c.args([
+            "train",
+            "--map",
+            "tiny",
+            "--algo",
+            algo,
+            "--episodes",
+            "150",
+            "--no-check",
+            "--quiet",
+            "--out",
+            s(&d),
+        ]);
+        if let Some(isa) = isa {
+            c.env("ESRL_ISA", isa);
+        }
+        let out = c.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        std::fs::read(d.join("policy.safetensors")).unwrap()
+    };
+    let avx2 = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+    for algo in ["dqn", "ddqn"] {
+        let widest = run(algo, None);
+        assert_eq!(widest, run(algo, Some("plain")), "{algo}: plain loops differ from the widest kernels");
+        if avx2 {
+            assert_eq!(widest, run(algo, Some("avx2")), "{algo}: AVX2 differs from the widest kernels");
+        }
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(["maps"]).env("ESRL_ISA", "sse9").output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("ESRL_ISA=sse9") && err.contains("avx512, avx2 or plain"), "{err}");
+}

@@ -357,6 +357,19 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
     let head: usize = dims[dims.len() - 1..].iter().map(|&(i, o)| i * o).sum();
     let step_fma = cfg.batch * (2 * (dense + head) + dense + input_grads + 2 * head_in);
     let rate = matmul_rate();
+    let peak = fma_peak_rate();
+    let shapes = step_shapes_rate(&net, cfg.batch);
+    println!("instruction set: {} ({} to choose avx512, avx2 or plain)", esrl_nn::isa(), esrl_nn::ISA_VARIABLE);
+    println!(
+        "fused multiply-add loop (12 independent vector chains, this CPU's peak): {:.1} G multiply-adds/s",
+        peak / 1e9
+    );
+    println!(
+        "matrix product at the learning step's shapes (forward, dense backward, batch {}): {:.1} G multiply-adds/s ({:.0} % of the loop)",
+        cfg.batch,
+        shapes / 1e9,
+        100.0 * shapes / peak
+    );
     println!(
         "matrix product at its best on this CPU: {:.1} G multiply-adds/s; the learning step's {:.2} M multiply-adds{} alone take {:.1} µs at that rate",
         rate / 1e9,
@@ -409,6 +422,48 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
     let dt = t0.elapsed().as_secs_f64();
     println!("batched inference (batch {batch}): {:.2} M states/s", (reps * batch) as f64 / dt / 1e6);
     Ok(())
+}
+
+/// Multiply-adds per second of the plain FMA loop on the dispatched instruction set (best of
+/// 20 timings of 2 M rounds): the processor's own ceiling.
+fn fma_peak_rate() -> f64 {
+    let mut best = f64::INFINITY;
+    let mut done = 0;
+    for _ in 0..20 {
+        let t0 = Instant::now();
+        let (n, v) = esrl_nn::fma_peak(black_box(2_000_000));
+        best = best.min(t0.elapsed().as_secs_f64());
+        black_box(v);
+        done = n;
+    }
+    done as f64 / best
+}
+
+/// Multiply-adds per second of a dense forward and backward pass of `net` on a batch
+/// (median of 2,000): the learning step's matrix products at their own shapes, packing and
+/// transposes included. Counted: forward Σ in·out, weight gradients Σ in·out, input gradients
+/// of every layer but the first, per row.
+fn step_shapes_rate(net: &esrl_nn::Mlp, batch: usize) -> f64 {
+    use esrl_nn::Workspace;
+    let n_in = net.n_in();
+    let x: Vec<f32> = (0..batch * n_in).map(|i| ((i * 7919) % 1009) as f32 / 1009.0 - 0.5).collect();
+    let d_out: Vec<f32> = (0..batch * net.n_out()).map(|i| ((i * 104729) % 1013) as f32 / 1013.0 - 0.5).collect();
+    let mut grads = vec![0f32; net.params.len()];
+    let mut ws = Workspace::default();
+    let dims = net.spec().layer_dims();
+    let per_row: usize =
+        dims.iter().map(|&(i, o)| 2 * i * o).sum::<usize>() + dims.iter().skip(1).map(|&(i, o)| i * o).sum::<usize>();
+    let mut times = Vec::with_capacity(2000);
+    for r in 0..2200 {
+        let t0 = Instant::now();
+        black_box(net.forward(black_box(&x), batch, &mut ws));
+        net.backward(&mut ws, &d_out, &mut grads);
+        if r >= 200 {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+    }
+    black_box(&grads);
+    (per_row * batch) as f64 / median(times)
 }
 
 /// Multiply-adds per second of the network's matrix product on a large layer (the best of

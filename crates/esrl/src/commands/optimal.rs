@@ -44,7 +44,7 @@ pub fn run(a: OptimalArgs) -> Result<()> {
     if !(0.0..=1.0).contains(&a.gamma) {
         bail!("--gamma {}: the discount must lie in [0, 1]", a.gamma);
     }
-    if a.max_states == 0 || !(a.max_steps > 0.0) {
+    if a.max_states == 0 || a.max_steps.is_nan() || a.max_steps <= 0.0 {
         bail!("--max-states and --max-steps must be positive");
     }
     let env = a.env.load()?;
