@@ -1,15 +1,18 @@
 #!/usr/bin/env bash
-# Packs the finished runs of a sweep directory into one small .tar.gz: what `esrl reproduce
+# Packs the finished runs of a sweep directory into one .tar.xz: what `esrl reproduce
 # --report-only`, `esrl sweep collect` and `esrl sweep status` read (each run's config.toml,
-# policy, final check, training intensity and stage summary, and the sweep's state
-# records), without checkpoints or per-episode metrics. Unpacked at the same path, the sweep
+# final and best-window policies and their checks, training intensity, the sweep's state
+# records), and what an audit needs besides: every run's per-episode record
+# (metrics-audit.csv: metrics.csv's start cell, steps, return and outcome, compressed with the
+# rest) and its stages/ folder (per stage: E per region, the new distribution, EPR's
+# replay shares; the summary). Checkpoints are left out. Unpacked at the same path, the sweep
 # continues where it stopped: finished runs stay done, the others train from the start.
 #
-#   scripts/archive_sweep.sh SWEEP_DIR OUT.tar.gz
-#   tar -xzf OUT.tar.gz -C /        # restores SWEEP_DIR (absolute paths are kept)
+#   scripts/archive_sweep.sh SWEEP_DIR OUT.tar.xz
+#   tar -xJf OUT.tar.xz -C /        # restores SWEEP_DIR (absolute paths are kept)
 set -euo pipefail
 if [ $# -ne 2 ]; then
-  echo "usage: $0 SWEEP_DIR OUT.tar.gz" >&2
+  echo "usage: $0 SWEEP_DIR OUT.tar.xz" >&2
   exit 2
 fi
 dir=$(cd "$1" && pwd)
@@ -24,15 +27,24 @@ for record in "$dir"/.sweep/state/*.json; do
   run="$dir/runs/$name"
   [ -f "$run/config.toml" ] || continue
   echo "${record#/}" >> "$list"
-  for f in config.toml policy.safetensors check/results.json check-paper/results.json intensity.csv \
-           stages/summary.csv; do
+  # The per-episode record an audit needs (start cell, steps, return, outcome; the episode is
+  # the line number), without the columns that cost most and say least: the discounted return,
+  # ε (a fixed schedule), the mean loss and the wall clock. The full metrics.csv of a run takes
+  # about 1.3 MB compressed, which the whole grid cannot keep in git; this one about 0.35 MB.
+  if [ -f "$run/metrics.csv" ]; then
+    cut -d, -f2-5,7 "$run/metrics.csv" > "$run/.metrics-audit.csv.tmp"
+    mv "$run/.metrics-audit.csv.tmp" "$run/metrics-audit.csv"
+  fi
+  for f in config.toml metrics-audit.csv policy.safetensors policy-best.safetensors check/results.json \
+           check-best/results.json check-paper/results.json intensity.csv; do
     [ -f "$run/$f" ] && echo "${run#/}/$f" >> "$list"
   done
+  if [ -d "$run/stages" ]; then echo "${run#/}/stages" >> "$list"; fi
   n=$((n + 1))
 done
 [ "$n" -gt 0 ] || { echo "$0: no finished run in $dir" >&2; exit 1; }
 # The sweep file beside its directory, as `esrl reproduce` lays them out (sweeps/NAME.toml).
 [ -f "$dir.toml" ] && echo "${dir#/}.toml" >> "$list"
-tar -czf "$out.partial" -C / -T "$list"
+tar -cJf "$out.partial" -C / -T "$list"
 mv "$out.partial" "$out"
 echo "$out: $n finished runs of $dir ($(du -h "$out" | cut -f1))"

@@ -824,6 +824,7 @@ fn check<'py>(
             seconds: started.elapsed().as_secs_f64(),
             threads: if task.method == Method::Exact { 1 } else { threads },
             regions: results.clone(),
+            optimum: None,
             task: task.clone(),
         });
         std::fs::create_dir_all(&out).map_err(|e| value_err(format!("cannot create {}: {e}", out.display())))?;

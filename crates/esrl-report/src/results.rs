@@ -46,6 +46,35 @@ pub struct ResultsFile {
     pub return_summary: Option<Summary>,
     /// Per-region results.
     pub regions: Vec<RegionResult>,
+    /// The optimum over all policies on the same regions (finite environments; absent in
+    /// files of older esrl and where the MDP is too large).
+    #[serde(default)]
+    pub optimum: Option<OptimumBeside>,
+}
+
+/// The best any policy can do on a check's regions (value iteration on the full MDP,
+/// `esrl optimal`), kept beside the policy's results.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct OptimumBeside {
+    /// Summary of the optimal goal probability over the checked regions.
+    pub goal_summary: Option<Summary>,
+    /// Summary of the optimal discounted return over the checked regions.
+    pub return_summary: Option<Summary>,
+    /// Per checked region, in the order of the results: the optimal goal probability and the
+    /// optimal discounted return.
+    pub regions: Vec<(f64, f64)>,
+}
+
+impl OptimumBeside {
+    /// From per-region optimal values (results of [`esrl_check::optimal::optimal_within`]).
+    pub fn from_results(opt: &[RegionResult]) -> OptimumBeside {
+        let v = |e: &Option<Estimate>| e.as_ref().map_or(f64::NAN, |e| e.value);
+        OptimumBeside {
+            goal_summary: esrl_check::summarize(opt, Property::Goal),
+            return_summary: esrl_check::summarize(opt, Property::Return),
+            regions: opt.iter().map(|r| (v(&r.goal), v(&r.ret))).collect(),
+        }
+    }
 }
 
 fn racetrack_kind() -> EnvKind {
@@ -120,8 +149,65 @@ pub fn write_results<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> st
     }
     write_atomic(&out.join("results.csv"), results_csv(f).as_bytes())?;
     write_heatmaps(env, f, out)?;
+    write_regret_maps(env, f, out)?;
     let json = serde_json::to_string_pretty(f).map_err(std::io::Error::other)?;
     write_atomic(&out.join("results.json"), json.as_bytes())
+}
+
+/// The regret of each checked property per region, optimum − policy (`regret-goal.png`,
+/// `.svg`, ...), where the results carry the optimum; stale regret maps are removed where
+/// they do not.
+pub fn write_regret_maps<E: Environment>(env: &E, f: &ResultsFile, out: &Path) -> std::io::Result<()> {
+    let bounds = env.rewards().return_bounds(f.task.gamma, f.task.horizon);
+    for p in [Property::Goal, Property::Return] {
+        let stem = format!("regret-{}", p.as_str());
+        let (Some(opt), true) = (&f.optimum, f.task.properties.contains(&p)) else {
+            for ext in ["png", "svg"] {
+                match std::fs::remove_file(out.join(format!("{stem}.{ext}"))) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+                    _ => {}
+                }
+            }
+            continue;
+        };
+        let mut values = vec![f64::NAN; env.n_regions()];
+        for (r, &(g, ret)) in f.regions.iter().zip(&opt.regions) {
+            let (est, best) = match p {
+                Property::Goal => (&r.goal, g),
+                Property::Return => (&r.ret, ret),
+            };
+            if let Some(e) = est {
+                values[r.region] = best - e.value;
+            }
+        }
+        let (hi, label) = match p {
+            Property::Goal => (1.0, "regret: optimal - policy goal probability"),
+            Property::Return => (bounds.1 - bounds.0, "regret: optimal - policy discounted return"),
+        };
+        let mean = |s: &Option<esrl_check::Summary>| s.map_or(f64::NAN, |s| s.mean);
+        let (policy_mean, opt_mean) = match p {
+            Property::Goal => (mean(&f.goal_summary), mean(&opt.goal_summary)),
+            Property::Return => (mean(&f.return_summary), mean(&opt.return_summary)),
+        };
+        let pic = MapPicture {
+            layout: env.layout(),
+            region_cells: env.region_cells(),
+            selected: Some(env.selected()),
+            heat: Some(HeatValues { values, lo: 0.0, hi, label: label.into(), diverging: false }),
+            title: vec![
+                format!(
+                    "{} on {} - {} regret",
+                    Path::new(&f.policy).file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+                    f.env,
+                    p.as_str()
+                ),
+                format!("mean: policy {policy_mean:.4}, optimum {opt_mean:.4}"),
+            ],
+        };
+        write_atomic(&out.join(format!("{stem}.png")), &pic.to_png())?;
+        write_atomic(&out.join(format!("{stem}.svg")), pic.to_svg().as_bytes())?;
+    }
+    Ok(())
 }
 
 /// The heat map of each checked property (`heatmap-goal.png`, `.svg`, ...).

@@ -267,6 +267,14 @@ fn the_optimum_bounds_every_policy_and_grows_with_the_step_limit() {
         assert!(o5.0 <= o.0 + 1e-12, "goal within 5 steps {} above within 100 {}", o5.0, o.0);
     }
     assert!(best.iter().any(|o| o.0 > 0.5), "the tiny map's goal is reachable");
+    // The run's own check carries the same optimum per region, and draws its regret maps.
+    let beside = results(&run.join("check/results.json"))["optimum"]["regions"].clone();
+    let beside: Vec<(f64, f64)> =
+        beside.as_array().unwrap().iter().map(|r| (r[0].as_f64().unwrap(), r[1].as_f64().unwrap())).collect();
+    assert_eq!(beside, best);
+    for f in ["regret-goal.png", "regret-goal.svg", "regret-return.png", "regret-return.svg"] {
+        assert!(run.join("check").join(f).exists(), "{f}");
+    }
     // Maze: an independent value iteration (the baseline issue's) gave 0.974 and 77.3 on
     // average over the 606 regions, 0.969 and 75.3 over the 141 selected ones.
     let maze = dir("opt-maze");

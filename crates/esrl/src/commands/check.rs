@@ -8,7 +8,7 @@ use esrl_check::{
     check_exact_within, check_statistical, summarize, CheckTask, Method, Property, RegionResult, TaskError,
 };
 use esrl_env::{with_env, with_finite_env, AnyEnv, Environment};
-use esrl_report::results::{read_results, write_heatmaps, write_results, ResultsFile};
+use esrl_report::results::{read_results, write_heatmaps, write_results, OptimumBeside, ResultsFile};
 use esrl_report::write_atomic;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -264,6 +264,7 @@ pub fn execute(p: CheckPlan) -> Result<()> {
         (r, None)
     };
     let seconds = started.elapsed().as_secs_f64();
+    let optimum = with_finite_env!(&subject.env, e => optimum_beside(e, &task), _ => None);
     let file = with_env!(&subject.env, e => ResultsFile {
         esrl_version: env!("CARGO_PKG_VERSION").into(),
         policy: subject.policy_file.display().to_string(),
@@ -280,12 +281,27 @@ pub fn execute(p: CheckPlan) -> Result<()> {
         seconds,
         threads: if task.method == Method::Exact { 1 } else { threads },
         regions: results,
+        optimum,
         task,
     });
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     with_env!(&subject.env, e => write_results(e, &file, &out))?;
     print_summary(&file, &out);
     Ok(())
+}
+
+/// The optimum over all policies on the task's regions, for the results to carry beside the
+/// policy's (None, with a note, where the MDP is too large to solve).
+pub fn optimum_beside<E: esrl_env::FiniteEnvironment>(env: &E, task: &CheckTask) -> Option<OptimumBeside> {
+    let all = CheckTask::exact(vec![Property::Goal, Property::Return], task.regions.clone(), task.horizon, task.gamma);
+    match esrl_check::optimal::optimal_within(env, &all, esrl_check::DEFAULT_MAX_STATES, esrl_check::DEFAULT_MAX_STEPS)
+    {
+        Ok((opt, _, _)) => Some(OptimumBeside::from_results(&opt)),
+        Err(e) => {
+            eprintln!("note: the optimum is not shown beside the results: {e}");
+            None
+        }
+    }
 }
 
 fn print_summary(f: &ResultsFile, out: &Path) {
@@ -304,6 +320,21 @@ fn print_summary(f: &ResultsFile, out: &Path) {
             let runs = if s.runs > 0 { format!(", {} runs", s.runs) } else { String::new() };
             eprintln!("{name}: mean {:.4}, variance {:.4}{sel}{runs}", s.mean, s.variance);
         }
+    }
+    if let Some(o) = &f.optimum {
+        let share = |name: &str, policy: &Option<esrl_check::Summary>, best: &Option<esrl_check::Summary>| {
+            if let (Some(p), Some(b)) = (policy, best) {
+                eprintln!(
+                    "{name}: optimum mean {:.4} (policy reaches {:.1} %), selected {:.4} ({:.1} %); regret maps regret-*.png",
+                    b.mean,
+                    100.0 * p.mean / b.mean,
+                    b.mean_selected,
+                    100.0 * p.mean_selected / b.mean_selected
+                );
+            }
+        };
+        share("goal probability", &f.goal_summary, &o.goal_summary);
+        share("discounted return", &f.return_summary, &o.return_summary);
     }
     for (p, g) in &f.guarantees {
         eprintln!("guarantee ({}): {g}", p.as_str());

@@ -88,6 +88,7 @@ pub fn run(a: OptimalArgs) -> Result<()> {
         seconds,
         threads: 1,
         regions,
+        optimum: None,
         task,
     };
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
