@@ -67,9 +67,9 @@ fn the_checksum_is_crc32_of_the_payload() {
     let env = Racetrack::load("tiny", None).unwrap();
     let bytes = checkpoint(&env, &config(Algo::Dqn));
     assert_eq!(&bytes[..8], b"ESRLCKPT");
-    assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 3);
+    assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), 4);
     assert_eq!(u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize, bytes.len() - HEADER);
-    // Format 3: CRC-32 of the version (4 bytes) and the payload.
+    // Formats 3 and 4: CRC-32 of the version (4 bytes) and the payload.
     let mut covered = bytes[8..12].to_vec();
     covered.extend_from_slice(&bytes[HEADER..]);
     assert_eq!(u32::from_le_bytes(bytes[20..24].try_into().unwrap()), crc32(&covered));
@@ -205,7 +205,7 @@ fn fuzzed_checkpoints_never_panic() {
 }
 
 #[test]
-fn checkpoints_of_formats_1_and_2_still_resume_to_the_same_run() {
+fn checkpoints_of_formats_1_to_3_still_resume_to_the_same_run() {
     let env = Racetrack::load("tiny", None).unwrap();
     let cfg = config(Algo::Dqn);
     let full = {
@@ -219,9 +219,21 @@ fn checkpoints_of_formats_1_and_2_still_resume_to_the_same_run() {
     while part.episode < 30 {
         part.run_episode();
     }
-    let v3 = part.checkpoint("cfg");
-    // Format 3 ends with the replay draw counters (two length-prefixed vectors, 8 bytes a value).
+    let v4 = part.checkpoint("cfg");
     let n = esrl_env::Environment::n_regions(&env);
+    // Format 4 adds the best network by the training window after the episode records: one
+    // flag byte, 0 before 100 episodes. Before it: the config "cfg" (8 + 3), the fingerprint
+    // and the episode (8 each), four generators (32 each), the start-weight flag (1), the
+    // start counts (8 + 8n), the elapsed time and the record count (8 each), 30 records of 57.
+    let best_flag = HEADER + 11 + 8 + 8 + 4 * 32 + 1 + (8 + 8 * n) + 8 + 8 + 30 * 57;
+    assert_eq!(v4[best_flag], 0, "no best network before {} episodes", esrl_learn::BEST_WINDOW);
+    let mut v3 = v4.clone();
+    v3.remove(best_flag);
+    v3[8..12].copy_from_slice(&3u32.to_le_bytes());
+    let len3 = (v3.len() - HEADER) as u64;
+    v3[12..20].copy_from_slice(&len3.to_le_bytes());
+    reframe(&mut v3);
+    // Format 3 ends with the replay draw counters (two length-prefixed vectors, 8 bytes a value).
     let payload_v2 = &v3[HEADER..v3.len() - 2 * (8 + 8 * n)];
     let mut v2 = v3[..HEADER].to_vec();
     v2[8..12].copy_from_slice(&2u32.to_le_bytes());
@@ -233,7 +245,7 @@ fn checkpoints_of_formats_1_and_2_still_resume_to_the_same_run() {
     v1.extend_from_slice(&1u32.to_le_bytes());
     v1.extend_from_slice(&payload_v2[..8 + 3]);
     v1.extend_from_slice(&payload_v2[8 + 3 + 8..]);
-    for (version, bytes) in [(1, v1), (2, v2)] {
+    for (version, bytes) in [(1, v1), (2, v2), (3, v3)] {
         let mut t = Trainer::resume(&env, &cfg, &same, &bytes).unwrap_or_else(|e| panic!("format {version}: {e}"));
         while t.episode < cfg.episodes {
             t.run_episode();

@@ -60,6 +60,10 @@ pub fn assert_same_run(a: &Path, b: &Path, what: &str) {
     if a.join("stages").exists() {
         files.extend(["stages/stage-01/evaluation.csv".into(), "stages/stage-02/evaluation.csv".into()]);
     }
+    // The best network by the training window, where the run is long enough to have one.
+    if a.join("policy-best.safetensors").exists() || b.join("policy-best.safetensors").exists() {
+        files.push("policy-best.safetensors".into());
+    }
     for f in &files {
         let (x, y) = (std::fs::read(a.join(f)), std::fs::read(b.join(f)));
         assert!(x.is_ok() && y.is_ok(), "{what}: {f} missing ({} / {})", a.display(), b.display());
