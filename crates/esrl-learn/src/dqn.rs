@@ -29,6 +29,8 @@ pub struct Dqn<S> {
     /// The target network Q_θ'.
     pub target: Mlp,
     adam: Adam,
+    /// The parameter ranges that learn, where some are fixed at zero (two dueling streams).
+    live: Option<Vec<(usize, usize)>>,
     /// The replay buffer D.
     pub buffer: ReplayBuffer<S>,
     per: Option<Prioritized>,
@@ -89,12 +91,14 @@ impl<S: Copy + StateCodec> Dqn<S> {
         let spec = MlpSpec { input: env.obs_len(), hidden: hidden.to_vec(), output: env.n_actions(), head };
         let online = Mlp::new(spec, init);
         let n = online.params.len();
+        let live = online.live_ranges();
         Dqn {
             cfg: cfg.clone(),
             gamma: gamma as f32,
             target: online.clone(),
             online,
             adam: Adam::new(n, cfg.lr as f32),
+            live,
             buffer: ReplayBuffer::new(cfg.buffer_capacity, env.n_regions()),
             per: (cfg.replay == ReplayKind::Prioritized).then(|| Prioritized::new(cfg.per_alpha, cfg.per_eps)),
             regions: RegionPriorities::default(),
@@ -272,8 +276,15 @@ impl<S: Copy + StateCodec> Dqn<S> {
             self.d_out.push(-self.weights[k] * slope / b as f32);
         }
         self.online.backward_one_hot(&mut self.ws_online, &self.actions, &self.d_out, &mut self.grads);
-        // Adam, then the soft target update, after every learning step (one pass).
-        self.adam.step_tracking(&mut self.online.params, &self.grads, &mut self.target.params, self.cfg.tau as f32);
+        // Adam, then the soft target update, after every learning step (one pass; with two
+        // dueling streams over the weights that learn only: the others stay +0 either way).
+        let tau = self.cfg.tau as f32;
+        match &self.live {
+            Some(live) => {
+                self.adam.step_tracking_ranges(&mut self.online.params, &self.grads, &mut self.target.params, tau, live)
+            }
+            None => self.adam.step_tracking(&mut self.online.params, &self.grads, &mut self.target.params, tau),
+        }
         // DQNPR: refresh the priorities of the sampled batch (eq. 7, Schaul's form).
         if let Some(p) = &mut self.per {
             p.update_batch(&self.slots, &self.td);
@@ -374,7 +385,10 @@ impl<S: Copy + StateCodec> Dqn<S> {
             return Err(CheckpointError::Corrupt("the optimiser state does not fit the learning steps".into()));
         }
         // Two dueling streams: the weights between them, and their optimiser moments, are zero.
-        let crossed = |v: &[f32]| self.online.fixed_zero().iter().any(|&(a, b)| v[a..b].iter().any(|&x| x != 0.0));
+        // Exactly +0: the learning step skips these entries, which is only the full step's
+        // bits when they are +0.
+        let crossed =
+            |v: &[f32]| self.online.fixed_zero().iter().any(|&(a, b)| v[a..b].iter().any(|&x| x.to_bits() != 0));
         if crossed(&self.online.params)
             || crossed(&self.target.params)
             || crossed(&self.adam.m)

@@ -1,6 +1,6 @@
 //! Adam (Kingma and Ba) over a flat parameter vector, in PyTorch's formulation.
 
-use crate::kernels::{adam_update, adam_update_tracking, AdamStep};
+use crate::kernels::{adam_update, adam_update_tracking, adam_update_tracking_ranges, AdamStep};
 
 /// Moments below this are set to zero (far below any value that moves a parameter).
 const TINY: f32 = 1e-30;
@@ -44,6 +44,24 @@ impl Adam {
         adam_update_tracking(params, grads, &mut self.m, &mut self.v, c, target, tau);
     }
 
+    /// [`Adam::step_tracking`] on the ranges `live` only (increasing, not overlapping): the
+    /// other elements stay as they are. Where those are exactly +0 with +0 gradients (the
+    /// weights between two dueling streams), the full step would leave them +0 too, so this
+    /// gives the bits of [`Adam::step_tracking`] with less work.
+    pub fn step_tracking_ranges(
+        &mut self,
+        params: &mut [f32],
+        grads: &[f32],
+        target: &mut [f32],
+        tau: f32,
+        live: &[(usize, usize)],
+    ) {
+        assert_eq!(target.len(), params.len());
+        assert!(live.windows(2).all(|w| w[0].1 <= w[1].0) && live.iter().all(|&(a, b)| a <= b && b <= params.len()));
+        let c = self.next_step(params, grads);
+        adam_update_tracking_ranges(params, grads, &mut self.m, &mut self.v, c, target, tau, live);
+    }
+
     /// Counts the step and gives its constants.
     fn next_step(&mut self, params: &[f32], grads: &[f32]) -> AdamStep {
         assert_eq!(params.len(), self.m.len());
@@ -72,6 +90,28 @@ mod tests {
         assert!((p[0] - 0.99).abs() < 1e-6);
         assert!((p[1] - 1.01).abs() < 1e-6);
         assert_eq!(p[2], 1.0);
+    }
+
+    #[test]
+    fn a_step_over_the_live_ranges_gives_the_bits_of_a_full_step_when_the_rest_is_zero() {
+        // Elements 2..5 and 9..10 are +0 with +0 gradients, as the weights between two dueling
+        // streams: skipping them changes no bit of parameters, target or moments.
+        let n = 12;
+        let (mut a, mut b) = (Adam::new(n, 0.01), Adam::new(n, 0.01));
+        let dead = |i: usize| (2..5).contains(&i) || i == 9;
+        let init: Vec<f32> = (0..n).map(|i| if dead(i) { 0.0 } else { i as f32 * 0.3 - 1.0 }).collect();
+        let (mut p, mut q, mut tp, mut tq) = (init.clone(), init.clone(), init.clone(), init);
+        let live = [(0, 2), (5, 9), (10, 12)];
+        for step in 0..20 {
+            let g: Vec<f32> = (0..n).map(|i| if dead(i) { 0.0 } else { ((i * 7 + step) % 5) as f32 - 2.0 }).collect();
+            a.step_tracking(&mut p, &g, &mut tp, 0.1);
+            b.step_tracking_ranges(&mut q, &g, &mut tq, 0.1, &live);
+        }
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&p), bits(&q));
+        assert_eq!(bits(&tp), bits(&tq));
+        assert_eq!((bits(&a.m), bits(&a.v)), (bits(&b.m), bits(&b.v)));
+        assert!(p.iter().enumerate().all(|(i, &x)| dead(i) == (x.to_bits() == 0)));
     }
 
     #[test]

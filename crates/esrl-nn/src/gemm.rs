@@ -41,18 +41,19 @@ pub fn gemm(m: usize, k: usize, n: usize, a: Mat, b: Mat, c: &mut [f32], rsc: us
     product(m, k, n, a, b, Start::Zero, End::Plain, c, rsc)
 }
 
-/// The input gradient of a layer below a ReLU: `C[m×n] = A[m×k]·B[k×n]` (`C` row-major),
-/// then 0 wherever the layer's output `gate` (laid out as `C`) was not positive; the mask
-/// rides on the product's registers.
-pub fn gemm_gated(m: usize, k: usize, n: usize, a: Mat, b: Mat, gate: &[f32], c: &mut [f32]) {
-    product(m, k, n, a, b, Start::Zero, End::Gate(gate), c, n)
+/// The input gradient of a layer below a ReLU: `C[m×n] = A[m×k]·B[k×n]` (`C` row-major with
+/// row stride `rsc`), then 0 wherever the layer's output `gate` (laid out as `C`) was not
+/// positive; the mask rides on the product's registers.
+#[allow(clippy::too_many_arguments)] // shape, operands, gate, output
+pub fn gemm_gated(m: usize, k: usize, n: usize, a: Mat, b: Mat, gate: &[f32], c: &mut [f32], rsc: usize) {
+    product(m, k, n, a, b, Start::Zero, End::Gate(gate), c, rsc)
 }
 
-/// A dense layer: `Y[m×n] = bias + X[m×k]·W[k×n]` row by row (`Y` row-major), then the ReLU
-/// when `relu`; the bias and the ReLU ride on the product's registers.
+/// A dense layer: `Y[m×n] = bias + X[m×k]·W[k×n]` row by row (`Y` row-major with row stride
+/// `rsy`), then the ReLU when `relu`; the bias and the ReLU ride on the product's registers.
 #[allow(clippy::too_many_arguments)] // shape, operands, bias, output
-pub fn layer(m: usize, k: usize, n: usize, x: Mat, w: Mat, bias: &[f32], relu: bool, y: &mut [f32]) {
-    product(m, k, n, x, w, Start::Row(bias), if relu { End::Relu } else { End::Plain }, y, n)
+pub fn layer(m: usize, k: usize, n: usize, x: Mat, w: Mat, bias: &[f32], relu: bool, y: &mut [f32], rsy: usize) {
+    product(m, k, n, x, w, Start::Row(bias), if relu { End::Relu } else { End::Plain }, y, rsy)
 }
 
 /// [`kernels::gemm_fma`] on any `B`: packed into contiguous rows first unless they are.
@@ -117,7 +118,7 @@ mod tests {
         // As a layer: bias added, negative sums cut to zero by the ReLU.
         let bias = [-20.0f32, 0.5, -3.0, 1.0];
         let mut y = vec![f32::NAN; 8];
-        layer(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, &bias, true, &mut y);
+        layer(2, 3, 4, Mat { data: &a, rs: 3, cs: 1 }, Mat { data: &bt, rs: 1, cs: 3 }, &bias, true, &mut y, 4);
         for i in 0..2 {
             for j in 0..4 {
                 assert_eq!(y[i * 4 + j], (bias[j] + c[i * 4 + j]).max(0.0));

@@ -308,11 +308,12 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 multiversioned! {
-    /// One input through a dense layer of `[out × in]` weights `w`: `y[o] = bias[o] +
-    /// dot(w[o], x)` (eight partial sums, see [`dot`]), then the ReLU when `relu`.
-    pub fn layer_one(y: &mut [f32], w: &[f32], x: &[f32], bias: &[f32], relu: bool) {
-        for ((y, row), &b) in y.iter_mut().zip(w.chunks_exact(x.len())).zip(bias) {
-            let v = b + dot(row, x);
+    /// One input through a dense layer of `[out × in]` weights `w` whose rows start `rs`
+    /// apart: `y[o] = bias[o] + dot(w[o·rs..o·rs + x.len()], x)` (eight partial sums, see
+    /// [`dot`]), then the ReLU when `relu`.
+    pub fn layer_one(y: &mut [f32], w: &[f32], rs: usize, x: &[f32], bias: &[f32], relu: bool) {
+        for (o, (y, &b)) in y.iter_mut().zip(bias).enumerate() {
+            let v = b + dot(&w[o * rs..o * rs + x.len()], x);
             *y = if relu { v.max(0.0) } else { v };
         }
     }
@@ -431,6 +432,31 @@ multiversioned! {
         for (((p, &g), (m, v)), t) in params.iter_mut().zip(grads).zip(moments).zip(target.iter_mut()) {
             adam_one(p, g, m, v, c);
             soft_one(t, *p, tau);
+        }
+    }
+}
+
+multiversioned! {
+    /// [`adam_update_tracking`] over the ranges `live` of the vectors only (increasing, not
+    /// overlapping); the elements outside them are left as they are.
+    #[allow(clippy::too_many_arguments)] // Adam's operands, the target, its rate, the ranges
+    pub fn adam_update_tracking_ranges(
+        params: &mut [f32],
+        grads: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        c: AdamStep,
+        target: &mut [f32],
+        tau: f32,
+        live: &[(usize, usize)],
+    ) {
+        for &(a, b) in live {
+            let moments = m[a..b].iter_mut().zip(v[a..b].iter_mut());
+            let rows = params[a..b].iter_mut().zip(&grads[a..b]).zip(moments).zip(target[a..b].iter_mut());
+            for (((p, &g), (m, v)), t) in rows {
+                adam_one(p, g, m, v, c);
+                soft_one(t, *p, tau);
+            }
         }
     }
 }
@@ -1020,17 +1046,17 @@ mod tests {
         // A layer of two rows: bias + dot, the ReLU cutting the negative one.
         let w: Vec<f32> = a.iter().chain(a.iter().map(|v| -v).collect::<Vec<_>>().iter()).copied().collect();
         let mut y = [f32::NAN; 2];
-        layer_one(&mut y, &w, &a, &[0.5, -0.25], true);
+        layer_one(&mut y, &w, a.len(), &a, &[0.5, -0.25], true);
         assert_eq!(y[0].to_bits(), (0.5 + dot(&a, &a)).to_bits());
         assert_eq!(y[1], 0.0);
-        layer_one(&mut y, &w, &a, &[0.5, -0.25], false);
+        layer_one(&mut y, &w, a.len(), &a, &[0.5, -0.25], false);
         assert_eq!(y[1].to_bits(), (-0.25 + dot(&w[37..], &a)).to_bits());
         assert!(y[1] < 0.0);
         // Layers of several shapes: every row bias + dot, bit for bit.
         for (n_in, n_out) in [(15, 64), (64, 9), (37, 6), (8, 3)] {
             let (w, x, bias) = (data(n_in * n_out, 7919), data(n_in, 31), data(n_out, 13));
             let mut y = vec![f32::NAN; n_out];
-            layer_one(&mut y, &w, &x, &bias, false);
+            layer_one(&mut y, &w, x.len(), &x, &bias, false);
             for o in 0..n_out {
                 let want = bias[o] + dot(&w[o * n_in..(o + 1) * n_in], &x);
                 assert_eq!(y[o].to_bits(), want.to_bits(), "{n_in}x{n_out}, row {o}");

@@ -16,7 +16,10 @@
 //! layer belong to the advantage stream, `h..2h` to the value stream; both streams read the
 //! whole input; the advantage rows of the head read the advantage half, the value row the
 //! value half. [`Mlp::backward`] gives those cross weights zero gradient, so Adam and soft
-//! updates keep them zero, and the function is exactly that of two separate networks.
+//! updates keep them zero, and the function is exactly that of two separate networks. The
+//! layers after the first are computed as two products, one per stream's block, never over
+//! the zero blocks: the same bits as the product over the whole layer (adding an exact zero
+//! product to a chain that never holds −0 changes nothing), at about half the work.
 
 use crate::gemm::{gemm, gemm_gated, layer, Mat};
 use crate::kernels;
@@ -137,6 +140,32 @@ impl LayerSlot {
     }
 }
 
+/// One stream's part of a two-stream layer: weight rows `o0..o0 + rows` (its outputs) read
+/// inputs `i0..i0 + cols`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct StreamBlock {
+    o0: usize,
+    rows: usize,
+    i0: usize,
+    cols: usize,
+}
+
+/// The advantage and value blocks of layer `l` (see [`Mlp::stream_blocks`]): hidden layers
+/// split their outputs and inputs in halves; the head's advantage rows are its first
+/// `output`, its value row the last.
+fn stream_blocks(spec: &MlpSpec, slots: &[LayerSlot], l: usize) -> Option<[StreamBlock; 2]> {
+    if !spec.head.separate_streams() || spec.hidden.is_empty() || l == 0 {
+        return None;
+    }
+    let s = slots[l];
+    let h_in = s.n_in / 2;
+    let a_rows = if l + 1 == slots.len() { spec.output } else { s.n_out / 2 };
+    Some([
+        StreamBlock { o0: 0, rows: a_rows, i0: 0, cols: h_in },
+        StreamBlock { o0: a_rows, rows: s.n_out - a_rows, i0: h_in, cols: h_in },
+    ])
+}
+
 /// A multilayer perceptron with its parameters.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp {
@@ -251,6 +280,13 @@ impl Mlp {
         m
     }
 
+    /// The advantage and value blocks of layer `l` of a two-stream network: the weight rows
+    /// each stream's outputs use and the inputs they read (the rest of the layer is fixed at
+    /// zero). None for one stream and for the first layer, which both streams read whole.
+    fn stream_blocks(&self, l: usize) -> Option<[StreamBlock; 2]> {
+        stream_blocks(&self.spec, &self.slots, l)
+    }
+
     /// Sets the weights between two dueling streams to zero.
     fn zero_fixed(&mut self) {
         for &(a, b) in &self.fixed_zero {
@@ -261,6 +297,26 @@ impl Mlp {
     /// The ranges of `params` that are fixed at zero (weights between two dueling streams).
     pub fn fixed_zero(&self) -> &[(usize, usize)] {
         &self.fixed_zero
+    }
+
+    /// The complement of [`Mlp::fixed_zero`]: the ranges of `params` that learn, increasing
+    /// (None when nothing is fixed).
+    pub fn live_ranges(&self) -> Option<Vec<(usize, usize)>> {
+        if self.fixed_zero.is_empty() {
+            return None;
+        }
+        let mut live = Vec::new();
+        let mut at = 0;
+        for &(a, b) in &self.fixed_zero {
+            if a > at {
+                live.push((at, a));
+            }
+            at = b;
+        }
+        if at < self.params.len() {
+            live.push((at, self.params.len()));
+        }
+        Some(live)
     }
 
     /// A network with all parameters zero.
@@ -277,14 +333,12 @@ impl Mlp {
         // own stream's half of the inputs (advantage 0..h, value h..2h; the head's value row is
         // its last), the other half is fixed at zero.
         let mut fixed_zero = Vec::new();
-        if spec.head.separate_streams() && has_hidden {
-            let n_layers = slots.len();
-            for (l, s) in slots.iter().enumerate().skip(1) {
-                let half_in = s.n_in / 2;
-                for o in 0..s.n_out {
-                    let value_row = if l + 1 == n_layers { o == s.n_out - 1 } else { o >= s.n_out / 2 };
+        for l in 1..slots.len() {
+            let (Some(blocks), s) = (stream_blocks(&spec, &slots, l), slots[l]) else { continue };
+            for bk in blocks {
+                for o in bk.o0..bk.o0 + bk.rows {
                     let row = s.w + o * s.n_in;
-                    fixed_zero.push(if value_row { (row, row + half_in) } else { (row + half_in, row + s.n_in) });
+                    fixed_zero.push(if bk.i0 == 0 { (row + bk.cols, row + s.n_in) } else { (row, row + bk.i0) });
                 }
             }
         }
@@ -443,10 +497,18 @@ impl Mlp {
                         *v = v.max(0.0);
                     }
                 }
+            } else if let Some(blocks) = self.stream_blocks(l) {
+                // Two streams: each block of Y = bias + X·Wᵀ from its own inputs and weights.
+                for bk in blocks {
+                    let x = Mat { data: &input[bk.i0..], rs: s.n_in, cs: 1 };
+                    let w = Mat { data: &self.params[s.w + bk.o0 * s.n_in + bk.i0..s.b], rs: s.n_in, cs: 1 };
+                    let bias = &bias[bk.o0..bk.o0 + bk.rows];
+                    layer(batch, bk.cols, bk.rows, x, w.t(), bias, relu, &mut y[bk.o0..], s.n_out);
+                }
             } else {
                 // Y = bias + X · Wᵀ, through the ReLU on hidden layers.
                 let x = Mat { data: input, rs: s.n_in, cs: 1 };
-                layer(batch, s.n_in, s.n_out, x, s.weight_mat(&self.params).t(), bias, relu, y);
+                layer(batch, s.n_in, s.n_out, x, s.weight_mat(&self.params).t(), bias, relu, y, s.n_out);
             }
         }
         ws.sparse = use_sparse.then_some(sparse);
@@ -531,6 +593,15 @@ impl Mlp {
                 Some(sp) if l == 0 && s.input_major => {
                     kernels::sparse_weight_grad(gw, gb, dy, &input[..s.n_in], &sp.start, &sp.idx, &sp.val)
                 }
+                // Two streams: each block's dW = dYᵀ · X over its own rows and inputs (the
+                // cross entries are set to zero below).
+                _ if self.stream_blocks(l).is_some() => {
+                    for bk in self.stream_blocks(l).into_iter().flatten() {
+                        let dyt = Mat { data: &dy[bk.o0..], rs: 1, cs: s.n_out };
+                        let x = Mat { data: &input[bk.i0..], rs: s.n_in, cs: 1 };
+                        gemm(bk.rows, batch, bk.cols, dyt, x, &mut gw[bk.o0 * s.n_in + bk.i0..], s.n_in, 1)
+                    }
+                }
                 // dW = dYᵀ · X, written in the weight's own layout.
                 _ => {
                     let (rs, cs) = s.weight_strides();
@@ -541,10 +612,20 @@ impl Mlp {
             if l == 0 {
                 break;
             }
-            // dX = dY · W, then through the ReLU of the previous layer.
+            // dX = dY · W, then through the ReLU of the previous layer (per stream: each
+            // block's inputs from its own rows).
             ws.d_next.resize(batch * s.n_in, 0.0);
-            let dym = Mat { data: dy, rs: s.n_out, cs: 1 };
-            gemm_gated(batch, s.n_out, s.n_in, dym, s.weight_mat(&self.params), input, &mut ws.d_next);
+            if let Some(blocks) = self.stream_blocks(l) {
+                for bk in blocks {
+                    let dym = Mat { data: &dy[bk.o0..], rs: s.n_out, cs: 1 };
+                    let w = Mat { data: &self.params[s.w + bk.o0 * s.n_in + bk.i0..s.b], rs: s.n_in, cs: 1 };
+                    gemm_gated(batch, bk.rows, bk.cols, dym, w, &input[bk.i0..], &mut ws.d_next[bk.i0..], s.n_in);
+                }
+            } else {
+                let dym = Mat { data: dy, rs: s.n_out, cs: 1 };
+                let w = s.weight_mat(&self.params);
+                gemm_gated(batch, s.n_out, s.n_in, dym, w, input, &mut ws.d_next, s.n_in);
+            }
             std::mem::swap(&mut ws.d_cur, &mut ws.d_next);
         }
         for &(a, b) in &self.fixed_zero {
@@ -575,7 +656,26 @@ impl Mlp {
                 continue;
             }
             scratch.b.resize(s.n_out, 0.0);
-            kernels::layer_one(&mut scratch.b, w, &scratch.a, &self.params[s.b..s.b + s.n_out], l + 1 < n_layers);
+            let relu = l + 1 < n_layers;
+            match self.stream_blocks(l) {
+                // Two streams, each block from its own inputs. The dot product's eight partial
+                // sums take the same elements as over the whole row exactly when a stream's
+                // width is a multiple of 8 (the zero terms then add +0 to each sum), so other
+                // widths keep the whole rows.
+                Some(blocks) if blocks[0].cols % 8 == 0 => {
+                    for bk in blocks {
+                        kernels::layer_one(
+                            &mut scratch.b[bk.o0..bk.o0 + bk.rows],
+                            &self.params[s.w + bk.o0 * s.n_in + bk.i0..s.b],
+                            s.n_in,
+                            &scratch.a[bk.i0..bk.i0 + bk.cols],
+                            &self.params[s.b + bk.o0..s.b + bk.o0 + bk.rows],
+                            relu,
+                        );
+                    }
+                }
+                _ => kernels::layer_one(&mut scratch.b, w, s.n_in, &scratch.a, &self.params[s.b..s.b + s.n_out], relu),
+            }
             std::mem::swap(&mut scratch.a, &mut scratch.b);
         }
         scratch.b.resize(self.spec.output, 0.0);
@@ -742,6 +842,101 @@ mod tests {
             worst = worst.max(err);
         }
         assert!(worst < 1e-3, "worst relative gradient error {worst} for {head:?}");
+    }
+
+    /// A shared-trunk dueling network twice as wide holds a two-stream network's parameters in
+    /// the same layout (the same slots, no fixed zeros) and multiplies the zero blocks too:
+    /// the computation two streams replaced.
+    fn dense_twin(m: &Mlp) -> Mlp {
+        let s = m.spec();
+        let Head::Dueling { mean_subtract, separate: true } = s.head else { unreachable!() };
+        let hidden = s.hidden.iter().map(|h| 2 * h).collect();
+        let mut d = Mlp::zeros(MlpSpec {
+            input: s.input,
+            hidden,
+            output: s.output,
+            head: Head::Dueling { mean_subtract, separate: false },
+        });
+        assert_eq!(d.slots, m.slots);
+        assert!(d.fixed_zero.is_empty());
+        d.params.clone_from(&m.params);
+        d
+    }
+
+    #[test]
+    fn two_streams_computed_per_block_give_the_bits_of_the_product_over_zero_blocks() {
+        // Forward, inference, backward (dense and one-hot), then Adam steps: the per-stream
+        // products against the dense products over the zero blocks, bit for bit, for DDQN's
+        // shape, odd widths and a sparse first layer, on batches at tile edges.
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (input, hidden, output, mean_subtract, changes) in [
+            (15, vec![64, 64], 9, true, None),
+            (15, vec![64, 64], 9, false, None),
+            (6, vec![7, 6], 3, true, None),
+            (9, vec![16, 24], 5, false, None),
+            (80, vec![16, 8], 4, true, Some(3)),
+        ] {
+            let spec = MlpSpec { input, hidden, output, head: Head::Dueling { mean_subtract, separate: true } };
+            let mut rng = Rng::seed_from_u64(23);
+            let mut m = Mlp::new(spec, &mut rng);
+            // Dead units: some negative biases, one whole value unit.
+            let slots = m.slots().to_vec();
+            for s in &slots[..slots.len() - 1] {
+                for o in (0..s.n_out).step_by(3) {
+                    m.params[s.b + o] = -3.0;
+                }
+            }
+            let s0 = m.slots()[1];
+            m.params[s0.b + s0.n_out - 1] = -1e3;
+            let mut twin = dense_twin(&m);
+            let mut adam = (crate::Adam::new(m.params.len(), 1e-3), crate::Adam::new(m.params.len(), 1e-3));
+            let mut target = (m.params.clone(), m.params.clone());
+            for step in 0..12 {
+                let batch = [64, 1, 5, 13][step % 4];
+                let x = batch_rows(&mut rng, input, batch, changes);
+                let (mut w1, mut w2) = (Workspace::default(), Workspace::default());
+                let y1 = m.forward(&x, batch, &mut w1).to_vec();
+                let y2 = twin.forward(&x, batch, &mut w2).to_vec();
+                assert_eq!(bits(&y1), bits(&y2), "forward {input}-{output} batch {batch}");
+                for l in 0..w1.acts.len() {
+                    assert_eq!(bits(&w1.acts[l]), bits(&w2.acts[l]), "layer {l} batch {batch}");
+                }
+                let mut w3 = Workspace::default();
+                assert_eq!(bits(m.infer(&x, batch, &mut w3)), bits(&y1), "infer batch {batch}");
+                let d_out: Vec<f32> = (0..batch * output).map(|_| (rng.uniform() * 2.0 - 1.0) as f32).collect();
+                let (mut g1, mut g2) = (vec![f32::NAN; m.params.len()], vec![f32::NAN; m.params.len()]);
+                m.backward(&mut w1, &d_out, &mut g1);
+                twin.backward(&mut w2, &d_out, &mut g2);
+                // The twin computes the cross entries' gradients; the two streams fix them at 0.
+                for &(a, b) in m.fixed_zero() {
+                    assert!(g1[a..b].iter().all(|v| v.to_bits() == 0), "cross gradients are +0");
+                    g2[a..b].fill(0.0);
+                }
+                assert_eq!(bits(&g1), bits(&g2), "backward {input}-{output} batch {batch}");
+                let index: Vec<usize> = (0..batch).map(|b| (b * 5) % output).collect();
+                let value: Vec<f32> = (0..batch).map(|b| d_out[b * output]).collect();
+                let mut g3 = vec![f32::NAN; m.params.len()];
+                m.forward(&x, batch, &mut w1);
+                m.backward_one_hot(&mut w1, &index, &value, &mut g3);
+                let mut g4 = vec![f32::NAN; m.params.len()];
+                twin.forward(&x, batch, &mut w2);
+                twin.backward_one_hot(&mut w2, &index, &value, &mut g4);
+                for &(a, b) in m.fixed_zero() {
+                    g4[a..b].fill(0.0);
+                }
+                assert_eq!(bits(&g3), bits(&g4), "one-hot backward batch {batch}");
+                for b in 0..batch {
+                    let (mut s1, mut s2) = (Scratch::default(), Scratch::default());
+                    let row = &x[b * input..(b + 1) * input];
+                    assert_eq!(bits(m.forward_one(row, &mut s1)), bits(twin.forward_one(row, &mut s2)));
+                }
+                adam.0.step_tracking(&mut m.params, &g1, &mut target.0, 0.01);
+                adam.1.step_tracking(&mut twin.params, &g2, &mut target.1, 0.01);
+                assert_eq!(bits(&m.params), bits(&twin.params), "parameters after step {step}");
+                assert_eq!(bits(&target.0), bits(&target.1), "targets after step {step}");
+                assert_eq!((bits(&adam.0.m), bits(&adam.0.v)), (bits(&adam.1.m), bits(&adam.1.v)), "moments");
+            }
+        }
     }
 
     #[test]
