@@ -311,18 +311,33 @@ mod tests {
     }
 }
 
-/// Two-sided 95% Student-t quantile t_{0.975, df}, from the usual three-decimal table for
-/// df = 1..30 and the normal 1.96 beyond (NaN for df = 0).
-pub fn t975(df: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
-    ];
-    if df == 0 {
-        f64::NAN
-    } else {
-        T.get(df - 1).copied().unwrap_or(1.96)
+/// Quantile `q` of Student's t with `df` degrees of freedom (any positive `df`, also
+/// fractional, as Welch's test needs), exact: from the inverse of the incomplete beta. NaN
+/// for `df <= 0` or a NaN `q`. The one Student-t quantile of esrl: every interval uses it.
+pub fn t_quantile(q: f64, df: f64) -> f64 {
+    if df.is_nan() || df <= 0.0 || q.is_nan() {
+        return f64::NAN;
     }
+    if q == 0.5 {
+        return 0.0;
+    }
+    let upper = q > 0.5;
+    let tail = if upper { 1.0 - q } else { q };
+    let x = beta_quantile(2.0 * tail, df / 2.0, 0.5);
+    let t = (df * (1.0 / x - 1.0)).sqrt();
+    if upper {
+        t
+    } else {
+        -t
+    }
+}
+
+/// Two-sided p-value of a t statistic with `df` degrees of freedom.
+pub fn t_two_sided_p(t: f64, df: f64) -> f64 {
+    if !t.is_finite() {
+        return if t.is_nan() { f64::NAN } else { 0.0 };
+    }
+    beta_inc(df / 2.0, 0.5, df / (df + t * t))
 }
 
 /// Mean of independent values with its 95% Student-t interval.
@@ -342,7 +357,8 @@ pub fn mean_interval(values: &[f64]) -> MeanInterval {
     let mean = values.iter().sum::<f64>() / n.max(1) as f64;
     let sd =
         if n > 1 { (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt() } else { f64::NAN };
-    MeanInterval { n, mean, half: t975(n.saturating_sub(1)) * sd / (n as f64).sqrt() }
+    let half = if n > 1 { t_quantile(0.975, (n - 1) as f64) * sd / (n as f64).sqrt() } else { f64::NAN };
+    MeanInterval { n, mean, half }
 }
 
 #[cfg(test)]
@@ -351,14 +367,35 @@ mod interval_tests {
 
     #[test]
     fn student_t_interval_of_a_hand_computed_sample() {
-        // 1, 2, 3, 4: mean 2.5, s = sqrt(5/3), t_{0.975,3} = 3.182, half = 3.182·s/2.
+        // 1, 2, 3, 4: mean 2.5, s = sqrt(5/3), t_{0.975,3} = 3.182446, half = t·s/2.
         let m = mean_interval(&[1.0, 2.0, 3.0, 4.0]);
         assert_eq!(m.n, 4);
         assert_eq!(m.mean, 2.5);
-        assert!((m.half - 3.182 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-12);
+        assert!((m.half - 3.182446 * (5.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-6);
         assert!(mean_interval(&[7.0]).half.is_nan());
         assert!(mean_interval(&[]).half.is_nan());
-        assert_eq!(t975(1), 12.706);
-        assert_eq!(t975(100), 1.96);
+    }
+
+    #[test]
+    fn the_student_t_quantile_is_exact_at_any_degrees_of_freedom() {
+        // Tabled values to 6 decimals (R's qt); at 10^4 the Cornish-Fisher expansion
+        // z + (z³+z)/(4ν) + (5z⁵+16z³+3z)/(96ν²). No fallback to 1.96 beyond 30.
+        for (df, want) in [
+            (1.0, 12.706205),
+            (7.0, 2.364624),
+            (30.0, 2.042272),
+            (31.0, 2.039513),
+            (40.0, 2.021075),
+            (100.0, 1.983972),
+            (1e4, 1.960201),
+        ] {
+            assert!((t_quantile(0.975, df) - want).abs() < 1e-6, "df {df}: {}", t_quantile(0.975, df));
+        }
+        assert!((t_quantile(0.8, 10.0) - 0.879058).abs() < 1e-6);
+        assert!((t_quantile(0.025, 7.0) + 2.364624).abs() < 1e-6);
+        assert!(t_quantile(0.975, 0.0).is_nan() && t_quantile(f64::NAN, 3.0).is_nan());
+        // Welch's fractional degrees of freedom: between its neighbours.
+        let (a, b, c) = (t_quantile(0.975, 5.0), t_quantile(0.975, 5.5), t_quantile(0.975, 6.0));
+        assert!(a > b && b > c);
     }
 }

@@ -1,13 +1,14 @@
 //! The files of a comparison: `table.md` and `table.csv` (per map and variant: mean ± 95%
-//! interval over seeds and the per-measure maximum, for each of the paper's measures), the
+//! interval over seeds and each measure's best seed, for each of the paper's measures), the
 //! paper's "best training" reading (`best.csv` and a section of `table.md`: per variant the
 //! one training that is best by a criterion fixed in advance, with all its measures), every
 //! run, and one bar chart per measure (PNG and SVG).
 //!
 //! Two best-of readings, labelled: the paper performs several trainings and reports "the
-//! best result achieved". The per-measure maximum takes each measure's best seed on its own
-//! (it can mix trainings in one row); the best training is one run, chosen by its variant's
-//! objective, with all its measures.
+//! best result achieved". The per-measure best takes each measure's best seed on its own (the
+//! largest value; the smallest for the variance of the per-region return), so it can mix
+//! trainings in one row; the best training is one run, chosen by its variant's objective,
+//! with all its measures.
 
 use crate::barchart::{Bar, BarChart};
 use crate::write_atomic;
@@ -71,7 +72,7 @@ pub fn write_comparison(
     let method = methods[0];
     let mut csv = String::from("map,variant,seeds,measure,mean,ci95_low,ci95_high,best,best_seed\n");
     let mut md = format!(
-        "# esrl compare\n\nFinal policies checked with `{}`{}. Each cell: mean ± 95% interval over seeds (Student t), then in brackets the per-measure maximum over seeds (each measure's best seed on its own, so one row can mix trainings; see the best training per variant below for the paper's best-of reading).\n\n",
+        "# esrl compare\n\nFinal policies checked with `{}`{}. Each cell: mean ± 95% interval over seeds (Student t), then in brackets each measure's best value over seeds: the largest, but for the variance of the per-region return the smallest (each measure's best seed on its own, so one row can mix trainings; see the best training per variant below for the paper's best-of reading).\n\n",
         methods.iter().map(|m| m.as_str()).collect::<Vec<_>>().join("`, `"),
         if method == Method::Exact { String::new() } else { format!(" (ε = {eps}, κ = {kappa})") }
     );
@@ -147,7 +148,7 @@ pub fn write_comparison(
             title: title.to_string(),
             ylabel: format!("{name} (method {})", method.as_str()),
             bars,
-            note: "bar: mean over seeds; whiskers: 95% interval; red square: per-measure maximum over seeds".into(),
+            note: "bar: mean over seeds; whiskers: 95% interval; red square: each measure's best seed (largest; smallest for the variance)".into(),
         };
         write_atomic(&out.join(format!("{name}.png")), &chart.to_png())?;
         write_atomic(&out.join(format!("{name}.svg")), chart.to_svg().as_bytes())?;
@@ -234,7 +235,13 @@ mod tests {
         let table = std::fs::read_to_string(out.join("table.csv")).unwrap();
         assert!(table.contains("maze,EID^G_DQN,2,return_mean,15,") && table.contains(",20,2\n"), "{table}");
         assert!(table.contains("maze,EID^G_DQN,2,goal_mean,") && table.contains(",0.9,1\n"), "{table}");
-        assert!(md.contains("per-measure maximum") && md.contains("Rule, fixed in advance"));
+        assert!(
+            md.contains("best value over seeds")
+                && md.contains("the smallest")
+                && md.contains("Rule, fixed in advance")
+        );
+        // The variance's bracket is its smallest value: 4 (seed 2), not 5.
+        assert!(table.contains("maze,EID^G_DQN,2,return_variance,4.5,") && table.contains(",4,2\n"), "{table}");
         std::fs::remove_dir_all(&out).unwrap();
     }
 }

@@ -1,15 +1,18 @@
 //! Statistics that can separate variants: a variant against its baseline, paired by seed.
 //!
-//! Runs with the same seed share their first P episodes (the same start states, network
-//! initialisation and noise), so the per-seed difference removes what the seeds have in
-//! common. For a measure of both runs of each seed this module gives the mean difference
-//! with a 95 % Student-t interval and a percentile bootstrap interval, the two-sided
-//! Wilcoxon signed-rank p-value (exact for small samples), Holm's correction over a family
-//! of comparisons, and the number of seeds a paired t-test would need to detect a
-//! difference of the observed size with 80 % power. Variances are compared by the log of
-//! their ratio, which is symmetric and additive.
+//! Runs of one seed start from the same network initialisation and draw the same start
+//! regions; a variant with stages and its own base algorithm run the same first P episodes
+//! bit for bit. The per-seed difference removes what the runs of a seed have in common (for
+//! comparisons across algorithms, such as against DQNPR, little: Welch's test on the same
+//! values shows how much). For a measure of both runs of each seed this module gives the
+//! mean difference with a 95 % Student-t interval and a percentile bootstrap interval, the
+//! two-sided paired t-test, the two-sided Wilcoxon signed-rank p-value (exact for small
+//! samples), Welch's test, Holm's correction over a family of comparisons, and the number of
+//! seeds a paired t-test would need to detect a difference of the observed size with 80 %
+//! power, with its range over the interval of the mean. Variances are compared by the log
+//! of their ratio, which is symmetric and additive.
 
-use esrl_check::stats::{beta_inc, beta_quantile};
+pub use esrl_check::stats::{t_quantile, t_two_sided_p};
 use esrl_env::{Purpose, Rng};
 
 /// Resamples of the bootstrap.
@@ -36,8 +39,15 @@ pub struct Paired {
     pub wilcoxon_p: f64,
     /// Seeds a paired t-test (two-sided, at the level given to [`paired`]) needs for 80 %
     /// power at the observed mean and standard deviation; None when the mean difference is
-    /// zero or undefined.
+    /// zero or undefined. It rests on the observed effect, an estimate from `n` seeds.
     pub seeds_for_power: Option<usize>,
+    /// The same at the ends of the t interval of the mean difference (the standard deviation
+    /// held): (at the end farther from 0, at the end nearer 0); the second is None (∞) when
+    /// the interval contains 0.
+    pub seeds_for_power_range: (Option<usize>, Option<usize>),
+    /// Welch's two-sided p-value on the same values taken as two independent samples: a
+    /// sensitivity check on the pairing, never the verdict.
+    pub welch_p: f64,
 }
 
 impl Paired {
@@ -46,30 +56,6 @@ impl Paired {
     pub fn defined(&self) -> bool {
         !self.t_p.is_nan()
     }
-}
-
-/// Quantile `q` of Student's t with `df` degrees of freedom (from the incomplete beta).
-pub fn t_quantile(q: f64, df: f64) -> f64 {
-    if q == 0.5 {
-        return 0.0;
-    }
-    let upper = q > 0.5;
-    let tail = if upper { 1.0 - q } else { q };
-    let x = beta_quantile(2.0 * tail, df / 2.0, 0.5);
-    let t = (df * (1.0 / x - 1.0)).sqrt();
-    if upper {
-        t
-    } else {
-        -t
-    }
-}
-
-/// Two-sided p-value of a t statistic with `df` degrees of freedom.
-pub fn t_two_sided_p(t: f64, df: f64) -> f64 {
-    if !t.is_finite() {
-        return if t.is_nan() { f64::NAN } else { 0.0 };
-    }
-    beta_inc(df / 2.0, 0.5, df / (df + t * t))
 }
 
 /// Mean and sample standard deviation.
@@ -218,6 +204,8 @@ pub fn paired(variant: &[f64], baseline: &[f64], seed: u64, power_alpha: f64) ->
             t_p: f64::NAN,
             wilcoxon_p: f64::NAN,
             seeds_for_power: None,
+            seeds_for_power_range: (None, None),
+            welch_p: f64::NAN,
         };
     }
     let (mean, sd) = mean_sd(&d);
@@ -237,7 +225,72 @@ pub fn paired(variant: &[f64], baseline: &[f64], seed: u64, power_alpha: f64) ->
         t_p,
         wilcoxon_p: wilcoxon_signed_rank(&d),
         seeds_for_power: seeds_for_power(mean, sd, power_alpha),
+        seeds_for_power_range: seeds_for_power_range(t_interval(&d), sd, power_alpha),
+        welch_p: welch(variant, baseline).p,
     }
+}
+
+/// [`seeds_for_power`] over the interval `(lo, hi)` of the mean difference, the standard
+/// deviation held at `sd`: at the end farther from 0 (fewest seeds) and at the end nearer 0
+/// (None, unbounded, when the interval contains 0).
+pub fn seeds_for_power_range(interval: (f64, f64), sd: f64, alpha: f64) -> (Option<usize>, Option<usize>) {
+    let (lo, hi) = interval;
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (None, None);
+    }
+    let far = seeds_for_power(lo.abs().max(hi.abs()), sd, alpha);
+    let near = if lo <= 0.0 && hi >= 0.0 { None } else { seeds_for_power(lo.abs().min(hi.abs()), sd, alpha) };
+    (far, near)
+}
+
+/// Welch's unequal-variance t-test of two independent samples.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Welch {
+    /// t = (mean a − mean b) / √(s_a²/n_a + s_b²/n_b).
+    pub t: f64,
+    /// The Welch–Satterthwaite degrees of freedom (fractional).
+    pub df: f64,
+    /// Two-sided p-value.
+    pub p: f64,
+    /// 95 % interval of the difference of the means.
+    pub interval: (f64, f64),
+}
+
+/// Welch's test of `a` against `b` (NaN for fewer than two values in either, or a value
+/// that is not finite; with no spread at all, p = 1 for equal means, else NaN).
+pub fn welch(a: &[f64], b: &[f64]) -> Welch {
+    let nan = Welch { t: f64::NAN, df: f64::NAN, p: f64::NAN, interval: (f64::NAN, f64::NAN) };
+    if a.len() < 2 || b.len() < 2 || a.iter().chain(b).any(|x| !x.is_finite()) {
+        return nan;
+    }
+    let ((ma, sa), (mb, sb)) = (mean_sd(a), mean_sd(b));
+    let (va, vb) = (sa * sa / a.len() as f64, sb * sb / b.len() as f64);
+    let se = (va + vb).sqrt();
+    if se == 0.0 {
+        return if ma == mb { Welch { t: 0.0, df: f64::NAN, p: 1.0, interval: (0.0, 0.0) } } else { nan };
+    }
+    let t = (ma - mb) / se;
+    let df = (va + vb).powi(2) / (va * va / (a.len() - 1) as f64 + vb * vb / (b.len() - 1) as f64);
+    let half = t_quantile(0.975, df) * se;
+    Welch { t, df, p: t_two_sided_p(t, df), interval: (ma - mb - half, ma - mb + half) }
+}
+
+/// Exact two-sided binomial p-value of `k` successes in `n` trials against probability one
+/// half: min(1, 2·min(P(X ≤ k), P(X ≥ k))).
+pub fn binomial_two_sided(k: usize, n: usize) -> f64 {
+    if k > n {
+        return f64::NAN;
+    }
+    // C(n, i) / 2^n, built up in floating point (n is a number of seeds).
+    let mut term = 0.5f64.powi(n as i32);
+    let mut pmf = Vec::with_capacity(n + 1);
+    for i in 0..=n {
+        pmf.push(term);
+        term = term * (n - i) as f64 / (i + 1) as f64;
+    }
+    let below: f64 = pmf[..=k].iter().sum();
+    let above: f64 = pmf[k..].iter().sum();
+    (2.0 * below.min(above)).min(1.0)
 }
 
 /// log(variance of the variant / variance of the baseline) per seed: below 0 where the
@@ -249,6 +302,46 @@ pub fn log_ratios(variant: &[f64], baseline: &[f64]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn binomial_p_values_by_hand() {
+        // 8 seeds: 0 or 8 of 8: 2/256; 1 or 7: 2·9/256; 4: 1.
+        assert!((binomial_two_sided(0, 8) - 2.0 / 256.0).abs() < 1e-15);
+        assert!((binomial_two_sided(8, 8) - 2.0 / 256.0).abs() < 1e-15);
+        assert!((binomial_two_sided(1, 8) - 18.0 / 256.0).abs() < 1e-15);
+        assert!((binomial_two_sided(7, 8) - 18.0 / 256.0).abs() < 1e-15);
+        assert_eq!(binomial_two_sided(4, 8), 1.0);
+        assert!(binomial_two_sided(9, 8).is_nan());
+    }
+
+    #[test]
+    fn welch_matches_hand_computed_and_r_values() {
+        // R: t.test(c(1,2,3,4), c(2,4,6,8,10)): t = -2.2514, df = 5.5208, p = 0.06913.
+        let w = welch(&[1.0, 2.0, 3.0, 4.0], &[2.0, 4.0, 6.0, 8.0, 10.0]);
+        assert!((w.t + 2.251436).abs() < 1e-5 && (w.df - 5.520788).abs() < 1e-5, "{w:?}");
+        assert!((w.p - 0.069134).abs() < 1e-5, "{w:?}");
+        // Equal sizes: t = 1.897367, df = 5.882353, p = 0.107531, where the paired test on the
+        // same values gives p = 0.013236: the pairing matters.
+        let (a, b) = ([2.0, 4.0, 6.0, 8.0, 10.0], [1.0, 2.0, 3.0, 4.0, 5.0]);
+        let w = welch(&a, &b);
+        assert!((w.t - 1.897367).abs() < 1e-5 && (w.df - 5.882353).abs() < 1e-5 && (w.p - 0.107531).abs() < 1e-5);
+        let p = paired(&a, &b, 1, 0.05);
+        assert!((p.t_p - 0.013236).abs() < 1e-5 && p.welch_p == w.p);
+        assert!(welch(&[1.0], &[2.0, 3.0]).p.is_nan() && welch(&[1.0, 1.0], &[1.0, 1.0]).p == 1.0);
+    }
+
+    #[test]
+    fn the_power_range_spans_the_interval_of_the_mean() {
+        // d = 1..5: mean 3, sd 1.581139, 95 % t interval [1.036757, 4.963243]. At α = 0.05
+        // the observed effect needs 5 seeds; the interval's far end 3 and its near end 21
+        // (n = 21: (t.975,20 + t.8,20)²·(sd/1.036757)² = 20.19 ≤ 21; n = 20 gives 20.30 > 20).
+        let p = paired(&[1.0, 2.0, 3.0, 4.0, 5.0], &[0.0; 5], 1, 0.05);
+        assert_eq!(p.seeds_for_power, Some(5));
+        assert_eq!(p.seeds_for_power_range, (Some(3), Some(21)));
+        // An interval that contains 0: no upper end.
+        let q = paired(&[1.0, -2.0, 3.0, 0.5], &[0.0; 4], 1, 0.05);
+        assert!(matches!(q.seeds_for_power_range, (Some(_), None)), "{:?}", q.seeds_for_power_range);
+    }
 
     #[test]
     fn t_quantiles_and_p_values_match_the_table() {

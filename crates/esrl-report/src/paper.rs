@@ -75,6 +75,15 @@ pub enum Measure {
     /// Share of the regions the policy solves: goal probability at least
     /// [`SOLVED_THRESHOLD`] (fixed before any run).
     SolvedShare,
+    /// Average return over the selected regions minus that over the map: paired by seed,
+    /// the gain in the selected regions minus the gain over the map (a difference in
+    /// differences: where the gain lies).
+    ReturnSelectedMinusMap,
+    /// The same for the goal probability.
+    GoalSelectedMinusMap,
+    /// The share of the optimum reached, (G/G* + R/R*)/2 over the map's regions, the
+    /// calibration's score (docs/decisions.md#baseline-calibration); NaN without an optimum.
+    OptimumScore,
 }
 
 /// A region counts as solved from this goal probability on ("reaches the goal more often
@@ -93,6 +102,19 @@ impl Measure {
             Measure::TrainingShareSelected => "training_share_selected",
             Measure::StartsNearGoal => "starts_near_goal",
             Measure::SolvedShare => "solved_share",
+            Measure::ReturnSelectedMinusMap => "return_selected_minus_map",
+            Measure::GoalSelectedMinusMap => "goal_selected_minus_map",
+            Measure::OptimumScore => "optimum_score",
+        }
+    }
+
+    /// Which way is better, for picking a best training: None for measures that describe
+    /// training rather than judge a policy.
+    pub fn better(self) -> Option<Direction> {
+        match self {
+            Measure::ReturnVariance => Some(Direction::Lower),
+            Measure::TrainingShareSelected | Measure::StartsNearGoal => None,
+            _ => Some(Direction::Higher),
         }
     }
 
@@ -107,6 +129,9 @@ impl Measure {
             Measure::TrainingShareSelected => "share of training states in selected regions",
             Measure::StartsNearGoal => "share of episodes started nearest the goal",
             Measure::SolvedShare => "share of regions solved (goal probability ≥ 0.5)",
+            Measure::ReturnSelectedMinusMap => "gain in the selected regions minus gain over the map, return",
+            Measure::GoalSelectedMinusMap => "gain in the selected regions minus gain over the map, goal probability",
+            Measure::OptimumScore => "share of the optimum, (G/G* + R/R*)/2",
         }
     }
 }
@@ -118,6 +143,19 @@ pub enum Direction {
     Higher,
     /// The variant's value is lower.
     Lower,
+}
+
+/// How a claim is tested.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Kind {
+    /// The variant against its baseline, paired by seed (two-sided paired t).
+    Paired,
+    /// The variant's per-seed value against the fixed value `v` (one-sample two-sided t; no
+    /// baseline).
+    AtLeast(f64),
+    /// The share of the variant's seeds whose value is at least `v`, against one half
+    /// (exact two-sided binomial test; no baseline).
+    MostSeeds(f64),
 }
 
 /// One claim: `variant` against `baseline` on `measure` and `map`.
@@ -133,6 +171,8 @@ pub struct Claim {
     pub measure: Measure,
     /// What the paper says.
     pub direction: Direction,
+    /// How it is tested.
+    pub kind: Kind,
 }
 
 /// What a figure draws.
@@ -185,8 +225,128 @@ const fn c(
     measure: Measure,
     direction: Direction,
 ) -> Claim {
-    Claim { variant, baseline, map, measure, direction }
+    Claim { variant, baseline, map, measure, direction, kind: Kind::Paired }
 }
+
+/// A claim about the variant alone: its per-seed values against `v` (one-sample t).
+const fn at_least(variant: &'static str, map: &'static str, measure: Measure, v: f64) -> Claim {
+    Claim { variant, baseline: "", map, measure, direction: Direction::Higher, kind: Kind::AtLeast(v) }
+}
+
+/// A claim about the variant alone: most of its seeds reach `v` (binomial test).
+const fn most(variant: &'static str, map: &'static str, measure: Measure, v: f64) -> Claim {
+    Claim { variant, baseline: "", map, measure, direction: Direction::Higher, kind: Kind::MostSeeds(v) }
+}
+
+/// What "near-optimal" means in the tests of the paper's text: at least this share of the
+/// optimum ([`Measure::OptimumScore`]). Chosen after the first 8-seed Maze results were seen
+/// (the report says so): no DQN seed there reached 0.75, so any threshold from 0.75 up gives
+/// the same verdict on those runs.
+pub const NEAR_OPTIMAL: f64 = 0.9;
+
+/// Tests added to a figure after the first 8-seed Maze results were seen: their own Holm
+/// family within the figure, so the pre-declared families keep their size.
+#[derive(Clone, Copy, Debug)]
+pub struct AddedTests {
+    /// The figure.
+    pub figure: u8,
+    /// Why they were added.
+    pub why: &'static str,
+    /// The comparisons.
+    pub tests: &'static [Claim],
+}
+
+/// Where the paper says a gain lies ("in specific areas", "most in the selected regions"):
+/// tested as differences in differences, the selected-region gain minus the map gain, paired
+/// by seed.
+pub const ADDED: &[AddedTests] = &[
+    AddedTests {
+        figure: 5,
+        why: "the paper places the gain \"in specific areas\": the gain in the selected regions minus the gain over the map",
+        tests: &[
+            c("EID^R_DQN", "DQN", "maze", ReturnSelectedMinusMap, Higher),
+            c("EPR^R_DQN", "DQN", "maze", ReturnSelectedMinusMap, Higher),
+            c("EID^R_DQN", "DQNPR", "maze", ReturnSelectedMinusMap, Higher),
+            c("EPR^R_DQN", "DQNPR", "maze", ReturnSelectedMinusMap, Higher),
+        ],
+    },
+    AddedTests {
+        figure: 16,
+        why: "the paper says the gain is \"mostly higher in critical areas\": the gain in the selected regions minus the gain over the map",
+        tests: &[
+            c("EID^G_DQN", "DQN", "maze", GoalSelectedMinusMap, Higher),
+            c("EPR^G_DQN", "DQN", "maze", GoalSelectedMinusMap, Higher),
+            c("EID^G_DQN", "DQNPR", "maze", GoalSelectedMinusMap, Higher),
+            c("EPR^G_DQN", "DQNPR", "maze", GoalSelectedMinusMap, Higher),
+            c("EID^G_DQN", "DQN", "river-deadend", GoalSelectedMinusMap, Higher),
+            c("EPR^G_DQN", "DQN", "river-deadend", GoalSelectedMinusMap, Higher),
+            c("EID^G_DQN", "DQNPR", "river-deadend", GoalSelectedMinusMap, Higher),
+            c("EPR^G_DQN", "DQNPR", "river-deadend", GoalSelectedMinusMap, Higher),
+        ],
+    },
+];
+
+/// A claim of the paper's text that no figure's table holds.
+#[derive(Clone, Copy, Debug)]
+pub struct TextClaim {
+    /// Its anchor in the report.
+    pub id: &'static str,
+    /// Where the paper says it.
+    pub section: &'static str,
+    /// The paper's words.
+    pub quote: &'static str,
+    /// Our reading, with any threshold.
+    pub claim: &'static str,
+    /// Its tests (one Holm family).
+    pub tests: &'static [Claim],
+}
+
+/// The claims of the paper's text, added after the first 8-seed Maze results were seen.
+pub const TEXT_CLAIMS: &[TextClaim] = &[
+    TextClaim {
+        id: "near-optimal",
+        section: "§5.1.1",
+        quote: "Note that most of the policies achieved through the DQN algorithm act near-optimal, which makes even slight improvements hard to achieve.",
+        claim: "On each Racetrack map, more than half of the DQN seeds reach at least 0.9 of the optimum ((G/G* + R/R*)/2, exact values against value iteration on the MDP).",
+        tests: &[
+            most("DQN", "maze", OptimumScore, NEAR_OPTIMAL),
+            most("DQN", "river-deadend", OptimumScore, NEAR_OPTIMAL),
+            most("DQN", "barto-big", OptimumScore, NEAR_OPTIMAL),
+        ],
+    },
+    TextClaim {
+        id: "dqn-well-elsewhere",
+        section: "§5.1.2",
+        quote: "We restrict ourselves to the Maze map, as we have seen in Section 5.1.1 that the DQN already performs quite well for the other maps and, thus, there is only limited potential for further improvement.",
+        claim: "On Barto-big and River, DQN's mean share of the optimum is at least 0.9 (one-sample t against 0.9).",
+        tests: &[
+            at_least("DQN", "river-deadend", OptimumScore, NEAR_OPTIMAL),
+            at_least("DQN", "barto-big", OptimumScore, NEAR_OPTIMAL),
+        ],
+    },
+    TextClaim {
+        id: "a2c-worse",
+        section: "§5.1.3, §6.1.3",
+        quote: "…which explains the decreased performance compared to the value-based approaches. … all of the A2C-based algorithms can once again not compete with the value-based approaches.",
+        claim: "A2C and its stage variants have a lower average return (objective R) and a lower average goal probability (objective G) than DQN on every Racetrack map, and A2C than DDQN on Maze.",
+        tests: &[
+            c("A2C", "DQN", "maze", ReturnMean, Lower),
+            c("A2C", "DQN", "river-deadend", ReturnMean, Lower),
+            c("A2C", "DQN", "barto-big", ReturnMean, Lower),
+            c("EID^R_A2C", "DQN", "maze", ReturnMean, Lower),
+            c("EID^R_A2C", "DQN", "river-deadend", ReturnMean, Lower),
+            c("EID^R_A2C", "DQN", "barto-big", ReturnMean, Lower),
+            c("A2C", "DDQN", "maze", ReturnMean, Lower),
+            c("A2C", "DQN", "maze", GoalMean, Lower),
+            c("A2C", "DQN", "river-deadend", GoalMean, Lower),
+            c("A2C", "DQN", "barto-big", GoalMean, Lower),
+            c("EID^G_A2C", "DQN", "maze", GoalMean, Lower),
+            c("EID^G_A2C", "DQN", "river-deadend", GoalMean, Lower),
+            c("EID^G_A2C", "DQN", "barto-big", GoalMean, Lower),
+            c("A2C", "DDQN", "maze", GoalMean, Lower),
+        ],
+    },
+];
 
 use Direction::{Higher, Lower};
 use Measure::*;
@@ -443,20 +603,22 @@ mod tests {
 
     #[test]
     fn every_figure_tests_variants_the_grid_runs() {
-        for f in FIGURES {
-            for t in f.tests {
-                for v in [t.variant, t.baseline] {
-                    assert!(variant_settings(v).is_some(), "Fig. {}: {v}", f.number);
+        let added = ADDED.iter().map(|a| (a.figure, a.tests));
+        let text = TEXT_CLAIMS.iter().map(|t| (0, t.tests));
+        for (number, tests) in FIGURES.iter().map(|f| (f.number, f.tests)).chain(added).chain(text) {
+            for t in tests {
+                for v in [t.variant, t.baseline].into_iter().filter(|v| !v.is_empty()) {
+                    assert!(variant_settings(v).is_some(), "Fig. {number}: {v}");
                     assert!(
                         GRID.iter().any(|b| b.maps.contains(&t.map) && b.variants.contains(&v)),
-                        "Fig. {}: {v} on {} is not in the grid",
-                        f.number,
+                        "Fig. {number}: {v} on {} is not in the grid",
                         t.map
                     );
                 }
             }
         }
         assert_eq!(FIGURES.iter().map(|f| f.number).collect::<Vec<_>>(), (5..=21).collect::<Vec<_>>());
+        assert!(ADDED.iter().all(|a| FIGURES.iter().any(|f| f.number == a.figure)));
         assert_eq!(variant_settings("EPR^G_DDQN"), Some(("ddqn", "epr", Some("goal"))));
         assert_eq!(variant_settings("DQNPR"), Some(("dqnpr", "none", None)));
         assert_eq!(variant_settings("EID^X_DQN"), None);

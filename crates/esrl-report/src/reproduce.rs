@@ -13,8 +13,8 @@
 
 use crate::barchart::{Bar, BarChart};
 use crate::mapview::{HeatValues, MapPanels, Panel};
-use crate::paired::{holm, paired, Paired};
-use crate::paper::{Claim, Direction, Figure, Measure, Panels, FIGURES, SOLVED_THRESHOLD};
+use crate::paired::{binomial_two_sided, holm, paired, Paired};
+use crate::paper::{Claim, Direction, Figure, Kind, Measure, Panels, ADDED, FIGURES, SOLVED_THRESHOLD, TEXT_CLAIMS};
 use crate::write_atomic;
 use esrl_env::GridLayout;
 use std::collections::BTreeMap;
@@ -53,6 +53,9 @@ pub struct MapInfo {
     pub selected: Vec<bool>,
     /// Regions in the quarter nearest the goal.
     pub near_goal: Vec<bool>,
+    /// The optimum over all policies per region (goal probability, discounted return), in
+    /// `region_cells` order, where the map is finite (`esrl optimal`).
+    pub optimum: Option<(Vec<f64>, Vec<f64>)>,
 }
 
 fn mean_of(values: &[f64], mask: Option<&[bool]>) -> f64 {
@@ -113,34 +116,35 @@ impl RunData {
                     solved as f64 / self.goal.len() as f64
                 }
             }
-        }
-    }
-
-    /// The measure that picks this variant's best training for the paper's best-of-N
-    /// reading, fixed before any result: what its objective optimises (goal probability for
-    /// ^G variants, average return for ^R variants and the baselines), over the whole map, as
-    /// `esrl compare`'s best training.
-    pub fn best_criterion(&self) -> Measure {
-        if self.variant.contains("^G") {
-            Measure::GoalMean
-        } else {
-            Measure::ReturnMean
+            Measure::ReturnSelectedMinusMap => mean_of(&self.ret, sel) - mean_of(&self.ret, None),
+            Measure::GoalSelectedMinusMap => mean_of(&self.goal, sel) - mean_of(&self.goal, None),
+            Measure::OptimumScore => match &map.optimum {
+                Some((g, r)) if g.len() == self.goal.len() && r.len() == self.ret.len() => {
+                    (mean_of(&self.goal, None) / mean_of(g, None) + mean_of(&self.ret, None) / mean_of(r, None)) / 2.0
+                }
+                _ => f64::NAN,
+            },
         }
     }
 }
 
-/// The paper's best-of-N reading: the seed of `variant` on `map` whose
-/// [`RunData::best_criterion`] is highest (the lowest seed on ties; NaN never wins).
-fn best_run<'r>(runs: &'r [RunData], variant: &str, map: &str, info: &MapInfo) -> Option<&'r RunData> {
+/// The paper's best-of-N reading: the seed of `variant` on `map` whose value of `m` is best
+/// (the largest; the smallest for the variance; the lowest seed on ties; NaN never wins).
+/// None where `m` has no better direction.
+fn best_run<'r>(runs: &'r [RunData], variant: &str, map: &str, info: &MapInfo, m: Measure) -> Option<&'r RunData> {
+    let dir = m.better()?;
     let mut best: Option<(&RunData, f64)> = None;
     for r in runs.iter().filter(|r| r.variant == variant && r.map == map) {
-        let v = r.measure(r.best_criterion(), info);
+        let v = r.measure(m, info);
         if v.is_nan() {
             continue;
         }
         let better = match best {
             None => true,
-            Some((b, bv)) => v > bv || (v == bv && r.seed < b.seed),
+            Some((b, bv)) => match dir {
+                Direction::Higher => v > bv || (v == bv && r.seed < b.seed),
+                Direction::Lower => v < bv || (v == bv && r.seed < b.seed),
+            },
         };
         if better {
             best = Some((r, v));
@@ -154,19 +158,79 @@ fn best_run<'r>(runs: &'r [RunData], variant: &str, map: &str, info: &MapInfo) -
 pub struct Tested {
     /// The claim.
     pub claim: Claim,
-    /// Paired statistics (of ln values for variances); None with fewer than two pairs.
+    /// Paired statistics (of ln values for variances; against the fixed value for a
+    /// one-sample claim); None with fewer than two pairs.
     pub stats: Option<Paired>,
+    /// A claim about most seeds: (seeds at the value, seeds, exact two-sided binomial p).
+    pub binomial: Option<(usize, usize, f64)>,
     /// Seeds run for both the variant and the baseline.
     pub pairs: usize,
     /// The best-of-N reading: the variant's best training's value minus the baseline's
-    /// (ln values for variances), each chosen by [`RunData::best_criterion`].
+    /// (ln values for variances), each picked by the measure compared.
     pub best_difference: f64,
-    /// Holm-adjusted paired t p-value.
+    /// Holm-adjusted p-value of the verdict's test, over the figure's (or text claim's) family.
     pub holm_t: f64,
-    /// Holm-adjusted Wilcoxon p-value.
+    /// Holm-adjusted Wilcoxon p-value (same family).
     pub holm_wilcoxon: f64,
-    /// supports, contradicts, inconclusive, undefined, or missing.
+    /// Holm-adjusted Welch p-value (same family).
+    pub holm_welch: f64,
+    /// Holm-adjusted p-value over every distinct comparison the report tested.
+    pub holm_report: f64,
+    /// Tested comparisons in this family.
+    pub family: usize,
+    /// supports, contradicts, inconclusive, undefined, or missing (the family's Holm).
     pub verdict: &'static str,
+    /// The same with the report-wide Holm.
+    pub verdict_report: &'static str,
+}
+
+impl Tested {
+    /// The raw p-value the verdict reads: the paired (or one-sample) t-test's, or the
+    /// binomial test's for a claim about most seeds; NaN when undefined.
+    pub fn p(&self) -> f64 {
+        match (&self.binomial, &self.stats) {
+            (Some(b), _) => b.2,
+            (None, Some(s)) => s.t_p,
+            _ => f64::NAN,
+        }
+    }
+
+    /// Whether the comparison has an answer.
+    pub fn defined(&self) -> bool {
+        !self.p().is_nan()
+    }
+
+    /// Whether the result has the claimed sign.
+    fn agrees(&self) -> bool {
+        let higher = match (&self.binomial, &self.stats) {
+            (Some((k, n, _)), _) => 2 * k > *n,
+            (None, Some(s)) => s.mean > 0.0,
+            _ => return false,
+        };
+        let lower = match (&self.binomial, &self.stats) {
+            (Some((k, n, _)), _) => 2 * k < *n,
+            (None, Some(s)) => s.mean < 0.0,
+            _ => return false,
+        };
+        match self.claim.direction {
+            Direction::Higher => higher,
+            Direction::Lower => lower,
+        }
+    }
+}
+
+/// The verdict of a two-sided test: *supports* at adjusted p < 0.05 with the claimed sign,
+/// *contradicts* at adjusted p < 0.05 with the other sign, else *inconclusive*.
+pub fn verdict(defined: bool, adjusted_p: f64, agrees: bool) -> &'static str {
+    if !defined {
+        "undefined"
+    } else if adjusted_p < 0.05 && agrees {
+        "supports"
+    } else if adjusted_p < 0.05 {
+        "contradicts"
+    } else {
+        "inconclusive"
+    }
 }
 
 /// How a claim's measure is compared: variances as their logarithm.
@@ -178,16 +242,26 @@ fn compared(c: &Claim, x: f64) -> f64 {
     }
 }
 
-/// Per-seed values of `variant` and `baseline` on `map` for `m`, paired by seed (empty
-/// when the map was not run).
+/// The per-seed values of a claim, in seed order: (variant, baseline) for seeds that ran
+/// both; for a claim about the variant alone, the baseline is the claim's fixed value.
 fn pairs(runs: &[RunData], maps: &BTreeMap<String, MapInfo>, c: &Claim) -> (Vec<f64>, Vec<f64>) {
     let Some(map) = maps.get(c.map) else { return (Vec::new(), Vec::new()) };
     let of = |v: &str| -> BTreeMap<u64, f64> {
         runs.iter().filter(|r| r.variant == v && r.map == c.map).map(|r| (r.seed, r.measure(c.measure, map))).collect()
     };
-    let (a, b) = (of(c.variant), of(c.baseline));
-    let seeds: Vec<u64> = a.keys().filter(|s| b.contains_key(s)).copied().collect();
-    (seeds.iter().map(|s| compared(c, a[s])).collect(), seeds.iter().map(|s| compared(c, b[s])).collect())
+    let a = of(c.variant);
+    match c.kind {
+        Kind::AtLeast(v) | Kind::MostSeeds(v) => {
+            let a: Vec<f64> = a.values().map(|&x| compared(c, x)).collect();
+            let n = a.len();
+            (a, vec![v; n])
+        }
+        Kind::Paired => {
+            let b = of(c.baseline);
+            let seeds: Vec<u64> = a.keys().filter(|s| b.contains_key(s)).copied().collect();
+            (seeds.iter().map(|s| compared(c, a[s])).collect(), seeds.iter().map(|s| compared(c, b[s])).collect())
+        }
+    }
 }
 
 /// The level at which a comparison of a family of `m` tested comparisons needs its raw
@@ -198,70 +272,147 @@ fn family_alpha(m: usize) -> f64 {
 }
 
 /// Tests a figure's claims: Holm over the comparisons that were tested (at least two paired
-/// seeds and a defined statistic), the family whose error rate the verdicts control.
+/// seeds with a defined t-test); the report-wide Holm is filled in by [`test_report`].
 pub fn test_figure(f: &Figure, runs: &[RunData], maps: &BTreeMap<String, MapInfo>) -> Vec<Tested> {
-    let paired_sets: Vec<(Vec<f64>, Vec<f64>)> = f.tests.iter().map(|c| pairs(runs, maps, c)).collect();
+    test_family(f.number as u64 * 100, f.tests, runs, maps)
+}
+
+/// Tests one family of claims; `seed_base + k` names the bootstrap stream of claim `k`.
+pub fn test_family(
+    seed_base: u64,
+    claims: &[Claim],
+    runs: &[RunData],
+    maps: &BTreeMap<String, MapInfo>,
+) -> Vec<Tested> {
+    let paired_sets: Vec<(Vec<f64>, Vec<f64>)> = claims.iter().map(|c| pairs(runs, maps, c)).collect();
     let stats_at = |alpha: f64| -> Vec<Option<Paired>> {
         paired_sets
             .iter()
             .enumerate()
-            .map(|(k, (a, b))| (a.len() >= 2).then(|| paired(a, b, f.number as u64 * 100 + k as u64, alpha)))
+            .map(|(k, (a, b))| (a.len() >= 2).then(|| paired(a, b, seed_base + k as u64, alpha)))
             .collect()
     };
+    let binomials: Vec<Option<(usize, usize, f64)>> = claims
+        .iter()
+        .zip(&paired_sets)
+        .map(|(c, (a, _))| match c.kind {
+            Kind::MostSeeds(v) if a.len() >= 2 && a.iter().all(|x| x.is_finite()) => {
+                let k = a.iter().filter(|&&x| x >= v).count();
+                Some((k, a.len(), binomial_two_sided(k, a.len())))
+            }
+            _ => None,
+        })
+        .collect();
+    let p_of = |i: usize, s: &Option<Paired>| -> f64 {
+        match (&binomials[i], s) {
+            (Some(b), _) => b.2,
+            (None, Some(s)) => s.t_p,
+            _ => f64::NAN,
+        }
+    };
     // The family is known once the statistics are: then the power at its level.
-    let tested = stats_at(0.05).iter().filter(|s| s.as_ref().is_some_and(Paired::defined)).count();
+    let first = stats_at(0.05);
+    let tested = (0..claims.len()).filter(|&i| !p_of(i, &first[i]).is_nan()).count();
     let stats = stats_at(family_alpha(tested));
-    let present: Vec<usize> = (0..stats.len()).filter(|&i| stats[i].as_ref().is_some_and(Paired::defined)).collect();
-    let adjust = |p: &dyn Fn(&Paired) -> f64| {
-        let adjusted = holm(&present.iter().map(|&i| p(stats[i].as_ref().expect("present"))).collect::<Vec<_>>());
-        let mut all = vec![f64::NAN; stats.len()];
+    let present: Vec<usize> = (0..claims.len()).filter(|&i| !p_of(i, &stats[i]).is_nan()).collect();
+    let adjust = |p: &dyn Fn(usize) -> f64| {
+        let adjusted = holm(&present.iter().map(|&i| p(i)).collect::<Vec<_>>());
+        let mut all = vec![f64::NAN; claims.len()];
         for (k, &i) in present.iter().enumerate() {
             all[i] = adjusted[k];
         }
         all
     };
-    let ht = adjust(&|s| s.t_p);
-    let hw = adjust(&|s| s.wilcoxon_p);
-    f.tests
+    let ht = adjust(&|i| p_of(i, &stats[i]));
+    let stats_ref = &stats;
+    let side = |get: fn(&Paired) -> f64| move |i: usize| stats_ref[i].as_ref().map_or(f64::NAN, get);
+    let hw = adjust(&side(|s| s.wilcoxon_p));
+    let hwe = adjust(&side(|s| s.welch_p));
+    claims
         .iter()
         .enumerate()
         .map(|(i, c)| {
             let best_difference = maps
                 .get(c.map)
                 .and_then(|info| {
-                    let v = best_run(runs, c.variant, c.map, info)?;
-                    let b = best_run(runs, c.baseline, c.map, info)?;
-                    Some(compared(c, v.measure(c.measure, info)) - compared(c, b.measure(c.measure, info)))
+                    let v = best_run(runs, c.variant, c.map, info, c.measure)?.measure(c.measure, info);
+                    let b = match c.kind {
+                        Kind::Paired => {
+                            compared(c, best_run(runs, c.baseline, c.map, info, c.measure)?.measure(c.measure, info))
+                        }
+                        Kind::AtLeast(x) | Kind::MostSeeds(x) => x,
+                    };
+                    Some(compared(c, v) - b)
                 })
                 .unwrap_or(f64::NAN);
             let pairs = paired_sets[i].0.len();
-            let Some(s) = stats[i].clone() else {
-                return Tested {
-                    claim: *c,
-                    stats: None,
-                    pairs,
-                    best_difference,
-                    holm_t: f64::NAN,
-                    holm_wilcoxon: f64::NAN,
-                    verdict: "missing",
-                };
+            let mut t = Tested {
+                claim: *c,
+                stats: stats[i].clone(),
+                binomial: binomials[i],
+                pairs,
+                best_difference,
+                holm_t: ht[i],
+                holm_wilcoxon: hw[i],
+                holm_welch: hwe[i],
+                holm_report: f64::NAN,
+                family: present.len(),
+                verdict: "missing",
+                verdict_report: "missing",
             };
-            let agrees = match c.direction {
-                Direction::Higher => s.mean > 0.0,
-                Direction::Lower => s.mean < 0.0,
-            };
-            let verdict = if !s.defined() {
-                "undefined"
-            } else if ht[i] < 0.05 && agrees {
-                "supports"
-            } else if ht[i] < 0.05 {
-                "contradicts"
-            } else {
-                "inconclusive"
-            };
-            Tested { claim: *c, stats: Some(s), pairs, best_difference, holm_t: ht[i], holm_wilcoxon: hw[i], verdict }
+            if t.stats.is_some() {
+                t.verdict = verdict(t.defined(), ht[i], t.agrees());
+                t.verdict_report = t.verdict;
+            }
+            t
         })
         .collect()
+}
+
+/// Every family of the report: per figure its pre-declared comparisons and, after them, the
+/// comparisons added later ([`ADDED`], their own family); then the text claims
+/// ([`TEXT_CLAIMS`], a family each). Then Holm once over every distinct comparison that was
+/// tested (a comparison in two figures counts once), written into each.
+pub fn test_report(
+    runs: &[RunData],
+    maps: &BTreeMap<String, MapInfo>,
+) -> (Vec<(Vec<Tested>, Vec<Tested>)>, Vec<Vec<Tested>>) {
+    let figures: Vec<(Vec<Tested>, Vec<Tested>)> = FIGURES
+        .iter()
+        .map(|f| {
+            let added: Vec<Claim> =
+                ADDED.iter().filter(|a| a.figure == f.number).flat_map(|a| a.tests.iter().copied()).collect();
+            (test_figure(f, runs, maps), test_family(f.number as u64 * 100 + 50, &added, runs, maps))
+        })
+        .collect();
+    let text: Vec<Vec<Tested>> = TEXT_CLAIMS
+        .iter()
+        .enumerate()
+        .map(|(i, t)| test_family(10_000 + 100 * i as u64, t.tests, runs, maps))
+        .collect();
+    // The distinct tested hypotheses, by claim.
+    let mut distinct: BTreeMap<String, f64> = BTreeMap::new();
+    let all = figures.iter().flat_map(|(a, b)| a.iter().chain(b)).chain(text.iter().flatten());
+    for t in all.filter(|t| t.defined()) {
+        distinct.insert(format!("{:?}", t.claim), t.p());
+    }
+    let keys: Vec<String> = distinct.keys().cloned().collect();
+    let adjusted = holm(&distinct.values().copied().collect::<Vec<_>>());
+    let report: BTreeMap<String, f64> = keys.into_iter().zip(adjusted).collect();
+    let fill = |ts: Vec<Tested>| -> Vec<Tested> {
+        ts.into_iter()
+            .map(|mut t| {
+                if let Some(&p) = report.get(&format!("{:?}", t.claim)).filter(|_| t.defined()) {
+                    t.holm_report = p;
+                    t.verdict_report = verdict(true, p, t.agrees());
+                }
+                t
+            })
+            .collect()
+    };
+    let figures = figures.into_iter().map(|(a, b)| (fill(a), fill(b))).collect();
+    let text = text.into_iter().map(fill).collect();
+    (figures, text)
 }
 
 /// A figure's verdict from its comparisons; when some were not run (or undefined), how many
@@ -488,30 +639,108 @@ fn bar_panels(
     Ok(md)
 }
 
-/// The seeds the best-of-N column picked, per map of the figure's comparisons and variant.
-fn best_trainings(f: &Figure, runs: &[RunData], maps: &BTreeMap<String, MapInfo>) -> String {
-    let mut figure_maps: Vec<&str> = Vec::new();
-    for c in f.tests {
-        if !figure_maps.contains(&c.map) {
-            figure_maps.push(c.map);
-        }
-    }
+/// The trainings the best-of-N column picked: per comparison's variant, map and measure,
+/// the best seed by that measure.
+fn best_trainings(tests: &[Tested], runs: &[RunData], maps: &BTreeMap<String, MapInfo>) -> String {
+    let mut seen = std::collections::BTreeSet::new();
     let mut rows = String::new();
-    for map in figure_maps {
-        let Some(info) = maps.get(map) else { continue };
-        for v in f.variants {
-            let n = runs.iter().filter(|r| r.variant == *v && r.map == map).count();
-            if let Some(b) = best_run(runs, v, map, info) {
-                let m = b.best_criterion();
-                let _ =
-                    writeln!(rows, "| {v} | {map} | {n} | {} | {}: {} |", b.seed, m.title(), fmt(b.measure(m, info)));
+    for c in tests.iter().map(|t| t.claim) {
+        let Some(info) = maps.get(c.map) else { continue };
+        for v in [c.variant, c.baseline].into_iter().filter(|v| !v.is_empty()) {
+            if !seen.insert((v, c.map, c.measure.key())) {
+                continue;
+            }
+            let n = runs.iter().filter(|r| r.variant == v && r.map == c.map).count();
+            if let Some(b) = best_run(runs, v, c.map, info, c.measure) {
+                let _ = writeln!(
+                    rows,
+                    "| {v} | {} | {} | {n} | {} | {} |",
+                    c.map,
+                    c.measure.title(),
+                    b.seed,
+                    fmt(b.measure(c.measure, info))
+                );
             }
         }
     }
     if rows.is_empty() {
         return String::new();
     }
-    format!("\nBest of N, the trainings it picked:\n\n| variant | map | seeds | best seed | by |\n|---|---|---|---|---|\n{rows}")
+    format!("\nBest of N, the trainings it picked (each by the measure compared):\n\n| variant | map | measure | seeds | best seed | value |\n|---|---|---|---|---|---|\n{rows}")
+}
+
+/// The rows of a family's comparisons (`declared` claims in it, `report` in the report's
+/// family).
+fn claims_table(tests: &[Tested], declared: usize, report: usize) -> String {
+    if tests.is_empty() {
+        return String::new();
+    }
+    let family = tests.first().map_or(0, |t| t.family);
+    let mut body = format!(
+        "Holm's families: this table, m = {family} tested of {declared}; the report, M = {report}.\n\n\
+| comparison | map | measure | seeds | mean difference | 95% t interval | 95% bootstrap | two-sided p | Holm (m) | Holm (M) | Wilcoxon p (Holm) | Welch p (Holm) | seeds for 80% power at the observed effect [over its interval] | best of N | verdict (M) | verdict |\n\
+|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    );
+    for t in tests {
+        let c = t.claim;
+        let dir = if c.direction == Direction::Higher { ">" } else { "<" };
+        let comparison = match c.kind {
+            Kind::Paired => format!("{} {dir} {}", c.variant, c.baseline),
+            Kind::AtLeast(v) => format!("{} ≥ {v} (mean over seeds)", c.variant),
+            Kind::MostSeeds(v) => format!("most {} seeds ≥ {v}", c.variant),
+        };
+        let measure = if c.measure == Measure::ReturnVariance {
+            "ln variance".to_string()
+        } else {
+            c.measure.title().to_string()
+        };
+        let Some(s) = &t.stats else {
+            let _ = writeln!(
+                body,
+                "| {comparison} | {} | {measure} | {} | – | – | – | – | – | – | – | – | – | {} | missing | missing |",
+                c.map,
+                t.pairs,
+                fmt(t.best_difference)
+            );
+            continue;
+        };
+        let boot = if s.n >= 5 { format!("[{}, {}]", fmt(s.bootstrap.0), fmt(s.bootstrap.1)) } else { "–".into() };
+        let seeds = |n: Option<usize>| n.map_or("∞".to_string(), |n| n.to_string());
+        let power = match s.seeds_for_power.filter(|_| t.binomial.is_none()) {
+            None => "–".to_string(),
+            Some(n) => {
+                let (far, near) = s.seeds_for_power_range;
+                format!("{n} [{}, {}]", seeds(far), seeds(near))
+            }
+        };
+        let (mean, interval, wil, welch) = match t.binomial {
+            Some((k, n, _)) => (format!("{k} of {n} seeds"), "–".to_string(), "–".to_string(), "–".to_string()),
+            None => (
+                fmt(s.mean),
+                format!("[{}, {}]", fmt(s.t_interval.0), fmt(s.t_interval.1)),
+                format!("{} ({})", fmt_p(s.wilcoxon_p), fmt_p(t.holm_wilcoxon)),
+                format!("{} ({})", fmt_p(s.welch_p), fmt_p(t.holm_welch)),
+            ),
+        };
+        let boot = if t.binomial.is_some() { "–".to_string() } else { boot };
+        let _ = writeln!(
+            body,
+            "| {comparison} | {} | {measure} | {} | {mean} | {interval} | {boot} | {} | {} | {} | {wil} | {welch} | {power} | {} | {} | {} |",
+            c.map,
+            s.n,
+            fmt_p(t.p()),
+            fmt_p(t.holm_t),
+            fmt_p(t.holm_report),
+            fmt(t.best_difference),
+            t.verdict_report,
+            t.verdict
+        );
+    }
+    body.push('\n');
+    if tests.iter().any(|t| t.claim.kind == Kind::Paired && !t.claim.variant.ends_with(t.claim.baseline)) {
+        body.push_str("(Across algorithms, for example against DQNPR, the paired runs share the initialisation and the start regions only.)\n");
+    }
+    body
 }
 
 /// Median and quartiles of the finite values of a sample (NaN for none), interpolated
@@ -601,6 +830,8 @@ pub struct ReportHeader {
     pub overrides: Vec<String>,
     /// Finished runs left out because they could not be read, each with why.
     pub skipped: Vec<String>,
+    /// What was changed or added after a result was seen, each in a sentence.
+    pub disclosures: Vec<String>,
 }
 
 /// Writes `report.md` and every figure into `out`; returns the report's text.
@@ -635,82 +866,87 @@ pub fn write_report(
         let _ = writeln!(md, "Settings changed from the paper's for every run: `{}`.\n", header.overrides.join("`, `"));
     }
     md.push_str(
-        "**Verdict rule (fixed before any result):** each claim is a comparison of a variant with its baseline, paired by seed \
-(runs with one seed share their first P episodes). Its p-value is the two-sided paired t-test's, Holm-adjusted over the \
-figure's comparisons. A comparison *supports* the claim when the adjusted p < 0.05 and the mean difference has the claimed \
-sign, *contradicts* it when p < 0.05 with the other sign, and is *inconclusive* otherwise; it is *undefined* when the t-test \
-has no answer (a non-finite value such as the log of a zero variance, or identical differences for every seed) and \
-*missing* with fewer than two seeds run for both. Holm's family is the figure's comparisons that were tested (those \
-are the hypotheses whose family-wise error it controls). A figure is *supported* when every \
+        "**Verdict rule (fixed before any result):** each claim is a comparison of a variant with its baseline, paired by seed. \
+Runs of one seed start from the same network initialisation and draw the same start regions; a variant with stages and its \
+own base algorithm (EID/EPR on DQN with DQN, on DDQN with DDQN) run bit-identical first P episodes and then go their own \
+ways. DQNPR shares with DQN only the initialisation, the start regions and the episodes before its first prioritised replay \
+draw (on Maze it diverges within the first 30 episodes), and A2C shares the start regions: comparisons across algorithms pair \
+runs that have little in common, and Welch's column shows what the pairing removes. The p-value is the paired t-test's, \
+**two-sided** (H0: mean difference 0, against a difference of either sign), Holm-adjusted over the figure's comparisons; \
+the verdict then checks the sign. A comparison *supports* the claim when the adjusted p < 0.05 **and** the mean difference \
+has the claimed sign (so it is a one-sided test at 0.025), *contradicts* it when p < 0.05 with the other sign, and is \
+*inconclusive* otherwise; it is *undefined* when the t-test has no answer (a non-finite value such as the log of a zero \
+variance, or identical differences for every seed) and *missing* with fewer than two seeds run for both. Holm's family is \
+the figure's comparisons that were tested (those are the hypotheses whose family-wise error it controls). **The families \
+grow as more of the grid is run**: an adjusted p-value can only grow with its family, so a claim supported on part of the \
+grid can become inconclusive when the rest is run, and each verdict speaks for the comparisons tested so far. Beside the \
+figure's column, the report-wide column adjusts over every distinct comparison this report tested at once (a comparison \
+shown in two figures counts once), with its own verdict. A figure is *supported* when every \
 comparison supports, *partly supported* when some do and none contradicts, *contradicted* when some contradict and none \
 supports, *mixed* when both happen; when some were not tested it says on how many of its comparisons the verdict rests. \
 Variances are compared as log-ratios. The exact Wilcoxon signed-rank p-value and its Holm adjustment are shown as a check \
 without the normality assumption (with n seeds its smallest two-sided value is 2/2^n, so 8 seeds cannot pass Holm over a \
-large family). The percentile bootstrap interval is shown from 5 seeds on; below about 10 it is too narrow (it undercovers), \
-so the t interval is the one to read. \"Seeds for 80 % power\" is what a paired t-test at level 0.05/m (m comparisons \
-tested in the figure: the strictest step of Holm, so conservative) would need for a difference of the observed mean and spread. \
-\"Best of N\" is the paper's reading, secondary: the difference between the variant's best training and the baseline's, \
-each chosen before looking by its own objective over the whole map (goal probability for ^G variants, average return for \
-^R variants and the baselines).\n\n",
+large family). Welch's test takes the same values as two independent samples, a sensitivity check on the pairing and never \
+the verdict: where its p is smaller than the paired one, the runs of a seed were not positively correlated. The percentile \
+bootstrap interval is shown from 5 seeds on; below about 10 it is too narrow (it undercovers), so the t interval is the one \
+to read. \"Seeds for 80 % power\" is what a paired t-test at level 0.05/m (m comparisons tested in the family: the strictest \
+step of Holm, so conservative) would need for a difference of the **observed** mean and spread: it rests on estimates from \
+these seeds and is not the power of this test (an effect that passed tends to be overestimated, so the number tends to be \
+too small); in brackets the same at the two ends of the 95 % t interval of the mean (∞ when it contains 0). \"Best of N\" is \
+the paper's reading, secondary: the difference between the variant's best training and the baseline's, each picked on the \
+measure compared (the largest; for the variance the smallest), so each row may pick other trainings.\n\n",
     );
-    let mut summary = String::from("| figure | claim | verdict |\n|---|---|---|\n");
-    let mut body = String::new();
-    for f in FIGURES {
-        let tests = test_figure(f, runs, maps);
-        let verdict = figure_verdict(&tests);
-        let _ = writeln!(summary, "| [{}](#fig-{}) | {} | **{verdict}** |", f.number, f.number, f.claim);
-        let _ = writeln!(body, "\n## Fig. {}: {} <a id=\"fig-{}\"></a>\n", f.number, f.caption, f.number);
-        let _ = writeln!(body, "*The paper:* {}\n\n*Verdict:* **{verdict}**\n", f.claim);
-        if !tests.is_empty() {
-            body.push_str("| comparison | map | measure | seeds | mean difference | 95% t interval | 95% bootstrap | paired t p (Holm) | Wilcoxon p (Holm) | seeds for 80% power | best of N | verdict |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
-        }
-        for t in &tests {
-            let c = t.claim;
-            let dir = if c.direction == Direction::Higher { ">" } else { "<" };
-            let measure = if c.measure == Measure::ReturnVariance {
-                "ln variance".to_string()
-            } else {
-                c.measure.title().to_string()
-            };
-            match &t.stats {
-                None => {
-                    let _ = writeln!(
-                        body,
-                        "| {} {dir} {} | {} | {measure} | {} | – | – | – | – | – | – | {} | missing |",
-                        c.variant,
-                        c.baseline,
-                        c.map,
-                        t.pairs,
-                        fmt(t.best_difference)
-                    );
-                }
-                Some(s) => {
-                    let boot = if s.n >= 5 {
-                        format!("[{}, {}]", fmt(s.bootstrap.0), fmt(s.bootstrap.1))
-                    } else {
-                        "–".into()
-                    };
-                    let _ = writeln!(
-                        body,
-                        "| {} {dir} {} | {} | {measure} | {} | {} | [{}, {}] | {boot} | {} ({}) | {} ({}) | {} | {} | {} |",
-                        c.variant,
-                        c.baseline,
-                        c.map,
-                        s.n,
-                        fmt(s.mean),
-                        fmt(s.t_interval.0),
-                        fmt(s.t_interval.1),
-                        fmt_p(s.t_p),
-                        fmt_p(t.holm_t),
-                        fmt_p(s.wilcoxon_p),
-                        fmt_p(t.holm_wilcoxon),
-                        s.seeds_for_power.map(|n| n.to_string()).unwrap_or_else(|| "–".into()),
-                        fmt(t.best_difference),
-                        t.verdict
-                    );
-                }
+    if !header.disclosures.is_empty() {
+        let _ = writeln!(
+            md,
+            "**Changed or added after a result was seen:**\n\n{}\n",
+            header.disclosures.iter().map(|s| format!("* {s}")).collect::<Vec<_>>().join("\n")
+        );
+    }
+    let (figure_tests, text_tests) = test_report(runs, maps);
+    let families: usize = {
+        let mut keys = std::collections::BTreeSet::new();
+        for t in figure_tests.iter().flat_map(|(a, b)| a.iter().chain(b)).chain(text_tests.iter().flatten()) {
+            if t.defined() {
+                keys.insert(format!("{:?}", t.claim));
             }
         }
+        keys.len()
+    };
+    let _ = writeln!(md, "The report-wide Holm family holds **{families}** distinct tested comparisons.\n");
+    let mut summary = String::from("| figure | claim | verdict | verdict, report-wide Holm |\n|---|---|---|---|\n");
+    let mut body = String::new();
+    for (f, (tests, added)) in FIGURES.iter().zip(figure_tests) {
+        let verdict = figure_verdict(&tests);
+        let report_view: Vec<Tested> = tests
+            .iter()
+            .cloned()
+            .map(|mut t| {
+                t.verdict = t.verdict_report;
+                t
+            })
+            .collect();
+        let verdict_report = figure_verdict(&report_view);
+        let _ =
+            writeln!(summary, "| [{}](#fig-{}) | {} | **{verdict}** | {verdict_report} |", f.number, f.number, f.claim);
+        let _ = writeln!(body, "\n## Fig. {}: {} <a id=\"fig-{}\"></a>\n", f.number, f.caption, f.number);
+        let _ = writeln!(
+            body,
+            "*The paper:* {}\n\n*Verdict:* **{verdict}** (report-wide Holm: {verdict_report})\n",
+            f.claim
+        );
+        body.push_str(&claims_table(&tests, f.tests.len(), families));
+        if !added.is_empty() {
+            let why: Vec<&str> = ADDED.iter().filter(|a| a.figure == f.number).map(|a| a.why).collect();
+            let _ = writeln!(
+                body,
+                "\n*Added after the first results were seen* ({}); a Holm family of its own, not part of the figure's verdict:\n",
+                why.join("; ")
+            );
+            body.push_str(&claims_table(&added, added.len(), families));
+        }
+        let mut all = tests.clone();
+        all.extend(added);
         body.push('\n');
         let panels = match f.panels {
             Panels::Heat { map, property } => match maps.get(map) {
@@ -725,11 +961,20 @@ each chosen before looking by its own objective over the whole map (goal probabi
         };
         body.push_str(&panels);
         // The best trainings of the figure's variants (the best-of-N column's choices).
-        body.push_str(&best_trainings(f, runs, maps));
+        body.push_str(&best_trainings(&all, runs, maps));
     }
     md.push_str("## Verdicts\n\n");
     md.push_str(&summary);
     md.push_str(&body);
+    md.push_str("\n## Claims of the text\n\nClaims the paper makes in its text rather than its figures, each a Holm family of its own (added after the first results were seen). \"Share of the optimum\" is (G/G* + R/R*)/2 over the map's regions, G and R the exact goal probability and discounted return, G* and R* those of the optimal policy (value iteration on the MDP, `esrl optimal`); MiniGrid has no computable optimum, so its \"DQN already performs quite well\" is not tested.\n");
+    for (t, tests) in TEXT_CLAIMS.iter().zip(&text_tests) {
+        let _ = writeln!(
+            md,
+            "\n### {} ({}) <a id=\"{}\"></a>\n\n*The paper:* \"{}\"\n\n*Tested:* {}\n",
+            t.id, t.section, t.id, t.quote, t.claim
+        );
+        md.push_str(&claims_table(tests, t.tests.len(), families));
+    }
     md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
     md.push_str(&learning_curves(runs, out)?);
     write_atomic(&out.join("report.md"), md.as_bytes())?;
@@ -893,6 +1138,7 @@ mod tests {
             region_cells: (0..4).map(|i| (0, i)).collect(),
             selected: vec![false, false, true, true],
             near_goal: vec![true, false, false, false],
+            optimum: Some((vec![1.0; 4], vec![10.0; 4])),
         }
     }
 
@@ -951,6 +1197,7 @@ mod tests {
                 map: "maze",
                 measure: Measure::ReturnMeanSelected,
                 direction: Direction::Higher,
+                kind: Kind::Paired,
             },
             Claim {
                 variant: "EPR^R_DQN",
@@ -958,6 +1205,7 @@ mod tests {
                 map: "maze",
                 measure: Measure::ReturnMeanSelected,
                 direction: Direction::Higher,
+                kind: Kind::Paired,
             },
             Claim {
                 variant: "EID^G_DQN",
@@ -965,6 +1213,7 @@ mod tests {
                 map: "maze",
                 measure: Measure::ReturnMeanSelected,
                 direction: Direction::Higher,
+                kind: Kind::Paired,
             },
         ];
         let f = Figure {
@@ -1007,5 +1256,158 @@ mod tests {
         assert_eq!(figure_verdict(&t), "contradicted (1 of 3 comparisons tested)");
         // A figure that claims no difference is not tested.
         assert_eq!(figure_verdict(&[]), "not tested (no difference claimed)");
+    }
+
+    fn claim(
+        variant: &'static str,
+        baseline: &'static str,
+        measure: Measure,
+        direction: Direction,
+        kind: Kind,
+    ) -> Claim {
+        Claim { variant, baseline, map: "maze", measure, direction, kind }
+    }
+
+    fn maps() -> BTreeMap<String, MapInfo> {
+        BTreeMap::from([("maze".to_string(), map())])
+    }
+
+    #[test]
+    fn the_test_is_two_sided_and_the_verdict_checks_the_sign() {
+        // Differences 1..5: t = 4.242641, df 4, p = 0.013236: supports a claimed rise,
+        // contradicts a claimed fall.
+        let mut runs = Vec::new();
+        for (seed, d) in [1.0, 2.0, 3.0, 4.0, 5.0].into_iter().enumerate() {
+            runs.push(run("DQN", seed as u64, [0.0; 4]));
+            runs.push(run("EID^R_DQN", seed as u64, [d; 4]));
+        }
+        for (dir, want) in [(Direction::Higher, "supports"), (Direction::Lower, "contradicts")] {
+            let t =
+                test_family(1, &[claim("EID^R_DQN", "DQN", Measure::ReturnMean, dir, Kind::Paired)], &runs, &maps());
+            assert!((t[0].p() - 0.013236).abs() < 1e-6 && t[0].verdict == want, "{:?}", t[0].verdict);
+        }
+        // Differences −2, 0, 4, 4, 4, 4: t = 2.150033, df 5, two-sided p = 0.084242 (one-sided
+        // it would be 0.042): inconclusive.
+        let mut runs = Vec::new();
+        for (seed, d) in [-2.0, 0.0, 4.0, 4.0, 4.0, 4.0].into_iter().enumerate() {
+            runs.push(run("DQN", seed as u64, [0.0; 4]));
+            runs.push(run("EID^R_DQN", seed as u64, [d; 4]));
+        }
+        let t = test_family(
+            1,
+            &[claim("EID^R_DQN", "DQN", Measure::ReturnMean, Direction::Higher, Kind::Paired)],
+            &runs,
+            &maps(),
+        );
+        assert!((t[0].p() - 0.084242).abs() < 1e-6, "{}", t[0].p());
+        assert_eq!(t[0].verdict, "inconclusive");
+        assert_eq!(verdict(true, 0.01, false), "contradicts");
+    }
+
+    #[test]
+    fn differences_in_differences_test_where_the_gain_lies() {
+        // Baseline 1 everywhere; the variant gains x in the selected regions (2 and 3) only:
+        // gain there x, over the map x/2, so D = x/2 = 1..5 (mean 3, p = 0.013236). A variant
+        // that gains everywhere alike has D = 0 (p = 1), though its selected gain is clear.
+        let (mut where_, mut alike) = (Vec::new(), Vec::new());
+        for (seed, x) in [2.0, 4.0, 6.0, 8.0, 10.0].into_iter().enumerate() {
+            let seed = seed as u64;
+            for v in [&mut where_, &mut alike] {
+                v.push(run("DQN", seed, [1.0; 4]));
+            }
+            where_.push(run("EID^R_DQN", seed, [1.0, 1.0, 1.0 + x, 1.0 + x]));
+            alike.push(run("EID^R_DQN", seed, [1.0 + x; 4]));
+        }
+        let did = [claim("EID^R_DQN", "DQN", Measure::ReturnSelectedMinusMap, Direction::Higher, Kind::Paired)];
+        let t = test_family(1, &did, &where_, &maps());
+        let s = t[0].stats.as_ref().unwrap();
+        assert!((s.mean - 3.0).abs() < 1e-12 && (s.t_p - 0.013236).abs() < 1e-6 && t[0].verdict == "supports");
+        let t = test_family(1, &did, &alike, &maps());
+        assert_eq!((t[0].p(), t[0].verdict), (1.0, "inconclusive"));
+        let sel = [claim("EID^R_DQN", "DQN", Measure::ReturnMeanSelected, Direction::Higher, Kind::Paired)];
+        assert_eq!(test_family(1, &sel, &alike, &maps())[0].verdict, "supports");
+    }
+
+    #[test]
+    fn best_of_n_picks_each_training_by_the_measure_compared() {
+        // Selected regions 2 and 3. DQN: seed 1 map 5 / selected 0, seed 2 map 2 / selected 4.
+        // EID^R: seed 1 map 3 / selected 6, seed 2 map 4.5 / selected 1. On the selected
+        // return the best trainings are EID^R seed 1 and DQN seed 2: 6 − 4 = 2 (picking by the
+        // map's return would give 1 − 0). On the variance (smallest wins): ln 9 − ln 4.
+        let runs = vec![
+            run("DQN", 1, [10.0, 10.0, 0.0, 0.0]),
+            run("DQN", 2, [0.0, 0.0, 4.0, 4.0]),
+            run("EID^R_DQN", 1, [0.0, 0.0, 6.0, 6.0]),
+            run("EID^R_DQN", 2, [8.0, 8.0, 1.0, 1.0]),
+        ];
+        let sel = claim("EID^R_DQN", "DQN", Measure::ReturnMeanSelected, Direction::Higher, Kind::Paired);
+        let var = claim("EID^R_DQN", "DQN", Measure::ReturnVariance, Direction::Lower, Kind::Paired);
+        let t = test_family(1, &[sel, var], &runs, &maps());
+        assert_eq!(t[0].best_difference, 2.0);
+        assert!((t[1].best_difference - (9.0f64.ln() - 4.0f64.ln())).abs() < 1e-12);
+    }
+
+    #[test]
+    fn claims_about_the_variant_alone_and_the_share_of_the_optimum() {
+        // Optimum goal 1 and return 10 everywhere; goal 0.5 and returns 1, 2, 3, 6: score
+        // (0.5/1 + 3/10)/2 = 0.4.
+        let r = run("DQN", 1, [1.0, 2.0, 3.0, 6.0]);
+        assert!((r.measure(Measure::OptimumScore, &map()) - 0.4).abs() < 1e-12);
+        let mut no_opt = map();
+        no_opt.optimum = None;
+        assert!(r.measure(Measure::OptimumScore, &no_opt).is_nan());
+        // Scores 0.95..0.98 (returns scaled so goal 0.5 and mean return R give (0.5 + R/10)/2):
+        // against 0.9, mean 0.065, t = 10.0698, df 3, p = 0.0020855: supports; all 4 of 4
+        // seeds reach 0.9: binomial p = 2/16.
+        let score_run = |seed, score: f64| run("DQN", seed, [(2.0 * score - 0.5) * 10.0; 4]);
+        let runs: Vec<RunData> =
+            [0.95, 0.96, 0.97, 0.98].into_iter().enumerate().map(|(i, v)| score_run(i as u64, v)).collect();
+        let at = [claim("DQN", "", Measure::OptimumScore, Direction::Higher, Kind::AtLeast(0.9))];
+        let t = test_family(1, &at, &runs, &maps());
+        assert!((t[0].p() - 0.0020855).abs() < 1e-6 && t[0].verdict == "supports", "{}", t[0].p());
+        let most = [claim("DQN", "", Measure::OptimumScore, Direction::Higher, Kind::MostSeeds(0.9))];
+        let t = test_family(1, &most, &runs, &maps());
+        assert_eq!(t[0].binomial, Some((4, 4, 0.125)));
+        assert_eq!(t[0].verdict, "inconclusive", "4 seeds cannot pass a binomial test at 0.05");
+        // Scores 0.80, 0.85, 0.82, 0.84 against 0.9: p = 0.0072689, contradicts.
+        let runs: Vec<RunData> =
+            [0.80, 0.85, 0.82, 0.84].into_iter().enumerate().map(|(i, v)| score_run(i as u64, v)).collect();
+        let t = test_family(1, &at, &runs, &maps());
+        assert!((t[0].p() - 0.0072689).abs() < 1e-6 && t[0].verdict == "contradicts", "{}", t[0].p());
+    }
+
+    #[test]
+    fn the_report_wide_holm_counts_each_comparison_once() {
+        // Holm by hand over [0.01, 0.04, 0.03]: [0.03, 0.06, 0.06]; a comparison that two
+        // figures show enters the report's family once.
+        assert_eq!(holm(&[0.01, 0.04, 0.03]), vec![0.03, 0.06, 0.06]);
+        let mut runs = Vec::new();
+        for seed in 1..=6u64 {
+            let n = seed as f64;
+            runs.push(run("DQN", seed, [1.0, 1.0, 1.0 + 0.1 * n, 1.0]));
+            runs.push(run("EID^R_DQN", seed, [2.0 + 0.3 * n, 1.0, 2.5 + 0.2 * n * n, 1.0]));
+        }
+        let mut m = maps();
+        m.insert("river-deadend".into(), map());
+        let (figures, text) = test_report(&runs, &m);
+        let tested: Vec<&Tested> = figures
+            .iter()
+            .flat_map(|(a, b)| a.iter().chain(b))
+            .chain(text.iter().flatten())
+            .filter(|t| t.defined())
+            .collect();
+        // Fig. 5's comparison on Maze recurs in no other figure, but the near-optimal text
+        // claim (DQN's seeds against 0.9 of the optimum) is in the family too.
+        assert!(text[0].iter().any(|t| t.defined()));
+        let mut distinct: Vec<(String, f64)> = tested.iter().map(|t| (format!("{:?}", t.claim), t.p())).collect();
+        distinct.sort_by(|a, b| a.0.cmp(&b.0));
+        distinct.dedup_by(|a, b| a.0 == b.0);
+        let want = holm(&distinct.iter().map(|d| d.1).collect::<Vec<_>>());
+        for t in &tested {
+            let i = distinct.iter().position(|d| d.0 == format!("{:?}", t.claim)).unwrap();
+            assert_eq!(t.holm_report, want[i]);
+            assert!(t.holm_report >= t.holm_t || t.family >= distinct.len());
+        }
+        assert!(distinct.len() >= 3, "{} distinct comparisons", distinct.len());
     }
 }

@@ -64,6 +64,24 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     assert!(rows.len() >= 10, "{report}");
     assert!(rows.iter().all(|r| verdicts.iter().any(|v| r.trim_end().ends_with(&format!("{v} |")))), "{rows:?}");
     assert!(report.contains("## Learning curves") && report.contains("EID^R_DQN on maze"));
+    // What the rule says and what came after the first results: a two-sided test whose
+    // verdict checks the sign, Holm per figure and over the report, Welch beside it, the
+    // DQNPR disclosure, the claims of the text with the optimum on Maze.
+    for words in [
+        "**two-sided**",
+        "report-wide",
+        "Welch",
+        "**The families grow",
+        "DQNPR uses importance-sampling weights",
+        "diverged",
+        "## Claims of the text",
+        "most DQN seeds ≥ 0.9",
+    ] {
+        assert!(report.contains(words), "{words} missing");
+    }
+    assert!(!report.contains("share their first P episodes)"), "the old sharing claim is gone");
+    let near = report.lines().find(|l| l.starts_with("| most DQN seeds ≥ 0.9 | maze")).unwrap();
+    assert!(near.contains(" of ") && near.contains(" seeds"), "{near}");
     // The same report as one self-contained page, pictures embedded.
     let html = std::fs::read_to_string(out.join("report/report.html")).unwrap();
     assert!(html.contains("<h2 id=\"fig-5\">") && html.matches("data:image/png;base64,").count() >= 7);

@@ -273,8 +273,46 @@ fn esrl(args: &[String]) -> Result<()> {
     crate::try_run(argv).map_err(|f| anyhow!("esrl {}: {}", args.join(" "), f.message.trim()))
 }
 
-/// The picture data of a map, and which regions are the quarter nearest the goal.
-fn map_info(env: &AnyEnv) -> MapInfo {
+/// What the report must say was changed or added after a result was seen.
+fn disclosures(runs: &[esrl_report::reproduce::RunData]) -> Vec<String> {
+    let mut d = Vec::new();
+    if runs.iter().any(|r| r.variant == "DQNPR") {
+        d.push("DQNPR uses importance-sampling weights (`dqn.per_beta0`, docs/decisions.md#dqnpr-priority). They were added after the first DQNPR seed, trained without them as the paper describes, diverged on Maze (the mean squared TD error doubled about every 2,000 episodes; the final average return was −239, against DQN's +37); that run was deleted. The weights follow the authors' later code and Schaul et al., but the choice was made after a DQNPR result was seen, so the comparisons against DQNPR are not fully pre-declared.".into());
+    }
+    d.push("Added after the first 8-seed Maze results were seen: the differences in differences (where a gain lies), the claims of the text with the near-optimal threshold 0.9 of the optimum, the report-wide Holm column, the Welch column, the power range, and best of N by the measure compared.".into());
+    d
+}
+
+/// The picture data of a map, which regions are the quarter nearest the goal, and the
+/// optimum per region within `horizon` steps at discount `gamma` (finite maps).
+fn map_info(env: &AnyEnv, horizon: usize, gamma: f64) -> MapInfo {
+    let optimum = match env {
+        AnyEnv::Racetrack(e) => {
+            let all = (0..e.n_regions()).collect();
+            let task = esrl_check::CheckTask::exact(
+                vec![esrl_check::Property::Goal, esrl_check::Property::Return],
+                all,
+                horizon,
+                gamma,
+            );
+            match esrl_check::optimal::optimal_within(
+                e,
+                &task,
+                esrl_check::DEFAULT_MAX_STATES,
+                esrl_check::DEFAULT_MAX_STEPS,
+            ) {
+                Ok((r, _, _)) => Some((
+                    r.iter().map(|x| x.goal.as_ref().map_or(f64::NAN, |v| v.value)).collect(),
+                    r.iter().map(|x| x.ret.as_ref().map_or(f64::NAN, |v| v.value)).collect(),
+                )),
+                Err(err) => {
+                    eprintln!("note: no optimum for {} in the report: {err}", e.name());
+                    None
+                }
+            }
+        }
+        AnyEnv::MiniGrid(_) => None,
+    };
     with_env!(env, e => {
         let n = e.n_regions();
         // Goal distance of each region's start (the observation's last entry on Racetrack;
@@ -294,7 +332,7 @@ fn map_info(env: &AnyEnv) -> MapInfo {
                 near_goal[r] = true;
             }
         }
-        MapInfo { layout: e.layout().clone(), region_cells: e.region_cells().to_vec(), selected: e.selected().to_vec(), near_goal }
+        MapInfo { layout: e.layout().clone(), region_cells: e.region_cells().to_vec(), selected: e.selected().to_vec(), near_goal, optimum }
     })
 }
 
@@ -387,7 +425,7 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
     };
     if !maps.contains_key(&map) {
         let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
-        maps.insert(map.clone(), map_info(&env));
+        maps.insert(map.clone(), map_info(&env, cfg.train.horizon, cfg.train.gamma));
     }
     let info = &maps[&map];
     let cells: Vec<(u16, u16)> = res.regions.iter().map(|r| r.cell).collect();
@@ -512,6 +550,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         seeds: a.seeds as usize,
         scale: a.scale,
         overrides: a.set.clone(),
+        disclosures: disclosures(&runs),
     };
     let report_dir = a.out.join("report");
     let md = write_report(&header, &runs, &maps, &report_dir)?;
