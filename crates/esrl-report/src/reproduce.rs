@@ -369,14 +369,14 @@ pub fn test_family(
         .collect()
 }
 
+/// Per figure its tests and the tests added later; per text claim its tests.
+pub type ReportTests = (Vec<(Vec<Tested>, Vec<Tested>)>, Vec<Vec<Tested>>);
+
 /// Every family of the report: per figure its pre-declared comparisons and, after them, the
 /// comparisons added later ([`ADDED`], their own family); then the text claims
 /// ([`TEXT_CLAIMS`], a family each). Then Holm once over every distinct comparison that was
 /// tested (a comparison in two figures counts once), written into each.
-pub fn test_report(
-    runs: &[RunData],
-    maps: &BTreeMap<String, MapInfo>,
-) -> (Vec<(Vec<Tested>, Vec<Tested>)>, Vec<Vec<Tested>>) {
+pub fn test_report(runs: &[RunData], maps: &BTreeMap<String, MapInfo>) -> ReportTests {
     let figures: Vec<(Vec<Tested>, Vec<Tested>)> = FIGURES
         .iter()
         .map(|f| {
