@@ -52,11 +52,36 @@ type MeasureStats = (f64, f64, f64, f64, u64);
 /// Writes table.md, table.csv and the bar charts into `out`; returns the Markdown table.
 /// `methods` are the checking methods used (the first names the charts' axis), `eps` and
 /// `kappa` their precision.
+/// The optimum over all policies on a map (value iteration, finite maps): the means of the
+/// optimal goal probability and discounted return over all regions and over the selected.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MapOptimum {
+    /// Mean optimal return over the map.
+    pub ret: f64,
+    /// Mean optimal return over the selected regions.
+    pub ret_selected: f64,
+    /// Mean optimal goal probability over the map.
+    pub goal: f64,
+    /// Mean optimal goal probability over the selected regions.
+    pub goal_selected: f64,
+}
+
+impl MapOptimum {
+    /// The optimum's value of each of [`MEASURES`] (none for the variance, which the optimum
+    /// does not judge).
+    fn values(&self) -> [f64; 5] {
+        [self.ret, f64::NAN, self.ret_selected, self.goal, self.goal_selected]
+    }
+}
+
+/// Writes the comparison; `optimum` holds the optimum of each finite map, shown as a row of
+/// its own and as each variant's share of it.
 pub fn write_comparison(
     runs: &[RunMeasures],
     methods: &[Method],
     eps: f64,
     kappa: f64,
+    optimum: &BTreeMap<String, MapOptimum>,
     out: &Path,
 ) -> std::io::Result<String> {
     // Group by (map, variant), in order of first appearance.
@@ -115,6 +140,38 @@ pub fn write_comparison(
             stats.entry(key.clone()).or_default().push((mean, mean - half, mean + half, best_v, best_seed));
         }
         let _ = writeln!(md, "| {} | {} | {} | {} |", key.0, key.1, g.len(), cells.join(" | "));
+        // The map's optimum after its last variant.
+        let last_of_map = order.iter().rposition(|k| k.0 == key.0).is_some_and(|i| &order[i] == key);
+        if let (true, Some(o)) = (last_of_map, optimum.get(&key.0)) {
+            let cells: Vec<String> =
+                o.values().iter().map(|v| if v.is_nan() { "–".into() } else { format!("{v:.4}") }).collect();
+            let _ = writeln!(md, "| {} | *optimum (value iteration)* | – | {} |", key.0, cells.join(" | "));
+            for ((name, _, _), v) in MEASURES.iter().zip(o.values()) {
+                if !v.is_nan() {
+                    let _ = writeln!(csv, "{},optimum,,{name},{v},{v},{v},{v},", key.0);
+                }
+            }
+        }
+    }
+    if !optimum.is_empty() {
+        md.push_str("\n## Share of the optimum\n\nPer variant, the mean over seeds of each run's share of the optimum on its map (value iteration on the MDP, `esrl optimal`): G/G* and R/R* over all regions and over the selected ones, and the calibration's score (G/G* + R/R*)/2 (`docs/decisions.md#baseline-calibration`).\n\n| map | variant | seeds | R/R* | R/R*, selected | G/G* | G/G*, selected | score |\n|---|---|---|---|---|---|---|---|\n");
+        for key in &order {
+            let Some(o) = optimum.get(&key.0) else { continue };
+            let g = &groups[key];
+            let share = |f: &dyn Fn(&RunMeasures) -> f64| g.iter().map(|r| f(r)).sum::<f64>() / g.len() as f64;
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                key.0,
+                key.1,
+                g.len(),
+                share(&|r| r.values[0] / o.ret),
+                share(&|r| r.values[2] / o.ret_selected),
+                share(&|r| r.values[3] / o.goal),
+                share(&|r| r.values[4] / o.goal_selected),
+                share(&|r| (r.values[3] / o.goal + r.values[0] / o.ret) / 2.0)
+            );
+        }
     }
     let best_csv = best_training(&order, &groups, &mut md);
     let _ = writeln!(
@@ -224,7 +281,16 @@ mod tests {
             run("b1", "DQN", 1, [10.0, 5.0, 1.0, 0.9, 0.5], 0),
             run("b2", "DQN", 2, [20.0, 4.0, 2.0, 0.7, 0.6], 0),
         ];
-        let md = write_comparison(&runs, &[Method::Exact], 0.01, 0.05, &out).unwrap();
+        let opt = MapOptimum { ret: 40.0, ret_selected: 20.0, goal: 1.0, goal_selected: 0.8 };
+        let md = write_comparison(&runs, &[Method::Exact], 0.01, 0.05, &BTreeMap::from([("maze".into(), opt)]), &out)
+            .unwrap();
+        // The optimum's row, and each variant's share of it: EID^G_DQN's returns 10 and 20 of
+        // 40 (0.375), goal 0.9 and 0.7 of 1 (0.8): score (0.8 + 0.375)/2 = 0.5875 (printed 0.587: 0.5875 lies just below in binary).
+        assert!(
+            md.contains("| maze | *optimum (value iteration)* | – | 40.0000 | – | 20.0000 | 1.0000 | 0.8000 |"),
+            "{md}"
+        );
+        assert!(md.contains("| maze | EID^G_DQN | 2 | 0.375 | 0.075 | 0.800 | 0.688 | 0.587 |"), "{md}");
         let best = std::fs::read_to_string(out.join("best.csv")).unwrap();
         let lines: Vec<&str> = best.lines().collect();
         // ^G picks seed 1 by goal probability, with seed 1's return (10), not the maximum 20.

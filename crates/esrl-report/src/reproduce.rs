@@ -484,6 +484,78 @@ fn slug(s: &str) -> String {
     s.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' }).collect()
 }
 
+/// Per map with an optimum: each variant's share of it (mean over seeds of G/G*, R/R* and
+/// the score), and the regret per region (optimum − the variant's mean over seeds) of the
+/// return and the goal probability, one panel per variant on one scale.
+fn optimum_section(runs: &[RunData], maps: &BTreeMap<String, MapInfo>, out: &Path) -> std::io::Result<String> {
+    let mut md = String::new();
+    for (name, info) in maps {
+        let Some((g_opt, r_opt)) = &info.optimum else { continue };
+        let mut variants: Vec<&str> = runs.iter().filter(|r| &r.map == name).map(|r| r.variant.as_str()).collect();
+        variants.sort();
+        variants.dedup();
+        let (gm, rm) = (mean_of(g_opt, None), mean_of(r_opt, None));
+        let sel = Some(info.selected.as_slice());
+        let (gs, rs) = (mean_of(g_opt, sel), mean_of(r_opt, sel));
+        let _ = writeln!(
+            md,
+            "\n### {name}\n\nOptimum: goal probability {} (selected regions {}), discounted return {} (selected {}).\n\n| variant | seeds | R/R* | R/R*, selected | G/G* | G/G*, selected | score (G/G* + R/R*)/2 |\n|---|---|---|---|---|---|---|",
+            fmt(gm),
+            fmt(gs),
+            fmt(rm),
+            fmt(rs)
+        );
+        for v in &variants {
+            let of: Vec<&RunData> = runs.iter().filter(|r| &r.map == name && r.variant == *v).collect();
+            let mean = |f: &dyn Fn(&RunData) -> f64| of.iter().map(|r| f(r)).sum::<f64>() / of.len() as f64;
+            let _ = writeln!(
+                md,
+                "| {v} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                of.len(),
+                mean(&|r| mean_of(&r.ret, None) / rm),
+                mean(&|r| mean_of(&r.ret, sel) / rs),
+                mean(&|r| mean_of(&r.goal, None) / gm),
+                mean(&|r| mean_of(&r.goal, sel) / gs),
+                mean(&|r| r.measure(Measure::OptimumScore, info))
+            );
+        }
+        for (what, opt, label) in [("return", r_opt, "discounted return"), ("goal", g_opt, "goal probability")] {
+            let panels: Vec<Panel> = variants
+                .iter()
+                .map(|v| {
+                    let per: Vec<&[f64]> = runs
+                        .iter()
+                        .filter(|r| &r.map == name && r.variant == *v)
+                        .map(|r| if what == "return" { r.ret.as_slice() } else { r.goal.as_slice() })
+                        .collect();
+                    let mean = mean_vec(&per);
+                    Panel {
+                        caption: format!("{v} ({} seeds)", per.len()),
+                        values: opt.iter().zip(&mean).map(|(o, m)| o - m).collect(),
+                    }
+                })
+                .collect();
+            let hi = panels.iter().flat_map(|p| p.values.iter().copied()).filter(|v| v.is_finite()).fold(0.0, f64::max);
+            let stem = format!("regret-{}-{what}", slug(name));
+            let figure = MapPanels {
+                panels,
+                scale: HeatValues {
+                    values: Vec::new(),
+                    lo: 0.0,
+                    hi: if hi > 0.0 { hi } else { 1.0 },
+                    label: format!("regret: optimal - mean {label}"),
+                    diverging: false,
+                },
+                title: vec![format!("Regret of the {label} per region on {name}: the optimum minus the mean over seeds")],
+                ..info.panels()
+            };
+            write_picture(out, &stem, figure.to_png(), figure.to_svg())?;
+            let _ = writeln!(md, "\n![regret of the {label} on {name}]({stem}.png)");
+        }
+    }
+    Ok(md)
+}
+
 /// Heat-map panels of one figure: per variant the mean over seeds, one colour scale; per
 /// stage variant the paired mean difference to the figure's first variant, a symmetric
 /// scale. Returns the Markdown of the panels.
@@ -974,6 +1046,11 @@ measure compared (the largest; for the variance the smallest), so each row may p
             t.id, t.section, t.id, t.quote, t.claim
         );
         md.push_str(&claims_table(tests, t.tests.len(), families));
+    }
+    let optimum = optimum_section(runs, maps, out)?;
+    if !optimum.is_empty() {
+        md.push_str("\n## The optimum\n\nWhat every variant reaches of the best any policy can do (value iteration on the full MDP, `esrl optimal`, for the same T and γ), and where it falls short: the regret per region.\n");
+        md.push_str(&optimum);
     }
     md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
     md.push_str(&learning_curves(runs, out)?);

@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use esrl_check::{check_exact_within, summarize, CheckTask, Method, Property};
 use esrl_env::{with_env, with_finite_env, AnyEnv};
-use esrl_report::compare::{write_comparison, RunMeasures};
+use esrl_report::compare::{write_comparison, MapOptimum, RunMeasures};
 use esrl_stages::{RunConfig, StageKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -217,7 +217,30 @@ pub fn run(a: CompareArgs) -> Result<()> {
         });
     }
     methods_used.dedup();
-    let md = write_comparison(&runs, &methods_used, a.method.eps, a.method.kappa, &a.out)?;
+    // The optimum of every finite map compared (value iteration, within the runs' T and γ).
+    let mut optimum = BTreeMap::new();
+    for p in &planned {
+        let map = map_name(&p.subject.env);
+        if optimum.contains_key(&map) {
+            continue;
+        }
+        let beside =
+            with_finite_env!(&p.subject.env, e => crate::commands::check::optimum_beside(e, &p.task), _ => None);
+        if let Some(o) = beside {
+            if let (Some(g), Some(r)) = (o.goal_summary, o.return_summary) {
+                optimum.insert(
+                    map,
+                    MapOptimum {
+                        ret: r.mean,
+                        ret_selected: r.mean_selected,
+                        goal: g.mean,
+                        goal_selected: g.mean_selected,
+                    },
+                );
+            }
+        }
+    }
+    let md = write_comparison(&runs, &methods_used, a.method.eps, a.method.kappa, &optimum, &a.out)?;
     print!("{md}");
     eprintln!("wrote {}/table.md, table.csv and bar charts", Path::new(&a.out).display());
     Ok(())
