@@ -407,6 +407,16 @@ fn adam_one(p: &mut f32, g: f32, m: &mut f32, v: &mut f32, c: AdamStep) {
 }
 
 multiversioned! {
+    /// The part of Adam the divider and the square root bound: `x ← s / (√x·c + e)` for
+    /// every element, nothing else (a benchmark's floor for [`adam_update`]).
+    pub fn sqrt_div(x: &mut [f32], s: f32, c: f32, e: f32) {
+        for x in x.iter_mut() {
+            *x = s / (x.sqrt() * c + e);
+        }
+    }
+}
+
+multiversioned! {
     /// One Adam update of every parameter (see `adam.rs`).
     pub fn adam_update(params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
         for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {

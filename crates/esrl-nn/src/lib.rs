@@ -22,6 +22,6 @@ pub const NUMERICS: u32 = 2;
 
 pub use adam::Adam;
 pub use io::{from_safetensors, to_safetensors, NnFileError};
-pub use kernels::{check_isa_request, fma_peak, isa, ISA_VARIABLE};
+pub use kernels::{check_isa_request, fma_peak, isa, sqrt_div, ISA_VARIABLE};
 pub use mlp::{argmax, Head, Mlp, MlpSpec, Scratch, SparseBatch, Workspace};
 pub use policy::{softmax, ActionRule, Policy};

@@ -546,7 +546,9 @@ fn optimum_section(runs: &[RunData], maps: &BTreeMap<String, MapInfo>, out: &Pat
                     label: format!("regret: optimal - mean {label}"),
                     diverging: false,
                 },
-                title: vec![format!("Regret of the {label} per region on {name}: the optimum minus the mean over seeds")],
+                title: vec![format!(
+                    "Regret of the {label} per region on {name}: the optimum minus the mean over seeds"
+                )],
                 ..info.panels()
             };
             write_picture(out, &stem, figure.to_png(), figure.to_svg())?;

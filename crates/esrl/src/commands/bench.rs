@@ -393,6 +393,18 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
         "Adam and the soft target update over its {n_params} parameters: median {:.1} µs",
         median(adam_times.split_off(200)) * 1e6
     );
+    // Their floor: one square root and one division per parameter, nothing else.
+    let mut x: Vec<f32> = (0..n_params).map(|i| 1e-4 + (i % 97) as f32 * 1e-6).collect();
+    let mut floor_times = Vec::with_capacity(steps);
+    for _ in 0..steps + 200 {
+        let t0 = Instant::now();
+        esrl_nn::sqrt_div(black_box(&mut x), 1e-3, 1.0, 1e-8);
+        floor_times.push(t0.elapsed().as_secs_f64());
+    }
+    println!(
+        "  of which the square roots and divisions alone (the divider's floor): median {:.1} µs",
+        median(floor_times.split_off(200)) * 1e6
+    );
     let pool = 4096;
     let n_in = env.obs_len();
     let mut xs = vec![0f32; pool * n_in];
