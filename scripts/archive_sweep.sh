@@ -19,7 +19,9 @@ dir=$(cd "$1" && pwd)
 out=$2
 [ -d "$dir/.sweep/state" ] || { echo "$0: $dir is not a sweep directory (no .sweep/state)" >&2; exit 1; }
 list=$(mktemp)
-trap 'rm -f "$list"' EXIT
+audits=$(mktemp)
+stage=$(mktemp -d)
+trap 'rm -rf "$list" "$audits" "$stage"' EXIT
 n=0
 for record in "$dir"/.sweep/state/*.json; do
   grep -q '"state": "done"' "$record" || continue
@@ -31,11 +33,13 @@ for record in "$dir"/.sweep/state/*.json; do
   # the line number), without the columns that cost most and say least: the discounted return,
   # ε (a fixed schedule), the mean loss and the wall clock. The full metrics.csv of a run takes
   # about 1.3 MB compressed, which the whole grid cannot keep in git; this one about 0.35 MB.
+  # Written into a staging tree, never into the run directory (which may be in use).
   if [ -f "$run/metrics.csv" ]; then
-    cut -d, -f2-5,7 "$run/metrics.csv" > "$run/.metrics-audit.csv.tmp"
-    mv "$run/.metrics-audit.csv.tmp" "$run/metrics-audit.csv"
+    mkdir -p "$stage$run"
+    cut -d, -f2-5,7 "$run/metrics.csv" > "$stage$run/metrics-audit.csv"
+    echo "${run#/}/metrics-audit.csv" >> "$audits"
   fi
-  for f in config.toml metrics-audit.csv policy.safetensors policy-best.safetensors check/results.json \
+  for f in config.toml policy.safetensors policy-best.safetensors check/results.json \
            check-best/results.json check-paper/results.json intensity.csv; do
     [ -f "$run/$f" ] && echo "${run#/}/$f" >> "$list"
   done
@@ -45,6 +49,9 @@ done
 [ "$n" -gt 0 ] || { echo "$0: no finished run in $dir" >&2; exit 1; }
 # The sweep file beside its directory, as `esrl reproduce` lays them out (sweeps/NAME.toml).
 [ -f "$dir.toml" ] && echo "${dir#/}.toml" >> "$list"
-tar -cJf "$out.partial" -C / -T "$list"
+tar -cf "$out.tar.partial" -C / -T "$list"
+[ -s "$audits" ] && tar -rf "$out.tar.partial" -C "$stage" -T "$audits"
+xz -9 -c "$out.tar.partial" > "$out.partial"
+rm -f "$out.tar.partial"
 mv "$out.partial" "$out"
 echo "$out: $n finished runs of $dir ($(du -h "$out" | cut -f1))"

@@ -5,11 +5,20 @@
     python3 scripts/calibration_table.py opt-maze/results.json sweeps/calibration-dqn/runs/* \
         --keys dqn.batch,dqn.train_every,dqn.loss
 
+    # MiniGrid (no optimum: the goal probability alone), checked at the declared precision:
+    for r in sweeps/calibration-minigrid/runs/*; do
+      esrl check $r --method clopper-pearson --eps 0.01 --property goal --out $r/check-cp
+      esrl check $r/policy-best.safetensors --method clopper-pearson --eps 0.01 --property goal \
+        --out $r/check-best-cp; done
+    python3 scripts/calibration_table.py none sweeps/calibration-minigrid/runs/* \
+        --keys dqn.batch,dqn.train_every --check check-cp --check-best check-best-cp
+
 Groups the finished runs by the settings named in --keys (read from each run's config.toml),
-reads the exact checks of the final network (RUN/check/results.json) and of the best network
-by the training window (RUN/check-best/results.json), and scores each policy as the mean of
-its two shares of the optimum, (G/G* + R/R*)/2, where G and R are the means over all start
-regions of the goal probability and the discounted return, and G*, R* those of the optimum.
+reads the checks of the final network (RUN/check/results.json, or --check) and of the best
+network by the training window (RUN/check-best/results.json, or --check-best), and scores
+each policy as the mean of its two shares of the optimum, (G/G* + R/R*)/2, where G and R are
+the means over all start regions of the goal probability and the discounted return, and G*,
+R* those of the optimum; with `none` for the optimum, by G alone.
 Prints one markdown row per candidate (settings x {final, best}): seeds, G, R, their shares,
 the score's mean, standard deviation and range, and then applies the pre-declared rule:
 highest mean score; within 0.02 of it, the smallest spread; spreads within 0.005, the
@@ -33,8 +42,8 @@ def dotted(cfg, key):
 
 def means(results):
     goal = [r["goal"]["value"] for r in results["regions"]]
-    ret = [r["ret"]["value"] for r in results["regions"]]
-    return sum(goal) / len(goal), sum(ret) / len(ret)
+    ret = [r["ret"]["value"] for r in results["regions"] if r.get("ret")]
+    return sum(goal) / len(goal), (sum(ret) / len(ret) if ret else float("nan"))
 
 
 def main():
@@ -43,10 +52,21 @@ def main():
     ap.add_argument("runs", nargs="+", help="run directories")
     ap.add_argument("--keys", required=True, help="comma-separated dotted settings that tell candidates apart")
     ap.add_argument("--today", default="", help="today's values of --keys, comma-separated (for the last tie-break)")
+    ap.add_argument("--check", default="check", help="the final network's check folder in each run")
+    ap.add_argument("--check-best", default="check-best", help="the best network's check folder in each run")
     args = ap.parse_args()
     keys = args.keys.split(",")
     today = args.today.split(",") if args.today else None
-    g_opt, r_opt = means(json.load(open(args.optimum)))
+    if today is not None and len(today) != len(keys):
+        sys.exit("--today needs one value per key")
+    goal_only = args.optimum == "none"
+    if goal_only:
+        g_opt, r_opt = 1.0, float("nan")
+    else:
+        opt = json.load(open(args.optimum))
+        g_opt, r_opt = means(opt)
+        if not (g_opt > 0 and r_opt > 0):
+            sys.exit(f"{args.optimum}: the optimum's means must be positive to take shares of them")
     groups = {}
     skipped = []
     for run in map(Path, args.runs):
@@ -55,14 +75,21 @@ def main():
             continue
         cfg = tomllib.loads(cfg_file.read_text())
         setting = tuple(str(dotted(cfg, k)) for k in keys)
-        for policy, sub in [("final", "check"), ("best", "check-best")]:
+        for policy, sub in [("final", args.check), ("best", args.check_best)]:
             f = run / sub / "results.json"
             if not f.exists():
                 skipped.append(str(f))
                 continue
-            g, r = means(json.load(open(f)))
-            groups.setdefault((setting, policy), []).append((cfg["seed"], g, r, (g / g_opt + r / r_opt) / 2))
-    print(f"optimum: G* = {g_opt:.4f}, R* = {r_opt:.3f}\n")
+            res = json.load(open(f))
+            if not goal_only and (res["task"]["horizon"], res["task"]["gamma"]) != (opt["task"]["horizon"], opt["task"]["gamma"]):
+                sys.exit(f"{f}: T and γ differ from the optimum's")
+            g, r = means(res)
+            score = g / g_opt if goal_only else (g / g_opt + r / r_opt) / 2
+            group = groups.setdefault((setting, policy), [])
+            if any(v[0] == cfg["seed"] for v in group):
+                sys.exit(f"{run}: seed {cfg['seed']} appears twice for {setting}")
+            group.append((cfg["seed"], g, r, score))
+    print("score: the mean goal probability (no optimum)\n" if goal_only else f"optimum: G* = {g_opt:.4f}, R* = {r_opt:.3f}\n")
     print("| " + " | ".join(keys) + " | policy | seeds | G (mean) | R (mean) | G/G* | R/R* | score | spread (sd) | score range |")
     print("|" + "---|" * (len(keys) + 10))
     rows = []

@@ -24,7 +24,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("drn")
     ap.add_argument("results")
-    ap.add_argument("--horizon", type=int, default=100)
+    ap.add_argument("--horizon", type=int, default=None, help="step bound T (default: the results' own)")
     ap.add_argument("--tolerance", type=float, default=1e-9)
     ap.add_argument("--pmax", action="store_true", help="the DRN is an MDP (esrl optimal --drn): check Pmax")
     args = ap.parse_args()
@@ -32,9 +32,11 @@ def main():
     if args.pmax != (model.model_type.name == "MDP"):
         sys.exit(f"{args.drn} holds a {model.model_type}: use --pmax exactly for an MDP")
     op = "Pmax" if args.pmax else "P"
+    results = json.load(open(args.results))
+    if args.horizon is None:
+        args.horizon = results["task"]["horizon"]
     prop = stormpy.parse_properties(f'{op}=? [F<={args.horizon} "goal"]')[0]
     values = stormpy.model_checking(model, prop, only_initial_states=False).get_value_vector()
-    results = json.load(open(args.results))
     worst = 0.0
     for reg in results["regions"]:
         x, y = reg["cell"]

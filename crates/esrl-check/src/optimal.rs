@@ -50,17 +50,18 @@ impl<S> Mdp<S> {
     }
 }
 
-/// Builds the MDP of `env` from every region's initial states, giving up as soon as it would
-/// hold more than `max_states` states.
+/// Builds the MDP of `env` from the initial states of `regions` (the others get empty
+/// start distributions), giving up as soon as it would hold more than `max_states` states.
 pub fn build_mdp_within<E: FiniteEnvironment>(
     env: &E,
+    regions: &[usize],
     horizon: usize,
     max_states: usize,
 ) -> Result<Mdp<E::State>, TooManyStates> {
     let mut index: HashMap<E::State, u32> = HashMap::new();
     let mut states: Vec<E::State> = Vec::new();
-    let mut starts = Vec::with_capacity(env.n_regions());
-    for region in 0..env.n_regions() {
+    let mut starts = vec![Vec::new(); env.n_regions()];
+    for &region in regions {
         let mut dist = Vec::new();
         for (p, s) in env.initial_states(region) {
             let id = *index.entry(s).or_insert_with(|| {
@@ -69,7 +70,7 @@ pub fn build_mdp_within<E: FiniteEnvironment>(
             });
             dist.push((p, id));
         }
-        starts.push(dist);
+        starts[region] = dist;
     }
     let n_actions = env.n_actions();
     // States are discovered layer by layer and expanded in index order, so a state's choices
@@ -234,8 +235,8 @@ pub fn to_drn<E: FiniteEnvironment>(env: &E, mdp: &Mdp<E::State>, header: &str) 
 pub type Optimum<S> = (Vec<crate::RegionResult>, crate::ChainSize, Mdp<S>);
 
 /// The optimum per region of `task` (its regions and properties, T and γ; its method is not
-/// read): the MDP of at most `max_states` states, value iteration of at most `max_steps`
-/// choice updates. Results carry the optimum as a point (lo = value = hi, 0 runs), in the
+/// read): the MDP reachable from those regions, of at most `max_states` states, value
+/// iteration of at most `max_steps` choice updates. Results carry the optimum as a point (lo = value = hi, 0 runs), in the
 /// schema of a check's, with the MDP's size.
 pub fn optimal_within<E: FiniteEnvironment>(
     env: &E,
@@ -247,7 +248,8 @@ pub fn optimal_within<E: FiniteEnvironment>(
     if let Some(&r) = task.regions.iter().find(|&&r| r >= env.n_regions()) {
         return Err(TaskError::Region(r, env.n_regions()));
     }
-    let mdp = build_mdp_within(env, task.horizon, max_states).map_err(|e| TaskError::ChainTooLarge(e.limit))?;
+    let mdp = build_mdp_within(env, &task.regions, task.horizon, max_states)
+        .map_err(|e| TaskError::ChainTooLarge(e.limit))?;
     let work = (mdp.expanded * mdp.n_actions) as f64 * task.horizon as f64;
     if work > max_steps {
         return Err(TaskError::ExactTooLong {

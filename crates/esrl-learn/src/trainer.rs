@@ -84,6 +84,12 @@ pub struct BestPolicy {
     pub params: Vec<f32>,
 }
 
+/// The mean return of the last [`BEST_WINDOW`] of `records` (at least that many), summed in
+/// episode order.
+fn window_mean(records: &[EpisodeRecord]) -> f64 {
+    records[records.len() - BEST_WINDOW..].iter().map(|r| r.stats.ret).sum::<f64>() / BEST_WINDOW as f64
+}
+
 /// A training run in progress.
 pub struct Trainer<'e, E: Environment> {
     env: &'e E,
@@ -237,7 +243,7 @@ impl<'e, E: Environment> Trainer<'e, E> {
         if n < BEST_WINDOW {
             return;
         }
-        let score = self.records[n - BEST_WINDOW..].iter().map(|r| r.stats.ret).sum::<f64>() / BEST_WINDOW as f64;
+        let score = window_mean(&self.records);
         if self.best.as_ref().is_none_or(|b| score > b.score) {
             let params = self.learner.policy().net.params;
             self.best = Some(BestPolicy { score, episode: self.episode, params });
@@ -469,6 +475,7 @@ impl<'e, E: Environment> Trainer<'e, E> {
                 || !b.score.is_finite()
                 || b.episode < BEST_WINDOW as u64
                 || b.episode > self.episode
+                || window_mean(&self.records[..b.episode as usize]) != b.score
             {
                 return bad(format!(
                     "the best network by the training window ({} values, episode {}) does not fit the run",

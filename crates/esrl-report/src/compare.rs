@@ -74,6 +74,16 @@ impl MapOptimum {
     }
 }
 
+/// `value / optimum`: the share of a positive optimum reached; NaN where the optimum is not
+/// positive (a share of it would rank a worse policy higher) or not a number.
+pub fn share(value: f64, optimum: f64) -> f64 {
+    if optimum > 0.0 && optimum.is_finite() {
+        value / optimum
+    } else {
+        f64::NAN
+    }
+}
+
 /// Writes the comparison; `optimum` holds the optimum of each finite map, shown as a row of
 /// its own and as each variant's share of it.
 pub fn write_comparison(
@@ -154,22 +164,29 @@ pub fn write_comparison(
         }
     }
     if !optimum.is_empty() {
-        md.push_str("\n## Share of the optimum\n\nPer variant, the mean over seeds of each run's share of the optimum on its map (value iteration on the MDP, `esrl optimal`): G/G* and R/R* over all regions and over the selected ones, and the calibration's score (G/G* + R/R*)/2 (`docs/decisions.md#baseline-calibration`).\n\n| map | variant | seeds | R/R* | R/R*, selected | G/G* | G/G*, selected | score |\n|---|---|---|---|---|---|---|---|\n");
+        md.push_str("\n## Share of the optimum\n\nPer variant, the mean over seeds of each run's share of the optimum on its map (value iteration on the MDP, `esrl optimal`): G/G* and R/R* over all regions and over the selected ones, and the calibration's score (G/G* + R/R*)/2 (`docs/decisions.md#baseline-calibration`); – where the optimum is not positive or there are no selected regions.\n\n| map | variant | seeds | R/R* | R/R*, selected | G/G* | G/G*, selected | score |\n|---|---|---|---|---|---|---|---|\n");
         for key in &order {
             let Some(o) = optimum.get(&key.0) else { continue };
             let g = &groups[key];
-            let share = |f: &dyn Fn(&RunMeasures) -> f64| g.iter().map(|r| f(r)).sum::<f64>() / g.len() as f64;
+            let mean = |f: &dyn Fn(&RunMeasures) -> f64| {
+                let v = g.iter().map(|r| f(r)).sum::<f64>() / g.len() as f64;
+                if v.is_finite() {
+                    format!("{v:.3}")
+                } else {
+                    "–".into()
+                }
+            };
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
                 key.0,
                 key.1,
                 g.len(),
-                share(&|r| r.values[0] / o.ret),
-                share(&|r| r.values[2] / o.ret_selected),
-                share(&|r| r.values[3] / o.goal),
-                share(&|r| r.values[4] / o.goal_selected),
-                share(&|r| (r.values[3] / o.goal + r.values[0] / o.ret) / 2.0)
+                mean(&|r| share(r.values[0], o.ret)),
+                mean(&|r| share(r.values[2], o.ret_selected)),
+                mean(&|r| share(r.values[3], o.goal)),
+                mean(&|r| share(r.values[4], o.goal_selected)),
+                mean(&|r| (share(r.values[3], o.goal) + share(r.values[0], o.ret)) / 2.0)
             );
         }
     }

@@ -12,6 +12,7 @@
 //! (exact) and its Holm adjustment are reported beside it as a check that needs no normality.
 
 use crate::barchart::{Bar, BarChart};
+use crate::compare::share;
 use crate::mapview::{HeatValues, MapPanels, Panel};
 use crate::paired::{binomial_two_sided, holm, paired, Paired};
 use crate::paper::{Claim, Direction, Figure, Kind, Measure, Panels, ADDED, FIGURES, SOLVED_THRESHOLD, TEXT_CLAIMS};
@@ -120,7 +121,11 @@ impl RunData {
             Measure::GoalSelectedMinusMap => mean_of(&self.goal, sel) - mean_of(&self.goal, None),
             Measure::OptimumScore => match &map.optimum {
                 Some((g, r)) if g.len() == self.goal.len() && r.len() == self.ret.len() => {
-                    (mean_of(&self.goal, None) / mean_of(g, None) + mean_of(&self.ret, None) / mean_of(r, None)) / 2.0
+                    let (gs, rs) = (
+                        share(mean_of(&self.goal, None), mean_of(g, None)),
+                        share(mean_of(&self.ret, None), mean_of(r, None)),
+                    );
+                    (gs + rs) / 2.0
                 }
                 _ => f64::NAN,
             },
@@ -510,13 +515,13 @@ fn optimum_section(runs: &[RunData], maps: &BTreeMap<String, MapInfo>, out: &Pat
             let mean = |f: &dyn Fn(&RunData) -> f64| of.iter().map(|r| f(r)).sum::<f64>() / of.len() as f64;
             let _ = writeln!(
                 md,
-                "| {v} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                "| {v} | {} | {} | {} | {} | {} | {} |",
                 of.len(),
-                mean(&|r| mean_of(&r.ret, None) / rm),
-                mean(&|r| mean_of(&r.ret, sel) / rs),
-                mean(&|r| mean_of(&r.goal, None) / gm),
-                mean(&|r| mean_of(&r.goal, sel) / gs),
-                mean(&|r| r.measure(Measure::OptimumScore, info))
+                fmt(mean(&|r| share(mean_of(&r.ret, None), rm))),
+                fmt(mean(&|r| share(mean_of(&r.ret, sel), rs))),
+                fmt(mean(&|r| share(mean_of(&r.goal, None), gm))),
+                fmt(mean(&|r| share(mean_of(&r.goal, sel), gs))),
+                fmt(mean(&|r| r.measure(Measure::OptimumScore, info)))
             );
         }
         for (what, opt, label) in [("return", r_opt, "discounted return"), ("goal", g_opt, "goal probability")] {

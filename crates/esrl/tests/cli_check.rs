@@ -293,6 +293,24 @@ fn the_optimum_bounds_every_policy_and_grows_with_the_step_limit() {
     }
     let (ok, err) = esrl(&["optimal", "--env", "minigrid", "--out", s(&dir("opt-mg"))]);
     assert!(!ok && err.contains("finite environment"), "{err}");
+    // The optimum beside a check keeps within the check's state limit: here it is skipped,
+    // with a note, and the check itself goes on.
+    let small = dir("opt-small");
+    let (ok, err) = esrl(&[
+        "check",
+        s(&run),
+        "--method",
+        "clopper-pearson",
+        "--eps",
+        "0.2",
+        "--max-states",
+        "10",
+        "--out",
+        s(&small),
+        "--quiet",
+    ]);
+    assert!(ok && err.contains("the optimum is not shown"), "{err}");
+    assert!(results(&small.join("results.json"))["optimum"].is_null());
 }
 
 #[test]

@@ -264,7 +264,7 @@ pub fn execute(p: CheckPlan) -> Result<()> {
         (r, None)
     };
     let seconds = started.elapsed().as_secs_f64();
-    let optimum = with_finite_env!(&subject.env, e => optimum_beside(e, &task), _ => None);
+    let optimum = with_finite_env!(&subject.env, e => optimum_beside(e, &task, max_states), _ => None);
     let file = with_env!(&subject.env, e => ResultsFile {
         esrl_version: env!("CARGO_PKG_VERSION").into(),
         policy: subject.policy_file.display().to_string(),
@@ -290,15 +290,29 @@ pub fn execute(p: CheckPlan) -> Result<()> {
     Ok(())
 }
 
+/// Most states of the MDP solved for the optimum beside a check's results.
+pub const BESIDE_MAX_STATES: usize = 1_000_000;
+
+/// Most choice updates of its value iteration (a few seconds at most): a larger optimum is
+/// left to `esrl optimal`, whose limits are the user's.
+pub const BESIDE_MAX_UPDATES: f64 = 5e8;
+
 /// The optimum over all policies on the task's regions, for the results to carry beside the
-/// policy's (None, with a note, where the MDP is too large to solve).
-pub fn optimum_beside<E: esrl_env::FiniteEnvironment>(env: &E, task: &CheckTask) -> Option<OptimumBeside> {
+/// policy's, within the check's own state limit and at most [`BESIDE_MAX_STATES`] states and
+/// [`BESIDE_MAX_UPDATES`] updates (None, with a note, beyond them).
+pub fn optimum_beside<E: esrl_env::FiniteEnvironment>(
+    env: &E,
+    task: &CheckTask,
+    max_states: usize,
+) -> Option<OptimumBeside> {
     let all = CheckTask::exact(vec![Property::Goal, Property::Return], task.regions.clone(), task.horizon, task.gamma);
-    match esrl_check::optimal::optimal_within(env, &all, esrl_check::DEFAULT_MAX_STATES, esrl_check::DEFAULT_MAX_STEPS)
-    {
+    let states = max_states.min(BESIDE_MAX_STATES);
+    match esrl_check::optimal::optimal_within(env, &all, states, BESIDE_MAX_UPDATES) {
         Ok((opt, _, _)) => Some(OptimumBeside::from_results(&opt)),
-        Err(e) => {
-            eprintln!("note: the optimum is not shown beside the results: {e}");
+        Err(_) => {
+            eprintln!(
+                "note: the optimum is not shown beside the results: its MDP exceeds {states} states or {BESIDE_MAX_UPDATES:.0e} updates (esrl optimal computes it with limits of your choice)"
+            );
             None
         }
     }
@@ -324,6 +338,10 @@ fn print_summary(f: &ResultsFile, out: &Path) {
     if let Some(o) = &f.optimum {
         let share = |name: &str, policy: &Option<esrl_check::Summary>, best: &Option<esrl_check::Summary>| {
             if let (Some(p), Some(b)) = (policy, best) {
+                if b.mean.is_nan() || b.mean <= 0.0 {
+                    eprintln!("{name}: optimum mean {:.4} (no share: the optimum is not positive)", b.mean);
+                    return;
+                }
                 eprintln!(
                     "{name}: optimum mean {:.4} (policy reaches {:.1} %), selected {:.4} ({:.1} %); regret maps regret-*.png",
                     b.mean,

@@ -219,13 +219,25 @@ pub fn run(a: CompareArgs) -> Result<()> {
     methods_used.dedup();
     // The optimum of every finite map compared (value iteration, within the runs' T and γ).
     let mut optimum = BTreeMap::new();
+    // One optimum per map name, so only where every run on it has the same noise, T and γ.
+    let mut task_of: BTreeMap<String, (Option<f64>, usize, f64)> = BTreeMap::new();
+    let mut mixed = std::collections::BTreeSet::new();
+    for p in &planned {
+        let key = (p.subject.noise, p.task.horizon, p.task.gamma);
+        if *task_of.entry(map_name(&p.subject.env)).or_insert(key) != key {
+            mixed.insert(map_name(&p.subject.env));
+        }
+    }
+    for map in &mixed {
+        eprintln!("note: runs on {map} differ in noise, T or γ: no optimum is shown for it");
+    }
     for p in &planned {
         let map = map_name(&p.subject.env);
-        if optimum.contains_key(&map) {
+        if optimum.contains_key(&map) || mixed.contains(&map) {
             continue;
         }
-        let beside =
-            with_finite_env!(&p.subject.env, e => crate::commands::check::optimum_beside(e, &p.task), _ => None);
+        let states = a.method.max_states;
+        let beside = with_finite_env!(&p.subject.env, e => crate::commands::check::optimum_beside(e, &p.task, states), _ => None);
         if let Some(o) = beside {
             if let (Some(g), Some(r)) = (o.goal_summary, o.return_summary) {
                 optimum.insert(
