@@ -178,8 +178,26 @@ pub fn seeds_for_power(mean: f64, sd: f64, alpha: f64) -> Option<usize> {
         let df = (n - 1) as f64;
         (t_quantile(1.0 - alpha / 2.0, df) + t_quantile(0.8, df)).powi(2) * ratio
     };
-    (2..=1_000_000).find(|&n| n as f64 >= need(n))
+    // n ≥ need(n) holds from some n on (need falls as n grows): the first such n by
+    // bisection, as a scan from 2 would find it.
+    let ok = |n: usize| n as f64 >= need(n);
+    let (mut lo, mut hi) = (2usize, MAX_POWER_SEEDS);
+    if !ok(hi) {
+        return None;
+    }
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if ok(mid) {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
+    Some(lo)
 }
+
+/// The most seeds [`seeds_for_power`] looks for (beyond: None).
+pub const MAX_POWER_SEEDS: usize = 1_000_000;
 
 /// The paired comparison of `variant` against `baseline` (same length, one value per seed,
 /// in the same seed order); `seed` names the bootstrap's random stream, `power_alpha` the
