@@ -80,7 +80,8 @@ pub enum DuelingStreams {
 pub struct DqnConfig {
     /// Adam learning rate (Racetrack 0.0008, MiniGrid 0.0001).
     pub lr: f64,
-    /// Mini-batch size of a learning step (64; the paper gives none).
+    /// Mini-batch size of a learning step (512; the paper gives none: chosen by the baseline
+    /// calibration, docs/decisions.md#baseline-calibration).
     pub batch: usize,
     /// Soft update θ' ← τ·θ + (1−τ)·θ' after every learning step (0.001).
     pub tau: f64,
@@ -94,7 +95,8 @@ pub struct DqnConfig {
     pub buffer_capacity: usize,
     /// Learning starts once the buffer holds this many transitions (default: one batch).
     pub learn_start: usize,
-    /// One learning step every this many environment steps (1: after every step).
+    /// One learning step every this many environment steps (4, chosen by the calibration;
+    /// 1: after every step).
     pub train_every: usize,
     /// The TD loss: `mse` (the paper's eq. 5) or `huber`.
     pub loss: Loss,
@@ -123,14 +125,14 @@ impl Default for DqnConfig {
     fn default() -> Self {
         DqnConfig {
             lr: 0.0008,
-            batch: 64,
+            batch: 512,
             tau: 0.001,
             eps_start: 0.99,
             eps_end: 0.05,
             eps_decay: 0.999,
             buffer_capacity: 100_000_000,
-            learn_start: 64,
-            train_every: 1,
+            learn_start: 512,
+            train_every: 4,
             loss: Loss::Mse,
             replay: ReplayKind::Uniform,
             per_alpha: 1.0,

@@ -12,7 +12,10 @@ const HEADER: usize = 24;
 
 fn config(algo: Algo) -> TrainConfig {
     let mut c = TrainConfig { map: "tiny".into(), algo, episodes: 60, seed: 5, ..TrainConfig::default() };
+    // A small buffer that wraps within the run, with a batch it holds (batch 64 with a
+    // learning step every step, so the 60 episodes learn often).
     c.dqn.buffer_capacity = 400;
+    (c.dqn.batch, c.dqn.learn_start, c.dqn.train_every) = (64, 64, 1);
     c.apply_algo();
     c.validate().unwrap();
     c

@@ -45,8 +45,11 @@ fn success_rate(env: &Racetrack, policy: &Policy, rollouts: usize, horizon: usiz
 
 fn config(map: &str, algo: Algo, episodes: u64, seed: u64) -> TrainConfig {
     let mut c = TrainConfig { map: map.into(), algo, episodes, seed, ..TrainConfig::default() };
-    // Small budgets: ε reaches its floor after about 1,500 episodes instead of 3,000.
+    // Small budgets: ε reaches its floor after about 1,500 episodes instead of 3,000, and a
+    // learning step of 64 after every environment step (the default, 512 every 4 steps, was
+    // chosen for the paper's 110,000 episodes and learns tiny in 3,000 episodes to 0.52 only).
     c.dqn.eps_decay = 0.998;
+    (c.dqn.batch, c.dqn.learn_start, c.dqn.train_every) = (64, 64, 1);
     c.apply_algo();
     c.validate().unwrap();
     c

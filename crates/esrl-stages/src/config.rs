@@ -135,12 +135,23 @@ pub struct RunConfig {
 
 /// The settings in which an environment's defaults differ from [`RunConfig::default`]
 /// (Racetrack's), as dotted config keys with TOML values: for MiniGrid the paper's section 4.2
-/// (zig-zag layout, hidden layers of 128, learning rate 1e-4, N = 3 stages). A caller fills
-/// in those the user did not set.
+/// (zig-zag layout, hidden layers of 128, learning rate 1e-4, N = 3 stages), and the learning
+/// regime MiniGrid keeps until its own calibration (batch 64, a learning step every
+/// environment step). A caller fills in those the user did not set.
 pub fn env_defaults(env: EnvKind) -> &'static [(&'static str, &'static str)] {
     match env {
         EnvKind::Minigrid => {
-            &[("map", "\"zigzag\""), ("hidden", "[128, 128]"), ("dqn.lr", "0.0001"), ("stages.count", "3")]
+            &[
+                ("map", "\"zigzag\""),
+                ("hidden", "[128, 128]"),
+                ("dqn.lr", "0.0001"),
+                ("stages.count", "3"),
+                // Today's learning regime until MiniGrid's own calibration has run
+                // (docs/decisions.md#baseline-calibration).
+                ("dqn.batch", "64"),
+                ("dqn.train_every", "1"),
+                ("dqn.learn_start", "64"),
+            ]
         }
         EnvKind::Racetrack => &[],
     }

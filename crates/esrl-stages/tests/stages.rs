@@ -19,6 +19,9 @@ fn config(algo: Algo, kind: StageKind, seed: u64) -> RunConfig {
     c.stages.count = 2;
     c.train.episodes = c.stages.total_episodes();
     c.train.dqn.eps_decay = 0.99;
+    // Tiny budgets: a learning step of 64 after every environment step, so the 60 episodes
+    // before the first stage learn enough for the stages to matter.
+    (c.train.dqn.batch, c.train.dqn.learn_start, c.train.dqn.train_every) = (64, 64, 1);
     c.apply_algo();
     c.validate().unwrap();
     c

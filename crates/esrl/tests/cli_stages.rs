@@ -76,7 +76,9 @@ fn stages_write_their_files_and_compare_tabulates_variants() {
         "{stdout}"
     );
     let csv = std::fs::read_to_string(out.join("table.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 1 + 3 * 5);
+    // Three variants × five measures, and the map's optimum for the four it judges.
+    assert_eq!(csv.lines().count(), 1 + 3 * 5 + 4);
+    assert!(csv.contains("tiny,optimum,,goal_mean,") && stdout.contains("*optimum (value iteration)*"), "{csv}");
     for m in ["goal_mean", "goal_mean_selected", "return_mean", "return_variance", "return_mean_selected"] {
         assert!(out.join(format!("{m}.png")).exists() && out.join(format!("{m}.svg")).exists(), "{m}");
     }

@@ -66,6 +66,10 @@ pub struct NnBenchArgs {
     /// Learning steps to time (at least 1).
     #[arg(long, default_value_t = 20_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
     steps: u64,
+    /// Batch of a learning step [default 64, the kernels' reference figure; training's default
+    /// is 512 every 4 steps].
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..=65_536))]
+    batch: u64,
 }
 
 /// Arguments of `esrl bench train`.
@@ -303,18 +307,18 @@ fn bench_nn(a: NnBenchArgs) -> Result<()> {
     esrl_learn::TrainConfig { hidden: hidden.clone(), ..Default::default() }
         .validate()
         .map_err(|e| anyhow::anyhow!("bench nn --hidden: {e}"))?;
-    with_env!(&env, e => bench_nn_on(e, &hidden, a.steps as usize))
+    with_env!(&env, e => bench_nn_on(e, &hidden, a.steps as usize, a.batch as usize))
 }
 
 /// The real DQN learning step ([`Dqn::learn`]: replay sampling, observations, targets,
 /// forward, backward, Adam, soft update) on a buffer of 20,000 transitions, then greedy
 /// actions and batched inference of its online network.
-fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Result<()> {
+fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize, batch: usize) -> Result<()> {
     use esrl_learn::dqn::Dqn;
     use esrl_learn::learner::{EpisodeInput, Streams};
     use esrl_nn::{Scratch, Workspace};
     // Never learn while the buffer fills.
-    let cfg = esrl_learn::DqnConfig { learn_start: usize::MAX, ..Default::default() };
+    let cfg = esrl_learn::DqnConfig { learn_start: usize::MAX, batch, ..Default::default() };
     let mut dqn = Dqn::new(env, &cfg, hidden, 0.99, &mut Rng::stream(1, Purpose::NetworkInit, 0, 0));
     let (mut env_rng, mut explore, mut replay) = (
         Rng::stream(1, Purpose::Environment, 0, 0),
@@ -339,7 +343,7 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize) -> Resul
     }
     let net = dqn.online.clone();
     println!(
-        "network {}: DQN learning step (batch 64, replay sampling and observations included): median {:.1} µs",
+        "network {}: DQN learning step (batch {batch}, replay sampling and observations included): median {:.1} µs",
         net.spec().describe(),
         median(times) * 1e6
     );
