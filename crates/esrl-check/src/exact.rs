@@ -178,6 +178,47 @@ pub struct ExactValues {
     pub ret: f64,
 }
 
+/// One step of backward induction over `edges`: the goal probability and the expected
+/// discounted return with one more step to go, given both per state with one step fewer.
+pub(crate) fn backup(edges: &[Edge], goal: &[f64], ret: &[f64], gamma: f64) -> (f64, f64) {
+    let (mut g, mut r) = (0.0, 0.0);
+    for e in edges {
+        match e.target {
+            Target::Goal => {
+                g += e.prob;
+                r += e.prob * e.reward as f64;
+            }
+            Target::Crash => r += e.prob * e.reward as f64,
+            Target::State(j) => {
+                g += e.prob * goal[j as usize];
+                r += e.prob * (e.reward as f64 + gamma * ret[j as usize]);
+            }
+        }
+    }
+    (g, r)
+}
+
+/// The results of an exact analysis per region of `task`: each value a point (lo = value =
+/// hi, 0 runs).
+pub(crate) fn point_results<E: FiniteEnvironment>(
+    env: &E,
+    task: &crate::CheckTask,
+    values: &[ExactValues],
+) -> Vec<crate::RegionResult> {
+    use crate::{Estimate, Property};
+    let point = |v: f64| Estimate { value: v, lo: v, hi: v, runs: 0 };
+    task.regions
+        .iter()
+        .map(|&region| crate::RegionResult {
+            region,
+            cell: env.region_cells()[region],
+            selected: env.selected()[region],
+            goal: task.properties.contains(&Property::Goal).then(|| point(values[region].goal)),
+            ret: task.properties.contains(&Property::Return).then(|| point(values[region].ret)),
+        })
+        .collect()
+}
+
 /// Goal probability and expected discounted return within `horizon` steps, per chain state.
 pub fn solve_states<S>(chain: &Chain<S>, horizon: usize, gamma: f64) -> (Vec<f64>, Vec<f64>) {
     let n = chain.states.len();
@@ -185,22 +226,7 @@ pub fn solve_states<S>(chain: &Chain<S>, horizon: usize, gamma: f64) -> (Vec<f64
     let (mut goal_next, mut ret_next) = (vec![0.0; n], vec![0.0; n]);
     for _k in 1..=horizon {
         for i in 0..n {
-            let (mut g, mut r) = (0.0, 0.0);
-            for e in chain.out(i) {
-                match e.target {
-                    Target::Goal => {
-                        g += e.prob;
-                        r += e.prob * e.reward as f64;
-                    }
-                    Target::Crash => r += e.prob * e.reward as f64,
-                    Target::State(j) => {
-                        g += e.prob * goal[j as usize];
-                        r += e.prob * (e.reward as f64 + gamma * ret[j as usize]);
-                    }
-                }
-            }
-            goal_next[i] = g;
-            ret_next[i] = r;
+            (goal_next[i], ret_next[i]) = backup(chain.out(i), &goal, &ret, gamma);
         }
         std::mem::swap(&mut goal, &mut goal_next);
         std::mem::swap(&mut ret, &mut ret_next);

@@ -15,7 +15,7 @@
 //! state and step, so a policy's exact values never exceed them. [`to_drn`] writes the MDP
 //! for Storm with its nondeterministic choices (`Pmax=? [F<=T "goal"]`).
 
-use crate::exact::{Edge, ExactValues, Target, TooManyStates};
+use crate::exact::{backup, point_results, Edge, ExactValues, Target, TooManyStates};
 use esrl_env::{FiniteEnvironment, Outcome, Status};
 use std::collections::HashMap;
 use std::fmt::Write;
@@ -125,20 +125,7 @@ pub fn solve_states<S>(mdp: &Mdp<S>, horizon: usize, gamma: f64) -> (Vec<f64>, V
         for i in 0..mdp.expanded {
             let (mut best_g, mut best_r) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
             for a in 0..mdp.n_actions {
-                let (mut g, mut r) = (0.0, 0.0);
-                for e in mdp.out(i, a) {
-                    match e.target {
-                        Target::Goal => {
-                            g += e.prob;
-                            r += e.prob * e.reward as f64;
-                        }
-                        Target::Crash => r += e.prob * e.reward as f64,
-                        Target::State(j) => {
-                            g += e.prob * goal[j as usize];
-                            r += e.prob * (e.reward as f64 + gamma * ret[j as usize]);
-                        }
-                    }
-                }
+                let (g, r) = backup(mdp.out(i, a), &goal, &ret, gamma);
                 best_g = best_g.max(g);
                 best_r = best_r.max(r);
             }
@@ -244,7 +231,7 @@ pub fn optimal_within<E: FiniteEnvironment>(
     max_states: usize,
     max_steps: f64,
 ) -> Result<Optimum<E::State>, crate::TaskError> {
-    use crate::{Estimate, Property, TaskError};
+    use crate::TaskError;
     if let Some(&r) = task.regions.iter().find(|&&r| r >= env.n_regions()) {
         return Err(TaskError::Region(r, env.n_regions()));
     }
@@ -259,19 +246,7 @@ pub fn optimal_within<E: FiniteEnvironment>(
             limit: max_steps,
         });
     }
-    let values = solve_regions(&mdp, task.horizon, task.gamma);
-    let point = |v: f64| Estimate { value: v, lo: v, hi: v, runs: 0 };
-    let results = task
-        .regions
-        .iter()
-        .map(|&region| crate::RegionResult {
-            region,
-            cell: env.region_cells()[region],
-            selected: env.selected()[region],
-            goal: task.properties.contains(&Property::Goal).then(|| point(values[region].goal)),
-            ret: task.properties.contains(&Property::Return).then(|| point(values[region].ret)),
-        })
-        .collect();
+    let results = point_results(env, task, &solve_regions(&mdp, task.horizon, task.gamma));
     let size = crate::ChainSize { states: mdp.states.len(), transitions: mdp.edges.len() };
     Ok((results, size, mdp))
 }

@@ -414,19 +414,7 @@ pub fn check_exact_within<E: FiniteEnvironment, P: Controller + ?Sized>(
             limit: max_steps,
         });
     }
-    let values = solve_regions(&chain, task.horizon, task.gamma);
-    let est = |v: f64| Estimate { value: v, lo: v, hi: v, runs: 0 };
-    let results = task
-        .regions
-        .iter()
-        .map(|&region| RegionResult {
-            region,
-            cell: env.region_cells()[region],
-            selected: env.selected()[region],
-            goal: task.properties.contains(&Property::Goal).then(|| est(values[region].goal)),
-            ret: task.properties.contains(&Property::Return).then(|| est(values[region].ret)),
-        })
-        .collect();
+    let results = crate::exact::point_results(env, task, &solve_regions(&chain, task.horizon, task.gamma));
     Ok((results, ChainSize { states: chain.states.len(), transitions: chain.edges.len() }))
 }
 
