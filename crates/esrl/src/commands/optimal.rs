@@ -47,6 +47,9 @@ pub fn run(a: OptimalArgs) -> Result<()> {
     if a.max_states == 0 || a.max_steps.is_nan() || a.max_steps <= 0.0 {
         bail!("--max-states and --max-steps must be positive");
     }
+    if a.env.obstacles.is_some() {
+        bail!("--obstacles applies to MiniGrid, which has no computable optimum; esrl optimal needs a Racetrack map");
+    }
     let env = a.env.load()?;
     let AnyEnv::Racetrack(e) = &env else {
         bail!(
@@ -65,6 +68,9 @@ pub fn run(a: OptimalArgs) -> Result<()> {
             TaskError::ChainTooLarge(limit) => anyhow::anyhow!(
                 "the MDP has more than {limit} states reachable within T = {}; raise --max-states",
                 a.horizon
+            ),
+            TaskError::ExactTooLong { work, limit, .. } => anyhow::anyhow!(
+                "value iteration needs about {work:.2e} choice updates, more than --max-steps {limit:.1e}: raise it, or shorten --horizon"
             ),
             other => other.into(),
         })?;
