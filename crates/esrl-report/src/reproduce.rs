@@ -784,7 +784,13 @@ fn claims_table(tests: &[Tested], declared: usize, report: usize) -> String {
             continue;
         };
         let boot = if s.n >= 5 { format!("[{}, {}]", fmt(s.bootstrap.0), fmt(s.bootstrap.1)) } else { "–".into() };
-        let seeds = |n: Option<usize>| n.map_or("∞".to_string(), |n| n.to_string());
+        // No number: ∞ where the interval contains 0, else more than the search goes.
+        let contains_zero = s.t_interval.0 <= 0.0 && s.t_interval.1 >= 0.0;
+        let seeds = |n: Option<usize>| match n {
+            Some(n) => n.to_string(),
+            None if contains_zero => "∞".to_string(),
+            None => format!("> {}", crate::paired::MAX_POWER_SEEDS),
+        };
         let power = match s.seeds_for_power.filter(|_| t.binomial.is_none()) {
             None => "–".to_string(),
             Some(n) => {
