@@ -52,6 +52,7 @@ def main():
     ap.add_argument("runs", nargs="+", help="run directories")
     ap.add_argument("--keys", required=True, help="comma-separated dotted settings that tell candidates apart")
     ap.add_argument("--today", default="", help="today's values of --keys, comma-separated (for the last tie-break)")
+    ap.add_argument("--networks", default="final,best", help="which networks are candidates: final,best (DQN part) or final (DQNPR part, at the network the DQN part chose)")
     ap.add_argument("--check", default="check", help="the final network's check folder in each run")
     ap.add_argument("--check-best", default="check-best", help="the best network's check folder in each run")
     args = ap.parse_args()
@@ -75,7 +76,8 @@ def main():
             continue
         cfg = tomllib.loads(cfg_file.read_text())
         setting = tuple(str(dotted(cfg, k)) for k in keys)
-        for policy, sub in [("final", args.check), ("best", args.check_best)]:
+        networks = args.networks.split(",")
+        for policy, sub in [p for p in [("final", args.check), ("best", args.check_best)] if p[0] in networks]:
             f = run / sub / "results.json"
             if not f.exists():
                 skipped.append(str(f))
