@@ -79,6 +79,27 @@ pub struct TooManyStates {
     pub limit: usize,
 }
 
+/// Per region, its initial distribution over state indices (empty for regions not in
+/// `regions`), adding the initial states to `states` and `index` in discovery order.
+pub(crate) fn start_distributions<E: FiniteEnvironment>(
+    env: &E,
+    regions: &[usize],
+    index: &mut HashMap<E::State, u32>,
+    states: &mut Vec<E::State>,
+) -> Vec<Vec<(f64, u32)>> {
+    let mut starts = vec![Vec::new(); env.n_regions()];
+    for &region in regions {
+        for (p, s) in env.initial_states(region) {
+            let id = *index.entry(s).or_insert_with(|| {
+                states.push(s);
+                (states.len() - 1) as u32
+            });
+            starts[region].push((p, id));
+        }
+    }
+    starts
+}
+
 /// Builds the chain of `policy` on `env` from every region's initial states, giving up (with
 /// memory still bounded) as soon as it would hold more than `max_states` states.
 pub fn build_chain_within<E: FiniteEnvironment, P: Controller + ?Sized>(
@@ -89,18 +110,8 @@ pub fn build_chain_within<E: FiniteEnvironment, P: Controller + ?Sized>(
 ) -> Result<Chain<E::State>, TooManyStates> {
     let mut index: HashMap<E::State, u32> = HashMap::new();
     let mut states: Vec<E::State> = Vec::new();
-    let mut starts = Vec::with_capacity(env.n_regions());
-    for region in 0..env.n_regions() {
-        let mut dist = Vec::new();
-        for (p, s) in env.initial_states(region) {
-            let id = *index.entry(s).or_insert_with(|| {
-                states.push(s);
-                (states.len() - 1) as u32
-            });
-            dist.push((p, id));
-        }
-        starts.push(dist);
-    }
+    let all: Vec<usize> = (0..env.n_regions()).collect();
+    let starts = start_distributions(env, &all, &mut index, &mut states);
     // Edges are produced per state in index order; states are expanded layer by layer.
     let mut edges_of: Vec<Vec<Edge>> = Vec::new();
     let mut layer: Vec<u32> = (0..states.len() as u32).collect();

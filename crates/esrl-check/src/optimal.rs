@@ -60,18 +60,7 @@ pub fn build_mdp_within<E: FiniteEnvironment>(
 ) -> Result<Mdp<E::State>, TooManyStates> {
     let mut index: HashMap<E::State, u32> = HashMap::new();
     let mut states: Vec<E::State> = Vec::new();
-    let mut starts = vec![Vec::new(); env.n_regions()];
-    for &region in regions {
-        let mut dist = Vec::new();
-        for (p, s) in env.initial_states(region) {
-            let id = *index.entry(s).or_insert_with(|| {
-                states.push(s);
-                (states.len() - 1) as u32
-            });
-            dist.push((p, id));
-        }
-        starts[region] = dist;
-    }
+    let starts = crate::exact::start_distributions(env, regions, &mut index, &mut states);
     let n_actions = env.n_actions();
     // States are discovered layer by layer and expanded in index order, so a state's choices
     // start at row[i·n_actions].

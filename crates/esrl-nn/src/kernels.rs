@@ -438,11 +438,25 @@ multiversioned! {
         target: &mut [f32],
         tau: f32,
     ) {
-        let moments = m.iter_mut().zip(v.iter_mut());
-        for (((p, &g), (m, v)), t) in params.iter_mut().zip(grads).zip(moments).zip(target.iter_mut()) {
-            adam_one(p, g, m, v, c);
-            soft_one(t, *p, tau);
-        }
+        adam_tracking_slice(params, grads, m, v, c, target, tau);
+    }
+}
+
+/// Adam then the soft update, element by element, over equal-length slices.
+#[inline(always)]
+fn adam_tracking_slice(
+    params: &mut [f32],
+    grads: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    c: AdamStep,
+    target: &mut [f32],
+    tau: f32,
+) {
+    let moments = m.iter_mut().zip(v.iter_mut());
+    for (((p, &g), (m, v)), t) in params.iter_mut().zip(grads).zip(moments).zip(target.iter_mut()) {
+        adam_one(p, g, m, v, c);
+        soft_one(t, *p, tau);
     }
 }
 
@@ -461,12 +475,7 @@ multiversioned! {
         live: &[(usize, usize)],
     ) {
         for &(a, b) in live {
-            let moments = m[a..b].iter_mut().zip(v[a..b].iter_mut());
-            let rows = params[a..b].iter_mut().zip(&grads[a..b]).zip(moments).zip(target[a..b].iter_mut());
-            for (((p, &g), (m, v)), t) in rows {
-                adam_one(p, g, m, v, c);
-                soft_one(t, *p, tau);
-            }
+            adam_tracking_slice(&mut params[a..b], &grads[a..b], &mut m[a..b], &mut v[a..b], c, &mut target[a..b], tau);
         }
     }
 }
