@@ -536,7 +536,7 @@ pub fn gemm_fma(
     }
     #[cfg(target_arch = "x86_64")]
     {
-        let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+        let (a, blen, b, c) = (a.as_ptr(), b.len(), b.as_ptr(), c.as_mut_ptr());
         let mode = tiles::Mode {
             row: if let Start::Row(row) = start { row.as_ptr() } else { std::ptr::null() },
             relu: matches!(end, End::Relu),
@@ -546,12 +546,13 @@ pub fn gemm_fma(
             // SAFETY: the asserts above keep every element the tiles touch inside its slice
             // (the tiles read and write only (i, p), (p, j), (i, j) with i < m, p < k,
             // j < n, and read (i, j) of the start row and the gate; masked lanes are not
-            // accessed); `c` is an exclusive borrow. The
+            // accessed, except that a row of B may be read whole up to a vector past `n`
+            // where that stays inside `b`'s `blen` elements); `c` is an exclusive borrow. The
             // instruction set was detected on this CPU by `level`.
             #[allow(unsafe_code)]
-            3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) },
+            3 => return unsafe { tiles::gemm512(m, k, n, a, rsa, csa, b, rsb, blen, c, rsc, mode) },
             #[allow(unsafe_code)]
-            2 => return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, c, rsc, mode) },
+            2 => return unsafe { tiles::gemm256(m, k, n, a, rsa, csa, b, rsb, blen, c, rsc, mode) },
             _ => {}
         }
     }
@@ -673,7 +674,7 @@ mod tiles {
     macro_rules! vector_ops {
         ($name:ident, $feature:literal, $v:ty, $m:ty, $lanes:literal,
          mask: |$n:ident| $mask:expr, load: |$lm:ident, $lp:ident| $load:expr,
-         store: |$sp:ident, $sm:ident, $sx:ident| $store:expr, loadu: $loadu:ident,
+         store: |$sp:ident, $sm:ident, $sn:ident, $sx:ident| $store:expr, loadu: $loadu:ident,
          storeu: $storeu:ident, splat: $splat:ident,
          fma: $fma:ident, max: $max:ident, zero: $zero:ident,
          gate: |$gx:ident, $gg:ident| $gate:expr) => {
@@ -693,9 +694,10 @@ mod tiles {
                 pub unsafe fn load($lm: M, $lp: *const f32) -> V {
                     $load
                 }
+                /// The first `n` lanes of `x` (the mask `m` of [`mask`]`(n)`) to `p`.
                 #[target_feature(enable = $feature)]
                 #[inline]
-                pub unsafe fn store($sp: *mut f32, $sm: M, $sx: V) {
+                pub unsafe fn store($sp: *mut f32, $sm: M, $sn: usize, $sx: V) {
                     $store
                 }
                 /// `LANES` contiguous elements, unmasked.
@@ -745,13 +747,18 @@ mod tiles {
     vector_ops!(v512, "avx512f", __m512, u16, 16,
         mask: |n| if n >= 16 { u16::MAX } else { (1u16 << n) - 1 },
         load: |m, p| _mm512_maskz_loadu_ps(m, p),
-        store: |p, m, x| _mm512_mask_storeu_ps(p, m, x), loadu: _mm512_loadu_ps, storeu: _mm512_storeu_ps,
+        store: |p, m, _n, x| _mm512_mask_storeu_ps(p, m, x), loadu: _mm512_loadu_ps, storeu: _mm512_storeu_ps,
         splat: _mm512_set1_ps, fma: _mm512_fmadd_ps, max: _mm512_max_ps, zero: _mm512_setzero_ps,
         gate: |x, g| _mm512_maskz_mov_ps(_mm512_cmp_ps_mask::<_CMP_GT_OQ>(g, _mm512_setzero_ps()), x));
     vector_ops!(v256, "avx2,fma", __m256, __m256i, 8,
         mask: |n| _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)),
         load: |m, p| _mm256_maskload_ps(p, m),
-        store: |p, m, x| _mm256_maskstore_ps(p, m, x), loadu: _mm256_loadu_ps, storeu: _mm256_storeu_ps,
+        // A masked store is slow on AMD cores (microcoded): through the stack instead.
+        store: |p, _m, n, x| {
+            let mut lanes = [0f32; 8];
+            _mm256_storeu_ps(lanes.as_mut_ptr(), x);
+            std::ptr::copy_nonoverlapping(lanes.as_ptr(), p, n)
+        }, loadu: _mm256_loadu_ps, storeu: _mm256_storeu_ps,
         splat: _mm256_set1_ps, fma: _mm256_fmadd_ps, max: _mm256_max_ps, zero: _mm256_setzero_ps,
         gate: |x, g| _mm256_and_ps(x, _mm256_cmp_ps::<_CMP_GT_OQ>(g, _mm256_setzero_ps())));
 
@@ -812,6 +819,7 @@ mod tiles {
                 csa: usize,
                 b: *const f32,
                 rsb: usize,
+                blen: usize,
                 c: *mut f32,
                 rsc: usize,
                 mode: Mode,
@@ -835,7 +843,20 @@ mod tiles {
                             ..mode
                         };
                         let full = w == lanes * nv;
-                        dispatch!($tile, mr, nv, [$($r),*], [$($vv),*], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, full, mode));
+                        // Rows of B whose last vector may be loaded whole: the lanes past `n`
+                        // then read elements of B's slice beyond the row (the next row, or
+                        // packing room), which only lanes that are never stored take in.
+                        let reach = j0 + lanes * nv;
+                        let b_whole = if full {
+                            k
+                        } else if reach > blen {
+                            0
+                        } else if rsb == 0 {
+                            k
+                        } else {
+                            k.min((blen - reach) / rsb + 1)
+                        };
+                        dispatch!($tile, mr, nv, [$($r),*], [$($vv),*], (k, ap, rsa, csa, bp, rsb, cp, rsc, masks, w - lanes * (nv - 1), full, b_whole, mode));
                         i0 += mr;
                     }
                     j0 += lanes * $nv;
@@ -856,7 +877,9 @@ mod tiles {
                 c: *mut f32,
                 rsc: usize,
                 masks: [$v::M; $nv],
+                tail: usize,
                 full: bool,
+                b_whole: usize,
                 mode: Mode,
             ) {
                 let lanes = $v::LANES;
@@ -874,11 +897,12 @@ mod tiles {
                         }
                     }
                 }
-                for p in 0..k {
+                // Rows `0..b_whole` of B load every vector whole, the rest mask the last.
+                let mut step = |p: usize, whole_b: bool| {
                     let brow = b.add(p * rsb);
                     let mut bv = [$v::zero(); NV];
                     for (v, x) in bv.iter_mut().enumerate() {
-                        *x = load(v, brow.add(lanes * v));
+                        *x = if whole_b { $v::load_full(brow.add(lanes * v)) } else { load(v, brow.add(lanes * v)) };
                     }
                     for (r, row) in acc.iter_mut().enumerate() {
                         let av = $v::splat(*a.add(r * rsa + p * csa));
@@ -886,6 +910,12 @@ mod tiles {
                             *x = $v::fma(av, bx, *x);
                         }
                     }
+                };
+                for p in 0..b_whole {
+                    step(p, true);
+                }
+                for p in b_whole..k {
+                    step(p, false);
                 }
                 for (r, row) in acc.iter().enumerate() {
                     for (v, &x) in row.iter().enumerate() {
@@ -899,7 +929,7 @@ mod tiles {
                         if v + 1 < NV || whole {
                             $v::store_full(at, x)
                         } else {
-                            $v::store(at, masks[v], x)
+                            $v::store(at, masks[v], tail, x)
                         }
                     }
                 }
@@ -1110,12 +1140,19 @@ mod tests {
             (3, 0, 5),
             (11, 70, 130),
         ] {
-            for &a_row_major in &[true, false] {
+            // B tight (its last row ends the slice, so the tiles must mask it) or with three
+            // NaN columns of room after each row (loaded whole, into lanes never stored).
+            for (a_row_major, pad) in [(true, 3), (false, 3), (true, 0), (false, 0)] {
                 for (mode, e) in [(0, 0), (1, 0), (1, 1), (0, 1), (0, 2), (1, 2)] {
                     let a = data(m * k, 7 + m);
                     let (rsa, csa) = if a_row_major { (k, 1) } else { (1, m) };
-                    let rsb = n + 3;
-                    let b = data(k * rsb, 13 + n);
+                    let rsb = n + pad;
+                    let mut b = data(k * rsb, 13 + n);
+                    for (i, x) in b.iter_mut().enumerate() {
+                        if i % rsb >= n {
+                            *x = f32::NAN;
+                        }
+                    }
                     let rsc = n + 2;
                     let c0 = data(m * rsc, 29);
                     let bias = data(n, 41);
@@ -1141,7 +1178,7 @@ mod tests {
                         // FMA were detected.
                         #[allow(unsafe_code)]
                         unsafe {
-                            tiles::gemm256(m, k, n, ap, rsa, csa, bp, rsb, cp, rsc, tiles::Mode { row, relu, gate })
+                            tiles::gemm256(m, k, n, ap, rsa, csa, bp, rsb, b.len(), cp, rsc, tiles::Mode { row, relu, gate })
                         };
                         assert_eq!(bits(&c2), bits(&r), "AVX2: m {m} k {k} n {n} {start:?} {end:?}");
                     }

@@ -83,9 +83,13 @@ pub struct TrainBenchArgs {
     #[arg(long, value_enum, default_value_t = Algo::Dqn)]
     algo: Algo,
     /// Episodes to time: the default is early training (short episodes, a small buffer);
-    /// 110000 is the paper's whole schedule (about 2 minutes for DQN on maze).
-    #[arg(long, default_value_t = 3000)]
+    /// 110000 is the paper's whole schedule (at most 10,000,000).
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     episodes: u64,
+    /// A training setting as in `esrl train --set`, e.g. `dqn.batch=64` or
+    /// `dqn.train_every=1` (repeatable; default: `esrl train`'s configuration).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
 }
 
 /// Arguments of `esrl bench env`.
@@ -369,10 +373,11 @@ fn bench_nn_on<E: Environment>(env: &E, hidden: &[usize], steps: usize, batch: u
         peak / 1e9
     );
     println!(
-        "matrix product at the learning step's shapes (forward, dense backward, batch {}): {:.1} G multiply-adds/s ({:.0} % of the loop)",
+        "matrix product in the learning step's passes (target inference, forward, backward; batch {}): best {:.1} G multiply-adds/s ({:.0} % of the loop), median {:.1} G",
         cfg.batch,
-        shapes / 1e9,
-        100.0 * shapes / peak
+        shapes.0 / 1e9,
+        100.0 * shapes.0 / peak,
+        shapes.1 / 1e9
     );
     println!(
         "matrix product at its best on this CPU: {:.1} G multiply-adds/s; the learning step's {:.2} M multiply-adds{} alone take {:.1} µs at that rate",
@@ -455,31 +460,52 @@ fn fma_peak_rate() -> f64 {
     done as f64 / best
 }
 
-/// Multiply-adds per second of a dense forward and backward pass of `net` on a batch
-/// (median of 2,000): the learning step's matrix products at their own shapes, packing and
-/// transposes included. Counted: forward Σ in·out, weight gradients Σ in·out, input gradients
-/// of every layer but the first, per row.
-fn step_shapes_rate(net: &esrl_nn::Mlp, batch: usize) -> f64 {
-    use esrl_nn::Workspace;
+/// Multiply-adds per second of the learning step's own network passes on a batch: the target
+/// network's inference on the next states, the online forward pass and its backward pass
+/// (one output per row when the head is linear, as DQN's TD loss; dense otherwise), packing
+/// and transposes included. Returns (best, median) of 2,000 timings: the best, like the FMA
+/// loop's, is what the product reaches when the machine lets it. Counted: two forward passes
+/// Σ in·out, weight gradients of the layers below the head, input gradients of those but the
+/// first, and the linear head's one row of each per sample (the dueling head: its dense
+/// gradients).
+fn step_shapes_rate(net: &esrl_nn::Mlp, batch: usize) -> (f64, f64) {
+    use esrl_nn::{Head, Workspace};
     let n_in = net.n_in();
     let x: Vec<f32> = (0..batch * n_in).map(|i| ((i * 7919) % 1009) as f32 / 1009.0 - 0.5).collect();
-    let d_out: Vec<f32> = (0..batch * net.n_out()).map(|i| ((i * 104729) % 1013) as f32 / 1013.0 - 0.5).collect();
+    let x2: Vec<f32> = (0..batch * n_in).map(|i| ((i * 6271) % 1013) as f32 / 1013.0 - 0.5).collect();
+    let n_out = net.n_out();
+    let d_out: Vec<f32> = (0..batch * n_out).map(|i| ((i * 104729) % 1013) as f32 / 1013.0 - 0.5).collect();
+    let index: Vec<usize> = (0..batch).map(|b| (b * 7) % n_out).collect();
+    let value: Vec<f32> = (0..batch).map(|b| d_out[b * n_out]).collect();
+    let one_hot = net.spec().head == Head::Linear && net.slots().len() >= 2;
     let mut grads = vec![0f32; net.params.len()];
-    let mut ws = Workspace::default();
+    let (mut ws, mut ws_target) = (Workspace::default(), Workspace::default());
     let dims = net.spec().layer_dims();
-    let per_row: usize =
-        dims.iter().map(|&(i, o)| 2 * i * o).sum::<usize>() + dims.iter().skip(1).map(|&(i, o)| i * o).sum::<usize>();
+    let (head_in, head_out) = dims[dims.len() - 1];
+    let below = &dims[..dims.len() - 1];
+    let forward: usize = dims.iter().map(|&(i, o)| i * o).sum();
+    let weight_grads: usize = below.iter().map(|&(i, o)| i * o).sum();
+    let input_grads: usize = below.iter().skip(1).map(|&(i, o)| i * o).sum();
+    let head = if one_hot { 2 * head_in } else { 2 * head_in * head_out };
+    let per_row = 2 * forward + weight_grads + input_grads + head;
     let mut times = Vec::with_capacity(2000);
     for r in 0..2200 {
         let t0 = Instant::now();
+        black_box(net.infer(black_box(&x2), batch, &mut ws_target));
         black_box(net.forward(black_box(&x), batch, &mut ws));
-        net.backward(&mut ws, &d_out, &mut grads);
+        if one_hot {
+            net.backward_one_hot(&mut ws, &index, &value, &mut grads);
+        } else {
+            net.backward(&mut ws, &d_out, &mut grads);
+        }
         if r >= 200 {
             times.push(t0.elapsed().as_secs_f64());
         }
     }
     black_box(&grads);
-    (per_row * batch) as f64 / median(times)
+    let best = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let fmas = (per_row * batch) as f64;
+    (fmas / best, fmas / median(times))
 }
 
 /// Multiply-adds per second of the network's matrix product on a large layer (the best of
@@ -515,11 +541,22 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
         crate::runconfig::set_value(&mut table, k, v)?;
     }
     crate::runconfig::apply_env_defaults(&mut table, "bench train")?;
+    for kv in &a.sets {
+        let (key, value) = kv
+            .split_once('=')
+            .with_context(|| format!("bench train --set {kv:?}: expected KEY=VALUE, e.g. dqn.batch=64"))?;
+        crate::runconfig::set_dotted(&mut table, key.trim(), value.trim())
+            .with_context(|| format!("bench train --set {kv:?}"))?;
+    }
     let cfg = crate::runconfig::to_config(table, "bench train")?.train;
     let (steps, dt) = with_env!(&env, e => time_training(e, &cfg));
     let on = with_env!(&env, e => e.name());
+    let regime = match a.algo {
+        Algo::A2c => "a learning step per episode".to_string(),
+        _ => format!("batch {}, a learning step every {} steps", cfg.dqn.batch, cfg.dqn.train_every),
+    };
     println!(
-        "training loop {} on {} ({} episodes, {} steps, one learning step per step): {:.0} steps/s",
+        "training loop {} on {} ({} episodes, {} steps, {regime}): {:.0} steps/s",
         a.algo.paper_name(),
         on,
         a.episodes,
