@@ -112,7 +112,8 @@ def main():
     print(f"Stable-Baselines3 {stable_baselines3.__version__} DQN (torch {torch.__version__}, 1 thread, cpu): "
           f"{s:,.0f} steps/s (median of {a.repeats}; {a.sb3_steps:,} steps each; "
           f"runs {', '.join(f'{r:,.0f}' for r in theirs)})")
-    print(f"ratio: esrl is {e / s:.1f}x Stable-Baselines3")
+    print(f"ratio: esrl is {e / s:.1f}x Stable-Baselines3 (medians; best against best: "
+          f"{max(r for r, _ in ours) / max(theirs):.1f}x)")
 
 
 if __name__ == "__main__":

@@ -1178,7 +1178,20 @@ mod tests {
                         // FMA were detected.
                         #[allow(unsafe_code)]
                         unsafe {
-                            tiles::gemm256(m, k, n, ap, rsa, csa, bp, rsb, b.len(), cp, rsc, tiles::Mode { row, relu, gate })
+                            tiles::gemm256(
+                                m,
+                                k,
+                                n,
+                                ap,
+                                rsa,
+                                csa,
+                                bp,
+                                rsb,
+                                b.len(),
+                                cp,
+                                rsc,
+                                tiles::Mode { row, relu, gate },
+                            )
                         };
                         assert_eq!(bits(&c2), bits(&r), "AVX2: m {m} k {k} n {n} {start:?} {end:?}");
                     }
