@@ -196,8 +196,9 @@ def check(
     (``batch × obs_len`` float32 array) to integer actions, called with whole batches.
     ``property``: ``"goal"``, ``"return"`` or ``"both"``. ``regions``: ``"all"``,
     ``"selected"`` or a list of region indices. ``method``: ``"auto"`` (exact on Racetrack,
-    else sequential Clopper–Pearson), ``"exact"``, ``"okamoto"``, ``"clopper-pearson"``,
-    ``"bernstein"``, ``"wilson"``, ``"chow-robbins"``. ``eps``/``eps_return``: half-widths;
+    else ``"betting"``), ``"exact"``, ``"okamoto"``, ``"clopper-pearson"``,
+    ``"bernstein"``, ``"betting"`` (a confidence sequence by betting), ``"wilson"``,
+    ``"chow-robbins"``. ``eps``/``eps_return``: half-widths;
     ``kappa``: error probability, per region unless ``simultaneous``.
 
     Returns a dict of equal-length NumPy arrays, one entry per region (``pandas.DataFrame``

@@ -9,6 +9,7 @@
 //! for the best any policy can do, the yardstick beside every result. The checker knows nothing about
 //! learners: it checks any [`Controller`], such as an [`esrl_nn::Policy`].
 
+pub mod betting;
 pub mod controller;
 pub mod exact;
 pub mod export;

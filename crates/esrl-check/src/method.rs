@@ -8,6 +8,7 @@
 //! looks stop the rule where the outcome is nearly certain (probabilities near 0 or 1, or
 //! returns of low variance).
 
+use crate::betting::{Bets, BettingCs};
 use crate::stats::{
     bernstein_half_width, clopper_pearson, hoeffding_half_width, normal_quantile, okamoto_runs, wilson,
 };
@@ -17,6 +18,9 @@ use serde::{Deserialize, Serialize};
 pub const LOOKS: u32 = 10;
 /// Batch between looks of the approximate rules.
 const APPROX_BATCH: u64 = 32;
+/// The largest share of its capital a bet of [`Method::Betting`] risks (chosen on synthetic
+/// Bernoulli streams, docs/decisions.md#betting).
+const BET_SHARE: f64 = 0.8;
 
 /// A statistical method (or `exact`, which needs no runs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -33,6 +37,9 @@ pub enum Method {
     Wilson,
     /// Chow–Robbins sequential rule with normal intervals; asymptotically valid only.
     ChowRobbins,
+    /// A confidence sequence by betting (hedged capital, bets tuned to ε), valid at every
+    /// look; sound, at most Okamoto's run count.
+    Betting,
     /// Exact analysis of the induced Markov chain (finite environments).
     Exact,
 }
@@ -46,15 +53,24 @@ impl Method {
             Method::Bernstein => "bernstein",
             Method::Wilson => "wilson",
             Method::ChowRobbins => "chow-robbins",
+            Method::Betting => "betting",
             Method::Exact => "exact",
         }
     }
 
     /// Parses a command-line name.
     pub fn parse(s: &str) -> Option<Method> {
-        [Method::Okamoto, Method::ClopperPearson, Method::Bernstein, Method::Wilson, Method::ChowRobbins, Method::Exact]
-            .into_iter()
-            .find(|m| m.as_str() == s)
+        [
+            Method::Okamoto,
+            Method::ClopperPearson,
+            Method::Bernstein,
+            Method::Wilson,
+            Method::ChowRobbins,
+            Method::Betting,
+            Method::Exact,
+        ]
+        .into_iter()
+        .find(|m| m.as_str() == s)
     }
 
     /// Whether the guarantee is only approximate.
@@ -84,8 +100,9 @@ impl Property {
     }
 }
 
-/// Running sums of one property's samples.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+/// Running sums of one property's samples (and, for [`Method::Betting`], the samples
+/// themselves, in order).
+#[derive(Clone, Debug, Default)]
 pub struct Acc {
     /// Samples.
     pub n: u64,
@@ -94,9 +111,21 @@ pub struct Acc {
     m2: f64,
     /// Number of samples equal to 1 (goal property).
     pub successes: u64,
+    /// The betting sequence, over the samples scaled to [0, 1] by `range` (lower end, width).
+    bets: Option<(BettingCs, f64, f64)>,
 }
 
 impl Acc {
+    /// The sums `rule` looks at.
+    pub fn for_rule(rule: &Rule) -> Acc {
+        let bets = (rule.method == Method::Betting).then(|| {
+            let range = rule.hi - rule.lo;
+            let eps = (rule.eps / range).min(0.5);
+            (BettingCs::with_bets(rule.kappa, Bets::Width { eps, share: BET_SHARE }), rule.lo, range)
+        });
+        Acc { bets, ..Acc::default() }
+    }
+
     /// Adds a sample (Welford's update).
     pub fn push(&mut self, x: f64) {
         self.n += 1;
@@ -105,6 +134,9 @@ impl Acc {
         self.m2 += d * (x - self.mean);
         if x == 1.0 {
             self.successes += 1;
+        }
+        if let Some((cs, lo, range)) = &mut self.bets {
+            cs.push(((x - *lo) / *range).clamp(0.0, 1.0));
         }
     }
 
@@ -209,6 +241,20 @@ impl Rule {
                 batch = APPROX_BATCH;
                 (Vec::new(), okamoto_runs(eps, kappa, range).saturating_mul(4))
             }
+            Method::Betting => {
+                // Valid at every look: every 4 runs up to 64, then 5 % more each time, up to
+                // Okamoto's n.
+                let n = okamoto_runs(eps, kappa, range);
+                let mut looks: Vec<u64> = (1..=16).map(|i| 4 * i).take_while(|&l| l < n).collect();
+                let mut l = 64u64;
+                while l < n {
+                    l = (l + 4).max((l as f64 * 1.05).ceil() as u64);
+                    looks.push(l.min(n));
+                }
+                looks.push(n);
+                looks.dedup();
+                (looks, n)
+            }
             Method::Exact => panic!("exact analysis has no stopping rule"),
         };
         Rule { method, property, eps, kappa, lo, hi, looks, batch, max_runs }
@@ -233,7 +279,7 @@ impl Rule {
     }
 
     /// Looks at the data after `acc.n` runs (a look point): the estimate if the rule stops.
-    pub fn check(&self, acc: &Acc) -> Option<Estimate> {
+    pub fn check(&self, acc: &mut Acc) -> Option<Estimate> {
         let n = acc.n;
         let last = n >= self.max_runs;
         let clamp = |v: f64| v.clamp(self.lo, self.hi);
@@ -259,9 +305,16 @@ impl Rule {
                 let h = z * (acc.var() / n as f64).sqrt();
                 (mean - h, mean + h)
             }
+            (Method::Betting, _) => {
+                let (cs, lo, range) = acc.bets.as_mut().expect("a betting rule's sums carry its sequence");
+                let (l, u) = cs.interval();
+                (*lo + l * *range, *lo + u * *range)
+            }
             (Method::Exact, _) => unreachable!("exact analysis has no stopping rule"),
         };
         let narrow = match self.method {
+            // The interval's own half-width (the mean need not be its centre).
+            Method::Betting => (hi - lo) / 2.0 <= self.eps,
             Method::ChowRobbins => {
                 let z = normal_quantile(1.0 - self.kappa / 2.0);
                 n >= 30 && n as f64 >= z * z / (self.eps * self.eps) * (acc.var() + 1.0 / n as f64)
@@ -293,6 +346,12 @@ impl Rule {
             ),
             Method::Wilson => format!("APPROXIMATE: nominal {}% interval (normal approximation), {scope}", 100.0 * (1.0 - total)),
             Method::ChowRobbins => format!("APPROXIMATE: Chow–Robbins, asymptotically {}% coverage, {scope}", 100.0 * (1.0 - total)),
+            Method::Betting => format!(
+                "true value in [lo, hi] with probability >= {}, {scope} (confidence sequence by betting: hedged capital, bets tuned to the width, valid at every look); half-width (hi − lo)/2 <= {} unless Okamoto's n ({}) came first",
+                1.0 - total,
+                self.eps,
+                self.max_runs
+            ),
             Method::Exact => "exact".into(),
         }
     }
@@ -304,13 +363,13 @@ mod tests {
 
     /// Feeds `sample(i)` for the i-th run to `rule`, look by look, until it stops.
     fn run_rule(rule: &Rule, sample: impl Fn(u64) -> f64) -> Estimate {
-        let mut acc = Acc::default();
+        let mut acc = Acc::for_rule(rule);
         loop {
             let look = rule.next_look(acc.n);
             while acc.n < look {
                 acc.push(sample(acc.n));
             }
-            if let Some(e) = rule.check(&acc) {
+            if let Some(e) = rule.check(&mut acc) {
                 return e;
             }
         }

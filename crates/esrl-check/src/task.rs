@@ -319,7 +319,7 @@ fn check_region<E: Environment, P: Controller + ?Sized>(
     buf: &mut SimBuffers,
 ) -> RegionResult {
     let rules: Vec<(Property, Rule)> = task.properties.iter().map(|&p| (p, task.rule(p, bounds))).collect();
-    let mut accs = vec![Acc::default(); rules.len()];
+    let mut accs: Vec<Acc> = rules.iter().map(|(_, r)| Acc::for_rule(r)).collect();
     let mut done: Vec<Option<Estimate>> = vec![None; rules.len()];
     let mut n = 0u64;
     let mut outcomes: Vec<RunOutcome> = Vec::new();
@@ -356,7 +356,7 @@ fn check_region<E: Environment, P: Controller + ?Sized>(
                 continue;
             }
             if rule.next_look(n) == target {
-                done[k] = rule.check(&accs[k]);
+                done[k] = rule.check(&mut accs[k]);
             }
         }
         n = target;

@@ -624,11 +624,11 @@ fn policy_from_bytes(bytes: &[u8], greedy: Option<bool>) -> PyResult<Policy> {
 
 fn parse_method(method: &str, finite: bool) -> PyResult<Method> {
     if method == "auto" {
-        return Ok(if finite { Method::Exact } else { Method::ClopperPearson });
+        return Ok(if finite { Method::Exact } else { Method::Betting });
     }
     serde_json::from_value(serde_json::Value::String(method.to_string())).map_err(|_| {
         value_err(format!(
-            "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, wilson or chow-robbins"
+            "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, betting, wilson or chow-robbins"
         ))
     })
 }

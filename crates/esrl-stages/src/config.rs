@@ -65,8 +65,8 @@ pub struct StagesConfig {
     pub interval: u64,
     /// Number of stages N (Racetrack 10, MiniGrid 3); M = P + N·L.
     pub count: u64,
-    /// Checking method of a stage (okamoto, clopper-pearson, bernstein, wilson,
-    /// chow-robbins, exact).
+    /// Checking method of a stage (okamoto, the paper's; clopper-pearson, bernstein,
+    /// betting (not the paper's), wilson, chow-robbins, exact).
     pub method: Method,
     /// Half-width ε of a stage's estimates (0.05; for returns in normalised units).
     pub eps: f64,

@@ -36,8 +36,8 @@ impl EnvArgs {
 /// `--method`: a checking method, or `auto`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum MethodFlag {
-    /// Exact where the state space is finite, else sequential Clopper–Pearson (Bernstein for
-    /// returns).
+    /// Exact where the state space is finite, else betting (the fewest runs of the sound
+    /// statistical methods; docs/decisions.md#betting).
     Auto,
     /// The paper's fixed run count n = ⌈ln(2/κ)/(2ε²)·range²⌉.
     Okamoto,
@@ -45,6 +45,9 @@ pub enum MethodFlag {
     ClopperPearson,
     /// Sequential empirical Bernstein, sound.
     Bernstein,
+    /// A confidence sequence by betting (hedged capital): sound at every look, never more
+    /// runs than okamoto, fewest where outcomes are nearly certain.
+    Betting,
     /// Approximate (labelled so).
     Wilson,
     /// Approximate (labelled so).
@@ -58,7 +61,7 @@ impl MethodFlag {
     pub fn resolve(self, finite: bool) -> Result<Method> {
         Ok(match self {
             MethodFlag::Auto if finite => Method::Exact,
-            MethodFlag::Auto => Method::ClopperPearson,
+            MethodFlag::Auto => Method::Betting,
             MethodFlag::Exact if !finite => {
                 bail!("--method exact needs a finite environment (Racetrack); use a statistical method such as clopper-pearson")
             }
@@ -66,6 +69,7 @@ impl MethodFlag {
             MethodFlag::Okamoto => Method::Okamoto,
             MethodFlag::ClopperPearson => Method::ClopperPearson,
             MethodFlag::Bernstein => Method::Bernstein,
+            MethodFlag::Betting => Method::Betting,
             MethodFlag::Wilson => Method::Wilson,
             MethodFlag::ChowRobbins => Method::ChowRobbins,
         })

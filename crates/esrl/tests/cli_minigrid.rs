@@ -130,7 +130,7 @@ fn train_with_epr_stages_then_check_statistically() {
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     assert_eq!(r["regions"].as_array().unwrap().len(), 71);
-    assert_eq!(r["task"]["method"], "clopper-pearson");
+    assert_eq!(r["task"]["method"], "betting");
     assert!(out.join("heatmap-goal.png").exists());
     std::fs::remove_file(out.join("heatmap-goal.png")).unwrap();
     let (ok, _, err) = esrl(&["plot", "heatmap", s(&out.join("results.json"))]);

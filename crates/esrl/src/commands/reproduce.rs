@@ -383,9 +383,7 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         let mut args =
             vec!["check".to_string(), dir.display().to_string(), "--property".into(), "both".into(), "--quiet".into()];
         if !finite {
-            args.extend(
-                ["--method", "clopper-pearson", "--eps", "0.01", "--eps-return", "0.01", "--out"].map(String::from),
-            );
+            args.extend(["--method", "betting", "--eps", "0.01", "--eps-return", "0.01", "--out"].map(String::from));
             args.push(check_dir.display().to_string());
         }
         esrl(&args)?;
