@@ -354,6 +354,10 @@ mod tests {
         assert!(1.0 - lo < 0.05 && 1.0 - lo > 0.005, "{lo}");
     }
 }
+/// How the share a bet may risk was chosen (docs/decisions.md#betting): runs to half-width
+/// 0.05 at κ = 0.05 on synthetic Bernoulli streams, for confseq's bets and the width-tuned ones
+/// at four shares, beside the oracle's fixed n. `cargo test --release -p esrl-check --lib
+/// explore -- --ignored --nocapture` prints the table.
 #[cfg(test)]
 mod explore {
     use super::*;

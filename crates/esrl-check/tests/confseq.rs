@@ -9,11 +9,14 @@ use esrl_env::{Purpose, Rng};
 use std::path::Path;
 use std::process::Command;
 
+/// A named law of samples in [0, 1], drawn from one uniform number.
+type Law = (&'static str, fn(f64) -> f64);
+
 #[test]
 fn capitals_and_intervals_agree_with_confseq() {
     let alpha = 0.05;
     let grid: Vec<f64> = (0..=20).map(|i| i as f64 / 20.0).collect();
-    let laws: [(&str, fn(f64) -> f64); 6] = [
+    let laws: [Law; 6] = [
         ("bernoulli-0.3", |u| (u < 0.3) as u8 as f64),
         ("bernoulli-0.02", |u| (u < 0.02) as u8 as f64),
         ("bernoulli-0.97", |u| (u < 0.97) as u8 as f64),

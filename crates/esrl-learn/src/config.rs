@@ -102,15 +102,16 @@ pub struct DqnConfig {
     pub loss: Loss,
     /// Replay sampling: `uniform`, or `prioritized` (set by `--algo dqnpr`).
     pub replay: ReplayKind,
-    /// Prioritisation exponent α (1).
+    /// Prioritisation exponent α (0.6, Schaul et al.'s, chosen by the baseline calibration:
+    /// docs/decisions.md#baseline-calibration).
     pub per_alpha: f64,
     /// Minimal priority ε_p (1e-6).
     pub per_eps: f64,
-    /// Importance-sampling exponent β of DQNPR's batch weights (0.5, as the paper's authors'
-    /// code; 0 = no weights). See docs/decisions.md#dqnpr-priority.
+    /// Importance-sampling exponent β of DQNPR's batch weights at the start (0.4, Schaul et
+    /// al.'s; 0 = no weights). See docs/decisions.md#dqnpr-priority.
     pub per_beta0: f64,
-    /// Anneal β linearly from `per_beta0` to 1 over the run (Schaul et al.); false (default):
-    /// β stays `per_beta0`.
+    /// Anneal β linearly from `per_beta0` to 1 over the run (Schaul et al.; the default);
+    /// false: β stays `per_beta0`.
     pub per_beta_anneal: bool,
     /// Dueling head (set by `--algo ddqn`).
     pub dueling: bool,
@@ -135,10 +136,10 @@ impl Default for DqnConfig {
             train_every: 4,
             loss: Loss::Mse,
             replay: ReplayKind::Uniform,
-            per_alpha: 1.0,
+            per_alpha: 0.6,
             per_eps: 1e-6,
-            per_beta0: 0.5,
-            per_beta_anneal: false,
+            per_beta0: 0.4,
+            per_beta_anneal: true,
             dueling: false,
             dueling_mean: true,
             dueling_streams: DuelingStreams::Separate,

@@ -22,6 +22,8 @@ fn config(map: &str, algo: Algo, episodes: u64) -> TrainConfig {
     let mut c = TrainConfig { map: map.into(), algo, episodes, seed: 7, ..TrainConfig::default() };
     // A batch of 13 (not a multiple of any tile) after every step, from step 13.
     (c.dqn.batch, c.dqn.learn_start, c.dqn.train_every) = (13, 13, 1);
+    // Prioritised replay's settings spelled out, so a change of defaults leaves these bits.
+    (c.dqn.per_alpha, c.dqn.per_eps, c.dqn.per_beta0, c.dqn.per_beta_anneal) = (1.0, 1e-6, 0.5, false);
     c.apply_algo();
     c.validate().unwrap();
     c
