@@ -358,8 +358,14 @@ impl<'e, E: Environment> Trainer<'e, E> {
             let len = r.u64("payload length")?;
             let crc = r.u32("checksum")?;
             let payload = r.take(r.remaining(), "payload")?;
-            if payload.len() as u64 != len {
+            if (payload.len() as u64) < len {
                 return Err(CheckpointError::Truncated("payload"));
+            }
+            if payload.len() as u64 > len {
+                return Err(CheckpointError::Corrupt(format!(
+                    "{} bytes follow the {len}-byte payload its header announces (something was appended to the file)",
+                    payload.len() as u64 - len
+                )));
             }
             if checksum(v, payload) != crc {
                 return Err(CheckpointError::Corrupt(

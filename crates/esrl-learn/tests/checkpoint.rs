@@ -256,3 +256,20 @@ fn checkpoints_of_formats_1_to_3_still_resume_to_the_same_run() {
         assert_eq!(t.policy().net.params, full, "format {version}");
     }
 }
+
+/// Bytes appended after a complete checkpoint are reported as appended, not as truncation;
+/// bytes cut off are reported as truncation.
+#[test]
+fn appended_bytes_are_named_as_such_and_cut_ones_as_truncation() {
+    let env = Racetrack::load("tiny", None).unwrap();
+    let cfg = config(Algo::Dqn);
+    let good = checkpoint(&env, &cfg);
+    let mut longer = good.clone();
+    longer.extend_from_slice(b"extra");
+    let err = Trainer::resume(&env, &cfg, &same, &longer).err().expect("refused").to_string();
+    assert!(err.contains("5 bytes follow") && err.contains("appended") && !err.contains("truncated"), "{err}");
+    let shorter = &good[..good.len() - 5];
+    let err = Trainer::resume(&env, &cfg, &same, shorter).err().expect("refused").to_string();
+    assert!(err.contains("truncated"), "{err}");
+    assert!(Trainer::resume(&env, &cfg, &same, &good).is_ok());
+}

@@ -701,3 +701,21 @@ fn a_third_hostile_pass_found_these() {
     let (ok, err) = esrl(&["check", s(&d), "--method", "okamoto", "--eps", "2", "--quiet"]);
     assert!(!ok && err.contains("--eps 2"), "{err}");
 }
+
+/// Absurd bench budgets are refused before any work, naming the flag; `bench train --set`
+/// names a bad setting.
+#[test]
+fn absurd_bench_budgets_are_refused_up_front() {
+    for args in [
+        ["bench", "train", "--episodes", "100000000000"],
+        ["bench", "env", "--queries", "100000000000"],
+        ["bench", "env", "--steps", "1000000000000"],
+    ] {
+        let (ok, err) = esrl(&args);
+        assert!(!ok && err.contains(args[2]) && err.contains("not in"), "{args:?}: {err}");
+    }
+    let (ok, err) = esrl(&["bench", "train", "--episodes", "3", "--set", "dqn.batch=0"]);
+    assert!(!ok && err.contains("dqn.batch"), "{err}");
+    let (ok, err) = esrl(&["bench", "train", "--episodes", "3", "--set", "nonsense"]);
+    assert!(!ok && err.contains("KEY=VALUE"), "{err}");
+}

@@ -98,11 +98,11 @@ pub struct EnvBenchArgs {
     /// The environment (MiniGrid: the zig-zag layout with six obstacles).
     #[command(flatten)]
     env: EnvArgs,
-    /// Steps (and observations) to time (at least 1).
-    #[arg(long, default_value_t = 50_000_000, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Steps (and observations) to time (1 to 100,000,000,000).
+    #[arg(long, default_value_t = 50_000_000, value_parser = clap::value_parser!(u64).range(1..=100_000_000_000))]
     steps: u64,
-    /// Queries sent through the `esrl env transitions` pipe (at least 1).
-    #[arg(long, default_value_t = 2_000_000, value_parser = clap::value_parser!(u64).range(1..))]
+    /// Queries sent through the `esrl env transitions` pipe (1 to 1,000,000,000).
+    #[arg(long, default_value_t = 2_000_000, value_parser = clap::value_parser!(u64).range(1..=1_000_000_000))]
     queries: u64,
 }
 
