@@ -18,6 +18,9 @@ if [ ! -d /usr/lib/rustlib/$TARGET ] || ! command -v qemu-aarch64 >/dev/null || 
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq rustc-web libstd-rust-web-dev:arm64 \
         gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user >/dev/null
 fi
+# Under emulation the tests run in their short form (the native run takes the long ones).
+unset ESRL_SLOW_TESTS
+export ESRL_FUZZ_SECONDS=3
 export RUSTC=/usr/bin/rustc
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc
 export CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=qemu-aarch64
