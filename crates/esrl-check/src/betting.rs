@@ -43,11 +43,9 @@ pub struct BettingCs {
     rule: Bets,
     /// c: no bet risks more than this share of the capital.
     truncation: f64,
-    /// ln(1/α): a candidate is rejected once a gambler's log-capital reaches this plus
-    /// ln(1/θ).
-    log_threshold: f64,
-    /// ln(1/(θα)) in the bets.
-    log_bet: f64,
+    /// ln(1/(θα)): a candidate is rejected once a gambler's log-capital reaches it (its
+    /// capital, weighted by θ = 1/2, reaching 1/α), and the anytime bets are sized by it.
+    log_reject: f64,
     /// The samples, in order.
     xs: Vec<f64>,
     /// The bet λᵢ placed on each sample (before the m-dependent truncation).
@@ -80,8 +78,7 @@ impl BettingCs {
         BettingCs {
             rule,
             truncation,
-            log_threshold: (1.0 / alpha).ln(),
-            log_bet: (1.0 / (THETA * alpha)).ln(),
+            log_reject: (1.0 / (THETA * alpha)).ln(),
             xs: Vec::new(),
             bets: Vec::new(),
             sum: 0.0,
@@ -109,7 +106,7 @@ impl BettingCs {
         // σ̂²ₜ₋₁ with one fake observation of variance 1/4.
         let var = (0.25 + self.sq) / t;
         let bet = match self.rule {
-            Bets::Anytime => (2.0 * self.log_bet / (var * t * (1.0 + t).ln())).sqrt(),
+            Bets::Anytime => (2.0 * self.log_reject / (var * t * (1.0 + t).ln())).sqrt(),
             Bets::Width { eps, .. } => eps / var,
         };
         self.bets.push(if bet.is_nan() { 0.0 } else { bet });
@@ -145,7 +142,7 @@ impl BettingCs {
     /// Whether m was ever rejected, at any time since the first sample: the event whose
     /// probability Ville's inequality bounds by α when m is the mean.
     pub fn ever_rejects(&self, m: f64) -> bool {
-        let need = self.log_threshold - THETA.ln();
+        let need = self.log_reject;
         let (mut up, mut down) = (0.0, 0.0);
         self.log_factors(m).any(|(a, b)| {
             up += a;
@@ -157,14 +154,14 @@ impl BettingCs {
     /// Whether m is still a candidate at this time: neither gambler has reached 1/α
     /// (weighted by θ and 1 − θ).
     pub fn admits(&self, m: f64) -> bool {
-        let need = self.log_threshold - THETA.ln();
+        let need = self.log_reject;
         self.log_capital_above(m) < need && self.log_capital_below(m) < need
     }
 
     /// The interval at this time, intersected with every interval reported before: the
     /// mean lies in all of them at once with probability at least 1 − α.
     pub fn interval(&mut self) -> (f64, f64) {
-        let need = self.log_threshold - THETA.ln();
+        let need = self.log_reject;
         // K⁺ falls with m: the lower end is where it crosses the threshold (reported on the
         // rejected side, so the interval holds every admitted mean).
         let f_lo = self.log_capital_above(self.lo) - need;
