@@ -122,6 +122,17 @@ pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
     Ok(removed)
 }
 
+/// The files every finished run directory holds (paths relative to it): training writes
+/// them last, then the final check. A run missing any of them is not finished, whatever its
+/// record says; resuming it rewrites them from the checkpoint.
+pub const FINAL_FILES: [&str; 6] =
+    ["config.toml", "metrics.csv", "checkpoint.bin", "intensity.csv", "policy.safetensors", "check/results.json"];
+
+/// The first of [`FINAL_FILES`] missing from `dir`, if one is.
+pub fn missing_final_file(dir: &Path) -> Option<&'static str> {
+    FINAL_FILES.into_iter().find(|f| !dir.join(f).is_file())
+}
+
 /// Whether `name` (a direct child of a run directory) is one of the files esrl writes there.
 fn is_run_file(name: &str) -> bool {
     const FILES: [&str; 5] =

@@ -543,7 +543,22 @@ pub struct NamedRun {
     pub episodes: u64,
 }
 
-/// A sweep's runs, named, with the fingerprint of the list (names and settings, in order).
+/// The fingerprint of a sweep's runs: their settings, in order. It depends on the expanded
+/// file alone, so a task can check it before it resolves (and names) its own run, without
+/// resolving the whole plan; a run's name is a function of its settings.
+pub fn fingerprint<'a>(specs: impl IntoIterator<Item = &'a RunSpec>) -> String {
+    let mut h = esrl_env::Fnv::default();
+    for spec in specs {
+        for s in spec.set_args() {
+            h.write(s.as_bytes());
+            h.write(&[0]);
+        }
+        h.write(b"\n");
+    }
+    format!("{:016x}", h.0)
+}
+
+/// A sweep's runs, named, with the fingerprint of the list (their settings, in order).
 #[derive(Debug, Clone)]
 pub struct Plan {
     /// The runs, in index order.
@@ -579,17 +594,8 @@ impl Plan {
                 });
             }
         }
-        let mut h = esrl_env::Fnv::default();
-        for r in &runs {
-            h.write(r.name.as_bytes());
-            h.write(&[0]);
-            for s in r.spec.set_args() {
-                h.write(s.as_bytes());
-                h.write(&[0]);
-            }
-            h.write(b"\n");
-        }
-        Ok(Plan { runs, fingerprint: format!("{:016x}", h.0) })
+        let fingerprint = fingerprint(runs.iter().map(|r| &r.spec));
+        Ok(Plan { runs, fingerprint })
     }
 
     /// The index of the run with this name.

@@ -155,7 +155,9 @@ impl SweepDir {
         let started = dir.join("config.toml").exists();
         let record = self.record(name);
         if let Some(r @ Record::Done { .. }) = &record {
-            if started {
+            // Done only with its final files in place: a run whose policy or results were
+            // removed since is stopped, and resuming it writes them again.
+            if esrl_report::rundir::missing_final_file(&dir).is_none() {
                 return RunStatus::Done(r.clone());
             }
         }
@@ -201,6 +203,20 @@ mod tests {
         assert_eq!(d.status("a"), RunStatus::Stopped);
         let done = Record::Done { seconds: 1.5, started: 1.0, finished: 2.5, episodes: 10, esrl_version: "0".into() };
         d.write_record("a", &done).unwrap();
+        // A done record alone is not enough: the final files must be there.
+        assert_eq!(d.status("a"), RunStatus::Stopped);
+        for f in esrl_report::rundir::FINAL_FILES {
+            let path = d.run_dir("a").join(f);
+            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+            if !path.exists() {
+                std::fs::write(&path, "x").unwrap();
+            }
+        }
+        assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
+        // A done run whose policy was deleted is stopped: resuming it writes it again.
+        std::fs::rename(d.run_dir("a").join("policy.safetensors"), d.run_dir("a").join("kept")).unwrap();
+        assert_eq!(d.status("a"), RunStatus::Stopped);
+        std::fs::rename(d.run_dir("a").join("kept"), d.run_dir("a").join("policy.safetensors")).unwrap();
         assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
         {
             // A check of a done run holds its lock: still done.

@@ -398,3 +398,88 @@ fn a_second_hostile_review_found_these() {
     assert!(code == 1 && msg.contains("a Slurm job script cannot carry"), "{msg}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// The plan fingerprint `esrl sweep plan` prints ("(plan 0123456789abcdef)").
+fn fingerprint(file: &Path) -> String {
+    let (code, text) = esrl(&["sweep", "plan", s(file)]);
+    assert_eq!(code, 0, "{text}");
+    let at = text.find("(plan ").expect("the plan line names the fingerprint") + 6;
+    text[at..at + 16].to_string()
+}
+
+#[test]
+fn a_task_whose_sweep_file_is_briefly_broken_or_gone_stops_and_records_nothing() {
+    let root = dir("broken-task");
+    let file = root.join("s.toml");
+    let good = "[fixed]\nepisodes = 20\n[axes]\nmap = [\"tiny\"]\nseed = [1, 2]\n";
+    std::fs::write(&file, good).unwrap();
+    let fp = fingerprint(&file);
+    let out = root.join("out");
+    let task = |file: &Path| {
+        esrl(&["sweep", "run-one", s(file), "--out", s(&out), "--index", "0", "--expect", &fp, "--threads", "1"])
+    };
+    // Overwritten with a half-written file, then moved away: a changed plan (exit 77), so
+    // `sweep run` stops the sweep instead of recording the run as failed.
+    std::fs::write(&file, "[axes").unwrap();
+    let (code, text) = task(&file);
+    assert!(code == 77 && text.contains("cannot be used now") && text.contains("Nothing was recorded"), "{text}");
+    std::fs::remove_file(&file).unwrap();
+    let (code, text) = task(&file);
+    assert!(code == 77 && text.contains("cannot be used now"), "{text}");
+    assert!(!out.join(".sweep").exists() && !out.join("runs").exists(), "a task that cannot read its plan wrote state");
+    // Restored, the same task trains its run.
+    std::fs::write(&file, good).unwrap();
+    let (code, text) = task(&file);
+    assert_eq!(code, 0, "{text}");
+    assert!(out.join("runs/tiny-dqn-seed1/policy.safetensors").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_task_resolves_its_own_run_only() {
+    // Run 3 (batch 4096 in a buffer of 2,000) is impossible, which `sweep plan` finds; a task
+    // for run 0 does not resolve the others, so it trains (on a 100,000-run sweep, resolving
+    // the whole plan cost each task seconds).
+    let root = dir("one-run");
+    let file = root.join("s.toml");
+    std::fs::write(
+        &file,
+        "[fixed]\nepisodes = 20\nmap = \"tiny\"\n[axes]\n\"dqn.batch\" = [64, 4096]\n\"dqn.buffer_capacity\" = [100000, 2000]\n",
+    )
+    .unwrap();
+    let (code, text) = esrl(&["sweep", "plan", s(&file)]);
+    assert!(code == 1 && text.contains("run 3") && text.contains("dqn.buffer_capacity"), "{text}");
+    let out = root.join("out");
+    let (code, text) = esrl(&["sweep", "run-one", s(&file), "--out", s(&out), "--index", "0", "--threads", "1"]);
+    assert_eq!(code, 0, "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_done_run_whose_policy_was_deleted_is_trained_to_its_files_again() {
+    let root = dir("deleted-policy");
+    let file = root.join("s.toml");
+    std::fs::write(&file, "[fixed]\nepisodes = 30\n[axes]\nmap = [\"tiny\"]\nseed = [1]\n").unwrap();
+    let out = root.join("out");
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert_eq!(code, 0, "{text}");
+    let run = out.join("runs/tiny-dqn-seed1");
+    let policy = std::fs::read(run.join("policy.safetensors")).unwrap();
+    let results = std::fs::read(run.join("check/results.json")).unwrap();
+    std::fs::remove_file(run.join("policy.safetensors")).unwrap();
+    std::fs::remove_file(run.join("check/results.json")).unwrap();
+    let (_, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out)]);
+    assert!(status.contains("1 stopped") && !status.contains("1 done"), "{status}");
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert!(code == 0 && text.contains("1 of 1 runs done"), "{text}");
+    // Resumed from its final checkpoint: the same bytes as before.
+    assert_eq!(std::fs::read(run.join("policy.safetensors")).unwrap(), policy);
+    let again = std::fs::read_to_string(run.join("check/results.json")).unwrap();
+    assert_eq!(strip_times(&again), strip_times(&String::from_utf8(results).unwrap()));
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// results.json without its lines that hold wall-clock times.
+fn strip_times(text: &str) -> String {
+    text.lines().filter(|l| !l.contains("seconds") && !l.contains("created")).collect::<Vec<_>>().join("\n")
+}

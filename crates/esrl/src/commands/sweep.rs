@@ -236,49 +236,108 @@ impl SweepTarget {
         let mut configs = Vec::with_capacity(specs.len());
         let mut same: BTreeMap<String, usize> = BTreeMap::new();
         for (i, spec) in specs.into_iter().enumerate() {
-            let (cfg, text) = resolve(spec.set_args())
-                .map_err(|e| anyhow!("{path}: run {i} ({}): {e:#}", spec.set_args().join(" ")))?;
+            let (run, cfg, text) = named_run(&path, i, spec)?;
             // Two values that resolve to the same setting (1 and 1.0) would train one run twice.
             if let Some(j) = same.insert(text, i) {
                 bail!(
                     "{path}: runs {j} and {i} have the same configuration ({} and {}); an axis lists one value twice in different forms",
                     runs[j].spec.set_args().join(" "),
-                    spec.set_args().join(" ")
+                    run.spec.set_args().join(" ")
                 );
             }
-            let stem =
-                Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let name = run_name(&stem, &cfg.variant_slug(), &spec.extras(), cfg.train.seed);
-            runs.push(NamedRun { name, spec, episodes: cfg.train.episodes });
+            runs.push(run);
             configs.push(cfg);
         }
         let plan = Plan::new(&file, runs)?;
         let out = self.out.clone().unwrap_or_else(|| file.out.clone());
         Ok(SweepPlan { dir: SweepDir::new(&out), file, plan, configs, left })
     }
+
+    /// Reads and expands the sweep and resolves run `index` alone (what a task needs): the
+    /// whole plan was validated by the `sweep run` or `sweep submit` that started the task,
+    /// and the fingerprint, taken over the expanded settings, says whether the file still
+    /// gives that plan. With `expect`, a file that cannot be read, parsed or resolved now
+    /// counts as a changed plan: the task stops and records nothing.
+    fn plan_one(&self, index: usize, expect: Option<&str>) -> Result<OneRun> {
+        let changed = |why: String| -> anyhow::Error {
+            Exit {
+                code: esrl_sweep::EXIT_PLAN_CHANGED,
+                message: format!(
+                    "error: {why}; so this task cannot tell which run index {index} names now. Nothing was recorded: restore the file and start the sweep again (esrl sweep run, or esrl sweep submit on Slurm)"
+                ),
+            }
+            .into()
+        };
+        let read = SweepFile::read(&self.file).and_then(|file| file.expand().map(|(specs, _)| (file, specs)));
+        let (file, mut specs) = match (read, expect) {
+            (Ok(r), _) => r,
+            (Err(e), Some(_)) => return Err(changed(format!("the sweep file cannot be used now ({e})"))),
+            (Err(e), None) => return Err(e.into()),
+        };
+        let path = file.path.display().to_string();
+        let now = esrl_sweep::file::fingerprint(&specs);
+        if let Some(expect) = expect {
+            if expect != now {
+                return Err(changed(format!("{path} changed since this task was started (plan {expect}, now {now})")));
+            }
+        }
+        if index >= specs.len() {
+            bail!("--index {index}: the sweep has runs 0 to {}", specs.len().saturating_sub(1));
+        }
+        let spec = specs.swap_remove(index);
+        let (run, config, _) = match (named_run(&path, index, spec), expect) {
+            (Ok(r), _) => r,
+            (Err(e), Some(_)) => return Err(changed(format!("{e:#}"))),
+            (Err(e), None) => return Err(e),
+        };
+        let out = self.out.clone().unwrap_or_else(|| file.out.clone());
+        Ok(OneRun { dir: SweepDir::new(&out), run, config })
+    }
+}
+
+/// One run of a sweep, resolved and named (what `sweep run-one` trains).
+struct OneRun {
+    dir: SweepDir,
+    run: NamedRun,
+    config: RunConfig,
+}
+
+/// Resolves run `i` of a sweep as `esrl train` would and names it: the run, its
+/// configuration and that configuration's canonical text.
+fn named_run(path: &str, i: usize, spec: esrl_sweep::RunSpec) -> Result<(NamedRun, RunConfig, String)> {
+    let (cfg, text) =
+        resolve(spec.set_args()).map_err(|e| anyhow!("{path}: run {i} ({}): {e:#}", spec.set_args().join(" ")))?;
+    let stem = Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = run_name(&stem, &cfg.variant_slug(), &spec.extras(), cfg.train.seed);
+    Ok((NamedRun { name, spec, episodes: cfg.train.episodes }, cfg, text))
+}
+
+/// A run directory's state; one trained with other settings than `config` is `Err` with
+/// the fields that differ.
+fn run_status(dir: &SweepDir, name: &str, config: &RunConfig) -> std::result::Result<RunStatus, String> {
+    let run_dir = dir.run_dir(name);
+    if run_dir.join("config.toml").exists() {
+        match read_run_config(&run_dir) {
+            Ok((_, text)) if same_values(config, &text) => {}
+            Ok((stored, _)) => {
+                let fields = crate::commands::compare::differing_fields(&stored, config);
+                return Err(format!(
+                    "{} was trained with other settings than the sweep file gives it ({})",
+                    run_dir.display(),
+                    if fields.is_empty() { "checkpoint frequency".to_string() } else { fields.join(", ") }
+                ));
+            }
+            Err(e) => return Err(format!("{e:#}")),
+        }
+    }
+    Ok(dir.status(name))
 }
 
 impl SweepPlan {
     /// Run `i`'s state; a run directory trained with other settings than the plan's is
     /// `Err` with the fields that differ.
     fn status(&self, i: usize) -> std::result::Result<RunStatus, String> {
-        let name = &self.plan.runs[i].name;
-        let dir = self.dir.run_dir(name);
-        if dir.join("config.toml").exists() {
-            match read_run_config(&dir) {
-                Ok((_, text)) if same_values(&self.configs[i], &text) => {}
-                Ok((stored, _)) => {
-                    let fields = crate::commands::compare::differing_fields(&stored, &self.configs[i]);
-                    return Err(format!(
-                        "{} was trained with other settings than the sweep file gives it ({})",
-                        dir.display(),
-                        if fields.is_empty() { "checkpoint frequency".to_string() } else { fields.join(", ") }
-                    ));
-                }
-                Err(e) => return Err(format!("{e:#}")),
-            }
-        }
-        Ok(self.dir.status(name))
+        run_status(&self.dir, &self.plan.runs[i].name, &self.configs[i])
     }
 
     /// Refuses to go on while any run directory holds other settings than the plan's.
@@ -394,29 +453,13 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
     interrupt::install();
     let started = std::time::Instant::now();
     let started_unix = unix_now();
-    let p = a.target.plan()?;
-    if let Some(expect) = &a.expect {
-        if *expect != p.plan.fingerprint {
-            return Err(Exit {
-                code: esrl_sweep::EXIT_PLAN_CHANGED,
-                message: format!(
-                    "error: {} changed since this task was started (plan {expect}, now {}), so index {} may name another run now; start the sweep again (esrl sweep run, or esrl sweep submit on Slurm)",
-                    p.file.path.display(),
-                    p.plan.fingerprint,
-                    a.index
-                ),
-            }
-            .into());
-        }
-    }
-    let Some(run) = p.plan.runs.get(a.index) else {
-        bail!("--index {}: the sweep has runs 0 to {}", a.index, p.plan.runs.len() - 1);
-    };
+    let p = a.target.plan_one(a.index, a.expect.as_deref())?;
+    let run = &p.run;
     let threads = task_threads(a.threads)?;
     let name = &run.name;
     let dir = p.dir.run_dir(name);
     let stale = |e: String| anyhow!("{e}; remove that directory to train the run afresh, or restore the sweep file");
-    if let RunStatus::Done(_) = p.status(a.index).map_err(stale)? {
+    if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
         eprintln!("run {name} is done already");
         return Ok(());
     }
@@ -433,7 +476,7 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
         other => other?,
     };
     // Decided under the lock: done (by a process that finished meanwhile), or how to start.
-    if let RunStatus::Done(_) = p.status(a.index).map_err(stale)? {
+    if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
         eprintln!("run {name} is done already");
         return Ok(());
     }
