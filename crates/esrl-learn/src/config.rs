@@ -176,6 +176,9 @@ pub const MAX_HIDDEN_WEIGHTS: usize = 1 << 24;
 /// The largest step limit T accepted (an episode of more steps is a mistake, not a task).
 pub const MAX_HORIZON: usize = 100_000;
 
+/// Largest DQN batch (a batch of 385-number MiniGrid observations is then 100 MB).
+pub const MAX_BATCH: usize = 1 << 16;
+
 /// Everything a training run needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -340,11 +343,18 @@ impl TrainConfig {
         if !(d.eps_decay > 0.0 && d.eps_decay <= 1.0) {
             return err("dqn.eps_decay", d.eps_decay.to_string(), "the decay factor must lie in (0, 1]");
         }
+        if d.batch > MAX_BATCH {
+            return err(
+                "dqn.batch",
+                d.batch.to_string(),
+                &format!("give at most {MAX_BATCH} transitions per learning step (the default is 512)"),
+            );
+        }
         if d.buffer_capacity < d.batch {
             return err(
                 "dqn.buffer_capacity",
                 d.buffer_capacity.to_string(),
-                "the buffer must hold at least one batch",
+                &format!("the buffer must hold at least one batch (dqn.batch = {}): raise it or lower dqn.batch", d.batch),
             );
         }
         if d.train_every == 0 {

@@ -122,15 +122,21 @@ pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
     Ok(removed)
 }
 
-/// The files every finished run directory holds (paths relative to it): training writes
-/// them last, then the final check. A run missing any of them is not finished, whatever its
-/// record says; resuming it rewrites them from the checkpoint.
-pub const FINAL_FILES: [&str; 6] =
-    ["config.toml", "metrics.csv", "checkpoint.bin", "intensity.csv", "policy.safetensors", "check/results.json"];
+/// The files every finished run directory holds (paths relative to it), written last by
+/// training. A run missing any of them, or both of [`FINAL_CHECK`], is not finished, whatever
+/// its record says; resuming it rewrites them from the checkpoint.
+pub const FINAL_FILES: [&str; 5] = ["config.toml", "metrics.csv", "checkpoint.bin", "intensity.csv", "policy.safetensors"];
 
-/// The first of [`FINAL_FILES`] missing from `dir`, if one is.
+/// The final check's files: its results, or the note that it was skipped (a chain too large to
+/// enumerate); a finished run holds one of them.
+pub const FINAL_CHECK: [&str; 2] = ["check/results.json", "check/skipped.txt"];
+
+/// The first file a finished run would hold and `dir` lacks, if there is one.
 pub fn missing_final_file(dir: &Path) -> Option<&'static str> {
-    FINAL_FILES.into_iter().find(|f| !dir.join(f).is_file())
+    FINAL_FILES
+        .into_iter()
+        .find(|f| !dir.join(f).is_file())
+        .or_else(|| (!FINAL_CHECK.iter().any(|f| dir.join(f).is_file())).then_some(FINAL_CHECK[0]))
 }
 
 /// Whether `name` (a direct child of a run directory) is one of the files esrl writes there.

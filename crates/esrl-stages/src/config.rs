@@ -107,7 +107,42 @@ impl Default for StagesConfig {
     }
 }
 
+/// Most evaluation stages a run may have (the paper: 10 on Racetrack, 3 on MiniGrid). Each
+/// stage checks every start region and writes its own files.
+pub const MAX_STAGES: u64 = 100_000;
+
+/// Most episodes a schedule may give (P + N·L): config files store counts as signed 64-bit
+/// integers.
+pub const MAX_SCHEDULE_EPISODES: u64 = i64::MAX as u64;
+
 impl StagesConfig {
+    /// Checks the schedule's counts (N, and that P + N·L fits): what must hold before the
+    /// schedule's episode count M is computed.
+    pub fn validate_schedule(&self) -> Result<(), ConfigError> {
+        if self.kind == StageKind::None {
+            return Ok(());
+        }
+        if self.count > MAX_STAGES {
+            return Err(ConfigError {
+                field: "stages.count".into(),
+                value: self.count.to_string(),
+                fix: format!("give at most {MAX_STAGES} stages (the paper: 10 on Racetrack, 3 on MiniGrid)"),
+            });
+        }
+        let total = self.count.checked_mul(self.interval).and_then(|n| n.checked_add(self.pretrain));
+        if total.is_none_or(|m| m > MAX_SCHEDULE_EPISODES) {
+            return Err(ConfigError {
+                field: "stages.count".into(),
+                value: self.count.to_string(),
+                fix: format!(
+                    "P + N·L = {} + {}·{} is larger than any episode count (at most {MAX_SCHEDULE_EPISODES}); lower stages.count, stages.interval or stages.pretrain",
+                    self.pretrain, self.count, self.interval
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// Total episodes M = P + N·L.
     pub fn total_episodes(&self) -> u64 {
         self.pretrain.saturating_add(self.count.saturating_mul(self.interval))
@@ -198,9 +233,7 @@ impl RunConfig {
         if st.interval == 0 {
             return err("stages.interval", "0".into(), "stages need at least 1 episode between them");
         }
-        if st.count.checked_mul(st.interval).and_then(|n| n.checked_add(st.pretrain)).is_none() {
-            return err("stages.count", st.count.to_string(), "P + N·L is larger than any episode count");
-        }
+        st.validate_schedule()?;
         if self.train.episodes != st.total_episodes() {
             return err(
                 "episodes",

@@ -205,7 +205,7 @@ mod tests {
         d.write_record("a", &done).unwrap();
         // A done record alone is not enough: the final files must be there.
         assert_eq!(d.status("a"), RunStatus::Stopped);
-        for f in esrl_report::rundir::FINAL_FILES {
+        for f in esrl_report::rundir::FINAL_FILES.into_iter().chain(["check/results.json"]) {
             let path = d.run_dir("a").join(f);
             std::fs::create_dir_all(path.parent().unwrap()).unwrap();
             if !path.exists() {
@@ -217,6 +217,11 @@ mod tests {
         std::fs::rename(d.run_dir("a").join("policy.safetensors"), d.run_dir("a").join("kept")).unwrap();
         assert_eq!(d.status("a"), RunStatus::Stopped);
         std::fs::rename(d.run_dir("a").join("kept"), d.run_dir("a").join("policy.safetensors")).unwrap();
+        assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
+        // Without the final check's results it is stopped, unless the check was skipped.
+        std::fs::remove_file(d.run_dir("a").join("check/results.json")).unwrap();
+        assert_eq!(d.status("a"), RunStatus::Stopped);
+        std::fs::write(d.run_dir("a").join("check/skipped.txt"), "chain too large").unwrap();
         assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
         {
             // A check of a done run holds its lock: still done.

@@ -719,3 +719,32 @@ fn absurd_bench_budgets_are_refused_up_front() {
     let (ok, err) = esrl(&["bench", "train", "--episodes", "3", "--set", "nonsense"]);
     assert!(!ok && err.contains("KEY=VALUE"), "{err}");
 }
+
+/// Schedules and batches too large for any machine are refused before any work, naming the
+/// setting the user gave (an 8 TB allocation once aborted `train`; `sweep plan` used 7.8 GB).
+#[test]
+fn absurd_schedules_and_batches_name_their_own_setting() {
+    for (sets, field) in [
+        (vec!["stages.count=1000000000000", "stages.interval=1", "stages.pretrain=1"], "stages.count"),
+        (vec!["stages.count=100000000000000000", "stages.interval=100"], "stages.count"),
+        (vec!["dqn.batch=100000000000"], "dqn.batch"),
+    ] {
+        let mut args = vec!["train".to_string(), "--map".into(), "tiny".into(), "--stages".into(), "eid".into()];
+        args.extend(["--out".into(), s(&dir("schedule")).into()]);
+        for set in &sets {
+            args.extend(["--set".to_string(), set.to_string()]);
+        }
+        let (ok, err) = run(&args);
+        assert!(!ok && err.contains(&format!("`{field}`")) && !err.contains("episodes"), "{sets:?}: {err}");
+    }
+    let d = dir("sweep-schedule");
+    std::fs::create_dir_all(&d).unwrap();
+    let file = d.join("s.toml");
+    std::fs::write(&file, "[fixed]\nmap = \"tiny\"\nstages = \"eid\"\n\"stages.count\" = 1000000000\n[axes]\nseed = [1]\n")
+        .unwrap();
+    let (ok, err) = esrl(&["sweep", "plan", s(&file)]);
+    assert!(!ok && err.contains("stages.count") && err.contains("at most 100000"), "{err}");
+    // The message of a batch larger than the buffer names both settings.
+    let (ok, err) = run(&train_args(&dir("batch"), 20, &["--set", "dqn.batch=4096", "--set", "dqn.buffer_capacity=1000"]));
+    assert!(!ok && err.contains("dqn.buffer_capacity") && err.contains("dqn.batch = 4096"), "{err}");
+}

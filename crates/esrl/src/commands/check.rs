@@ -233,10 +233,14 @@ pub fn check_finished_run(subject: Subject, threads: usize, out: &str) -> Result
                 Some(TaskError::ChainTooLarge(_) | TaskError::ExactTooLong { .. })
             ) =>
         {
-            eprintln!(
-                "skipped the check after training: {e:#}\n  check the run statistically with: esrl check {} --method clopper-pearson --property goal",
+            let note = format!(
+                "skipped the check after training: {e:#}\n  check the run statistically with: esrl check {} --method clopper-pearson --property goal\n",
                 dir.display()
             );
+            eprint!("{note}");
+            // The note stands for the results: the run is finished without them.
+            std::fs::create_dir_all(dir.join(out)).with_context(|| format!("cannot create {}", dir.join(out).display()))?;
+            write_atomic(&dir.join(out).join("skipped.txt"), note.as_bytes())?;
             Ok(())
         }
         other => other,

@@ -11,7 +11,7 @@ use crate::runconfig::{
     to_config_unchecked, to_toml,
 };
 use crate::subject::Subject;
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use esrl_check::{Method, Property};
 use esrl_env::{with_env, with_finite_env, AnyEnv, Environment};
@@ -176,7 +176,9 @@ impl TrainArgs {
         // MiniGrid with the default schedules), so variants stay comparable.
         if !table.contains_key("episodes") {
             let probe = to_config_unchecked(table.clone(), &source)?;
-            table.insert("episodes".into(), toml::Value::Integer(probe.stages.total_episodes() as i64));
+            probe.stages.validate_schedule().map_err(|e| anyhow!("{source}: {e}"))?;
+            let m = i64::try_from(probe.stages.total_episodes()).expect("bounded by validate_schedule");
+            table.insert("episodes".into(), toml::Value::Integer(m));
         }
         let cfg = to_config(table, &source)?;
         if self.objective.is_some() && cfg.stages.kind == StageKind::None {
@@ -319,7 +321,7 @@ pub fn execute_locked(plan: TrainPlan, _lock: esrl_report::rundir::RunLock) -> R
             subject.policy_file = dir.join(BEST_POLICY_FILE);
             crate::commands::check::check_finished_run(subject, threads, BEST_CHECK_DIR)?;
         }
-        if !dir.join("check").join("results.json").exists() {
+        if esrl_report::rundir::FINAL_CHECK.iter().all(|f| !dir.join(f).exists()) {
             crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir), threads, "check")?;
         }
     }
