@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
@@ -30,7 +31,10 @@ def load_policy(path: Union[str, os.PathLike]) -> Policy:
 
 
 def _is_torch_module(obj: Any) -> bool:
-    return hasattr(obj, "state_dict") and hasattr(obj, "modules") and callable(obj.state_dict)
+    """A real ``torch.nn.Module``: an object that only looks like one (``state_dict`` and
+    ``modules`` of its own) is a callable like any other. Without torch imported, nothing is."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(obj, torch.nn.Module)
 
 
 def _linear_layers(module: Any) -> List[Any]:

@@ -207,6 +207,24 @@ def test_a_python_callable_gives_the_native_networks_results(tiny_run):
     with pytest.raises(KeyError, match="from the policy"):
         esrl.check(raises, env, method="okamoto", eps=0.1)
 
+    class LooksLikeTorch:
+        """A callable with state_dict() and modules() that is no torch module: it was once
+        sent to the PyTorch converter (ModuleNotFoundError without torch)."""
+
+        def state_dict(self):
+            return {}
+
+        def modules(self):
+            return iter(())
+
+        def __call__(self, obs):
+            return act(obs)
+
+    like = esrl.check(LooksLikeTorch(), env, property="both", method="exact")
+    native = esrl.check(path, env, property="both", method="exact")
+    for k in native:
+        np.testing.assert_array_equal(native[k], like[k], err_msg=k)
+
 
 def test_the_vector_env_steps_like_single_envs_and_autoresets_on_the_next_step():
     n = 8

@@ -704,16 +704,19 @@ fn check<'py>(
         c.horizon,
         c.env.task_defaults().gamma
     ));
+    let mut policy_hash = None;
     let policy = match kind {
         "path" => {
             let path: std::path::PathBuf = policy.extract()?;
             let bytes = read_policy_file(&path)?;
+            policy_hash = Some(esrl_report::results::policy_hash(&bytes));
             PolicyArg::Net(
                 policy_from_bytes(&bytes, greedy).map_err(|e| value_err(format!("{}: {e}", path.display())))?,
             )
         }
         "bytes" => {
             let bytes: Vec<u8> = policy.extract()?;
+            policy_hash = Some(esrl_report::results::policy_hash(&bytes));
             PolicyArg::Net(policy_from_bytes(&bytes, greedy)?)
         }
         "callable" => {
@@ -811,6 +814,7 @@ fn check<'py>(
         let file = with_core!(&env.core, c => esrl_report::results::ResultsFile {
             esrl_version: env!("CARGO_PKG_VERSION").into(),
             policy: label.unwrap_or_else(|| kind.to_string()),
+            policy_hash: policy_hash.clone(),
             env: c.env.name(),
             env_kind: if matches!(env.core, AnyCore::Rt(_)) { EnvKind::Racetrack } else { EnvKind::Minigrid },
             map: env.map.clone(),

@@ -24,8 +24,8 @@ fn version() -> String {
     format!("{}+numerics{}", env!("CARGO_PKG_VERSION"), esrl_nn::NUMERICS)
 }
 
-fn key(policy: &[u8], task: &CheckTask, env: &str) -> (String, PathBuf) {
-    let policy_hash = format!("{:016x}", Fnv::hash(policy));
+fn key(policy_hash: &str, task: &CheckTask, env: &str) -> (String, PathBuf) {
+    let policy_hash = policy_hash.to_string();
     let task_json = serde_json::to_string(task).expect("a task serialises");
     let mut h = Fnv::default();
     for part in [version().as_bytes(), task_json.as_bytes(), policy_hash.as_bytes(), env.as_bytes()] {
@@ -39,9 +39,9 @@ pub fn env_key<E: esrl_env::Environment>(env: &E, noise: Option<f64>) -> String 
     format!("{}|{noise:?}|{:016x}", env.name(), esrl_env::fingerprint(env))
 }
 
-/// The cached results of `task` on the environment `env` ([`env_key`]) for the policy with
-/// bytes `policy` in run `dir`, if any.
-pub fn lookup(dir: &Path, policy: &[u8], task: &CheckTask, env: &str) -> Option<Vec<RegionResult>> {
+/// The cached results of `task` on the environment `env` ([`env_key`]) for the policy whose
+/// file hashes to `policy` ([`crate::results::policy_hash`]) in run `dir`, if any.
+pub fn lookup(dir: &Path, policy: &str, task: &CheckTask, env: &str) -> Option<Vec<RegionResult>> {
     let (policy_hash, file) = key(policy, task, env);
     let text = esrl_env::files::read_text_limited(&dir.join(file), 1 << 30, "cache file").ok()?;
     let c: CachedCheck = serde_json::from_str(&text).ok()?;
@@ -51,7 +51,7 @@ pub fn lookup(dir: &Path, policy: &[u8], task: &CheckTask, env: &str) -> Option<
 }
 
 /// Stores results for [`lookup`].
-pub fn store(dir: &Path, policy: &[u8], task: &CheckTask, env: &str, results: &[RegionResult]) -> std::io::Result<()> {
+pub fn store(dir: &Path, policy: &str, task: &CheckTask, env: &str, results: &[RegionResult]) -> std::io::Result<()> {
     let (policy_hash, file) = key(policy, task, env);
     let c = CachedCheck { esrl_version: version(), policy_hash, task: task.clone(), results: results.to_vec() };
     let path = dir.join(file);

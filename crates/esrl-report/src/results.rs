@@ -16,6 +16,10 @@ pub struct ResultsFile {
     pub esrl_version: String,
     /// The policy file.
     pub policy: String,
+    /// The FNV-1a hash of the checked policy file's bytes ([`policy_hash`]): what binds these
+    /// results to their policy. Absent in files of older esrl and for Python callables.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_hash: Option<String>,
     /// Environment name.
     pub env: String,
     /// Map name or path.
@@ -75,6 +79,11 @@ impl OptimumBeside {
             regions: opt.iter().map(|r| (v(&r.goal), v(&r.ret))).collect(),
         }
     }
+}
+
+/// The hash that binds results to a policy file: FNV-1a over its bytes, 16 hex digits.
+pub fn policy_hash(bytes: &[u8]) -> String {
+    format!("{:016x}", esrl_env::Fnv::hash(bytes))
 }
 
 fn racetrack_kind() -> EnvKind {

@@ -131,7 +131,7 @@ pub fn write_stage_summary(dir: &Path) -> Result<()> {
         }
     }
     rows.sort_by_key(|r| r.0);
-    let mut csv = String::from("stage,episode,seconds,mean_E,mean_E_selected\n");
+    let mut csv = format!("{SUMMARY_HEADER}\n");
     for r in rows {
         let _ = writeln!(csv, "{},{},{:.3},{:.6},{:.6}", r.0, r.1, r.2, r.3, r.4);
     }
@@ -150,7 +150,7 @@ pub fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Pa
         starts[r as usize * layout.width + c as usize] = t.start_counts[k];
     }
     let used = t.used_per_cell();
-    let mut csv = String::from("row,col,cell,episodes_started,states_used_for_learning\n");
+    let mut csv = format!("{INTENSITY_HEADER}\n");
     for i in 0..layout.cells.len() {
         if layout.cells[i] == Cell::Wall {
             continue;
@@ -184,6 +184,95 @@ pub fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Pa
         write_atomic(&dir.join(format!("{stem}.svg")), pic.to_svg().as_bytes())?;
     }
     Ok(())
+}
+
+/// The header of `intensity.csv`.
+pub const INTENSITY_HEADER: &str = "row,col,cell,episodes_started,states_used_for_learning";
+
+/// The header of `stages/summary.csv`.
+pub const SUMMARY_HEADER: &str = "stage,episode,seconds,mean_E,mean_E_selected";
+
+/// Reads `intensity.csv` as [`write_intensity`] writes it: per cell (row, col), the episodes
+/// started there and the states on it used for learning. Any other header, a row that is not
+/// `row,col,cell,count,count`, or a cell given twice is an error naming the file and line.
+pub fn read_intensity(dir: &Path) -> Result<std::collections::BTreeMap<(u16, u16), (u64, u64)>> {
+    let path = dir.join("intensity.csv");
+    let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "intensity file")?;
+    let mut lines = text.lines();
+    if lines.next() != Some(INTENSITY_HEADER) {
+        return Err(bad(format!("the first line is not `{INTENSITY_HEADER}`")));
+    }
+    let mut out = std::collections::BTreeMap::new();
+    for (i, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let row = (f.len() == 5 && ["free", "start", "goal", "inner"].contains(&f[2]))
+            .then(|| (f[0].parse::<u16>(), f[1].parse::<u16>(), f[3].parse::<u64>(), f[4].parse::<u64>()));
+        let Some((Ok(r), Ok(c), Ok(started), Ok(used))) = row else {
+            return Err(bad(format!("line {} is not `{INTENSITY_HEADER}`", i + 2)));
+        };
+        if out.insert((r, c), (started, used)).is_some() {
+            return Err(bad(format!("line {}: cell ({r}, {c}) is given twice", i + 2)));
+        }
+    }
+    Ok(out)
+}
+
+/// One row of `stages/summary.csv`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StageRow {
+    /// The stage's number, from 1.
+    pub stage: u64,
+    /// Episodes trained before it.
+    pub episode: u64,
+    /// Its wall-clock seconds.
+    pub seconds: f64,
+    /// Mean E over all regions.
+    pub mean_e: f64,
+    /// Mean E over the selected regions (NaN on a map with none).
+    pub mean_e_selected: f64,
+}
+
+/// Reads `stages/summary.csv` of a run with stages: one row per stage, numbered 1, 2, ... and
+/// at the episodes `points` (the schedule's stage points). A missing row, a row out of order
+/// or at another episode, a header or row of another form, or an E outside [0, 1] is an error
+/// naming the file and line (E is NaN only where no region gave it).
+pub fn read_stage_summary(dir: &Path, points: &[u64]) -> Result<Vec<StageRow>> {
+    let path = dir.join("stages").join("summary.csv");
+    let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
+    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "stage summary")?;
+    let mut lines = text.lines();
+    if lines.next() != Some(SUMMARY_HEADER) {
+        return Err(bad(format!("the first line is not `{SUMMARY_HEADER}`")));
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        let parsed = (f.len() == 5).then(|| {
+            (f[0].parse::<u64>(), f[1].parse::<u64>(), f[2].parse::<f64>(), f[3].parse::<f64>(), f[4].parse::<f64>())
+        });
+        let Some((Ok(stage), Ok(episode), Ok(seconds), Ok(mean_e), Ok(mean_e_selected))) = parsed else {
+            return Err(bad(format!("line {} is not `{SUMMARY_HEADER}`", i + 2)));
+        };
+        let want = points.get(i).copied();
+        if stage != i as u64 + 1 || Some(episode) != want {
+            return Err(bad(format!(
+                "line {}: stage {stage} after {episode} episodes, where the run's schedule has stage {} after {}",
+                i + 2,
+                i + 1,
+                want.map_or("no more stages".to_string(), |e| e.to_string())
+            )));
+        }
+        let unit = |v: f64| v.is_nan() || (0.0..=1.0).contains(&v);
+        if !(unit(mean_e) && unit(mean_e_selected) && seconds >= 0.0) {
+            return Err(bad(format!("line {}: a mean E outside [0, 1] or negative seconds", i + 2)));
+        }
+        rows.push(StageRow { stage, episode, seconds, mean_e, mean_e_selected });
+    }
+    if rows.len() != points.len() {
+        return Err(bad(format!("{} stages, where the run's schedule has {}", rows.len(), points.len())));
+    }
+    Ok(rows)
 }
 
 /// The replay counters of a run at a stage, as `stage-NN/replay-counters.csv` (region, draws so

@@ -23,15 +23,30 @@ fn read_config_text(path: &Path) -> std::io::Result<String> {
     esrl_env::files::read_text_limited(path, MAX_CONFIG_BYTES, "configuration file")
 }
 
-/// Sets `key` (dotted, e.g. `dqn.lr`) to `value`, parsed as a TOML value (a bare word
-/// becomes a string).
-pub fn set_dotted(table: &mut toml::Table, key: &str, value: &str) -> Result<()> {
-    let parsed = format!("v = {value}")
+/// Splits one `--set KEY=VALUE` into its trimmed key and value. A line break is refused: a
+/// TOML parse of the value would keep its first line and drop the rest without a word.
+pub fn split_set(kv: &str) -> Result<(&str, &str)> {
+    if kv.contains(['\n', '\r']) {
+        bail!("--set {kv:?}: a setting is one KEY=VALUE on one line; give each setting its own --set");
+    }
+    let (k, v) = kv.split_once('=').ok_or_else(|| anyhow!("--set {kv:?}: expected KEY=VALUE, e.g. dqn.lr=0.001"))?;
+    Ok((k.trim(), v.trim()))
+}
+
+/// `value` as a TOML value: a number, boolean, quoted string, array, ...; anything that does
+/// not parse as exactly one value (a bare word) is a string.
+pub fn parse_value(value: &str) -> toml::Value {
+    format!("v = {value}")
         .parse::<toml::Table>()
         .ok()
+        .filter(|t| t.len() == 1)
         .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(value.to_string()));
-    set_value(table, key, parsed)
+        .unwrap_or_else(|| toml::Value::String(value.to_string()))
+}
+
+/// Sets `key` (dotted, e.g. `dqn.lr`) to `value`, parsed by [`parse_value`].
+pub fn set_dotted(table: &mut toml::Table, key: &str, value: &str) -> Result<()> {
+    set_value(table, key, parse_value(value))
 }
 
 /// Sets `key` (dotted) to a TOML value.

@@ -21,6 +21,9 @@ pub struct Subject {
     pub policy: Policy,
     /// The file it is (or was written to).
     pub policy_file: PathBuf,
+    /// The hash of the file's bytes as read ([`esrl_report::results::policy_hash`]); None for
+    /// a policy in memory, whose file is hashed when its results are written.
+    pub policy_hash: Option<String>,
     /// The run directory, if it came from one.
     pub run_dir: Option<PathBuf>,
     /// The environment.
@@ -47,6 +50,7 @@ impl Subject {
         Subject {
             policy,
             policy_file: dir.join("policy.safetensors"),
+            policy_hash: None,
             run_dir: Some(dir.to_path_buf()),
             env,
             map: cfg.train.map.clone(),
@@ -156,6 +160,7 @@ impl Subject {
         Ok(Subject {
             policy: Policy { net, rule },
             policy_file: path,
+            policy_hash: Some(esrl_report::results::policy_hash(&bytes)),
             run_dir,
             env,
             map,

@@ -299,6 +299,16 @@ fn json_lines_service_answers_an_open_pipe_and_survives_bad_bytes() {
     assert!(err.contains("\"error\"") && err.contains("line 2") && err.contains("UTF-8"), "{err}");
     let next = rx.recv_timeout(Duration::from_secs(10)).unwrap();
     assert!(next.starts_with("{\"outcomes\":"), "{next}");
+    // A line of 8 MiB is answered with an error and skipped unread (a 1.5 GB line once
+    // aborted the service under a memory limit, losing every later query).
+    let mut long = vec![b'['; 8 << 20];
+    long.extend_from_slice(b"\n{\"state\": [27, 29, 0, 0], \"action\": 4}\n");
+    stdin.write_all(&long).unwrap();
+    stdin.flush().unwrap();
+    let err = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(err.contains("line 4") && err.contains("longer than 1048576 bytes"), "{err}");
+    let next = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(next.starts_with("{\"outcomes\":"), "{next}");
     drop(stdin);
     assert!(child.wait().unwrap().success());
 }

@@ -130,6 +130,30 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     let (code, text) = esrl(&at_moved);
     assert_eq!(code, 0, "{text}");
     assert!(text.contains("goal estimate 2") && text.contains("maze-dqn-seed2"), "{text}");
+    // Results copied from another seed's run name another policy's hash: the run is checked
+    // again, and its own results come back (once they counted seed 1 twice).
+    let runs = moved.join("sweeps/racetrack-0/runs");
+    std::fs::copy(runs.join("maze-dqn-seed1/check/results.json"), &results).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("made for another policy"), "{text}");
+    let regions = |t: &str| serde_json::from_str::<serde_json::Value>(t).unwrap()["regions"].clone();
+    assert_eq!(regions(&std::fs::read_to_string(&results).unwrap()), regions(&json));
+    std::fs::write(&results, &json).unwrap();
+    // Damaged training files leave their run out, named (their cells once read as NaN or 0).
+    let staged = runs.join("maze-eid-g-dqn-seed2");
+    for (file, garbage) in [
+        (runs.join("maze-dqn-seed2/intensity.csv"), "row,col,cell,episodes_started,states_used_for_learning\n1,2,free,NaN,0\n"),
+        (runs.join("maze-dqn-seed2/intensity.csv"), "row,col,cell,episodes_started,states_used_for_learning\n"),
+        (staged.join("stages/summary.csv"), "stage,episode,seconds,mean_E,mean_E_selected\n1,x,0.1,0.5,0.5\n"),
+        (staged.join("stages/summary.csv"), "stage,episode,seconds,mean_E,mean_E_selected\n"),
+    ] {
+        let good = std::fs::read(&file).unwrap();
+        std::fs::write(&file, garbage).unwrap();
+        let (code, text) = esrl(&at_moved);
+        let name = file.parent().unwrap().to_str().unwrap().split('/').rev().find(|p| p.starts_with("maze-")).unwrap();
+        assert!(code == 0 && text.contains("left out of the report") && text.contains(name), "{garbage}: {text}");
+        std::fs::write(&file, good).unwrap();
+    }
     std::fs::write(&results, json).unwrap();
     std::fs::rename(&moved, &out).unwrap();
     // Other flags on the same directory are refused, before anything changes, for training
@@ -150,5 +174,19 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
         esrl(&["reproduce", "--only", "maze", "--families", "dqn", "--set", "stages.eps=-1", "--out", f]);
     assert!(code == 1 && text.contains("stages.eps"), "{text}");
     assert!(!fresh.join("sweeps/racetrack-0.toml").exists());
+    // Too many jobs are refused once, before any sweep file is written; a --set with a line
+    // break in it is refused (its second line was dropped without a word).
+    let (code, text) = esrl(&["reproduce", "--only", "maze", "--families", "dqn", "--jobs", "100000", "--out", f]);
+    assert!(code == 1 && text.matches("--jobs 100000").count() == 1, "{text}");
+    assert!(!fresh.join("sweeps/racetrack-0.toml").exists());
+    let (code, text) =
+        esrl(&["reproduce", "--only", "maze", "--families", "dqn", "--set", "stages.eps=0.3\nstages.count=1", "--out", f]);
+    assert!(code == 1 && text.contains("one line"), "{text}");
+    assert!(!fresh.join("sweeps/racetrack-0.toml").exists());
+    // A sweep file that is not text is not one esrl wrote: refused, and left as it is.
+    std::fs::write(&sweep_file, b"\xff\xfe").unwrap();
+    let (code, text) = esrl(&quick);
+    assert!(code == 1 && text.contains("was made with other flags"), "{text}");
+    assert_eq!(std::fs::read(&sweep_file).unwrap(), b"\xff\xfe");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -542,11 +542,8 @@ fn bench_train(a: TrainBenchArgs) -> Result<()> {
     }
     crate::runconfig::apply_env_defaults(&mut table, "bench train")?;
     for kv in &a.sets {
-        let (key, value) = kv
-            .split_once('=')
-            .with_context(|| format!("bench train --set {kv:?}: expected KEY=VALUE, e.g. dqn.batch=64"))?;
-        crate::runconfig::set_dotted(&mut table, key.trim(), value.trim())
-            .with_context(|| format!("bench train --set {kv:?}"))?;
+        let (key, value) = crate::runconfig::split_set(kv).context("bench train")?;
+        crate::runconfig::set_dotted(&mut table, key, value).with_context(|| format!("bench train --set {kv:?}"))?;
     }
     let cfg = crate::runconfig::to_config(table, "bench train")?.train;
     let (steps, dt) = with_env!(&env, e => time_training(e, &cfg));

@@ -269,9 +269,18 @@ pub fn execute(p: CheckPlan) -> Result<()> {
     };
     let seconds = started.elapsed().as_secs_f64();
     let optimum = with_finite_env!(&subject.env, e => optimum_beside(e, &task, max_states), _ => None);
+    // A policy in memory was written to its file by this process, which holds the run's lock.
+    let policy_hash = match &subject.policy_hash {
+        Some(h) => h.clone(),
+        None => esrl_report::results::policy_hash(
+            &esrl_env::files::read_limited(&subject.policy_file, crate::subject::MAX_POLICY_BYTES, "policy file")
+                .with_context(|| format!("cannot read {}", subject.policy_file.display()))?,
+        ),
+    };
     let file = with_env!(&subject.env, e => ResultsFile {
         esrl_version: env!("CARGO_PKG_VERSION").into(),
         policy: subject.policy_file.display().to_string(),
+        policy_hash: Some(policy_hash),
         env: e.name(),
         env_kind: subject.env.kind(),
         map: subject.map.clone(),

@@ -160,8 +160,8 @@ fn check_run(p: &PlannedRun, a: &CompareArgs) -> Result<Vec<esrl_check::RegionRe
         return Ok(with_finite_env!(&subject.env, e => check_exact_within(e, &subject.policy, task, states, steps)?.0,
             _ => bail!("{}: exact analysis needs a finite environment", dir.display())));
     }
-    let policy = esrl_env::files::read_limited(&subject.policy_file, crate::subject::MAX_POLICY_BYTES, "policy file")
-        .with_context(|| format!("cannot read {}", subject.policy_file.display()))?;
+    // The hash of the bytes the checked policy was read from (not of a second read).
+    let policy = subject.policy_hash.clone().expect("compare loads its policies from files");
     let env_key = with_env!(&subject.env, e => esrl_report::cache::env_key(e, subject.noise));
     if !a.no_cache {
         if let Some(r) = esrl_report::cache::lookup(dir, &policy, task, &env_key) {

@@ -169,6 +169,10 @@ fn write_obs(obs: &[f32], out: &mut String) {
     out.push_str("]}");
 }
 
+/// Longest query line (the longest valid one, a MiniGrid state with all its obstacles, is
+/// under 1 KB); a longer line gets an error reply and is skipped to its end.
+const MAX_LINE_BYTES: usize = 1 << 20;
+
 /// Most sampled successors per MiniGrid query.
 const MAX_SAMPLES: u32 = 100_000;
 
@@ -201,12 +205,33 @@ fn serve<Q: serde::de::DeserializeOwned>(
             }
         }
         line.clear();
-        if input.read_until(b'\n', &mut line)? == 0 {
+        if std::io::Read::take(&mut input, MAX_LINE_BYTES as u64 + 1).read_until(b'\n', &mut line)? == 0 {
             break;
         }
         line_no += 1;
         reply.clear();
+        let too_long = line.len() > MAX_LINE_BYTES && line.last() != Some(&b'\n');
+        if too_long {
+            // The rest of the line is skipped as it arrives, never held.
+            loop {
+                let buf = input.fill_buf()?;
+                if buf.is_empty() {
+                    break;
+                }
+                match buf.iter().position(|&b| b == b'\n') {
+                    Some(i) => {
+                        input.consume(i + 1);
+                        break;
+                    }
+                    None => {
+                        let n = buf.len();
+                        input.consume(n);
+                    }
+                }
+            }
+        }
         let result = match std::str::from_utf8(&line) {
+            _ if too_long => Err(format!("longer than {MAX_LINE_BYTES} bytes; send one JSON object per line")),
             Ok(text) if text.trim().is_empty() => continue,
             Ok(text) => serde_json::from_str::<Q>(text.trim())
                 .map_err(|e| e.to_string())

@@ -78,6 +78,7 @@ pub fn run(a: OptimalArgs) -> Result<()> {
     let file = ResultsFile {
         esrl_version: env!("CARGO_PKG_VERSION").into(),
         policy: "optimal (value iteration on the MDP)".into(),
+        policy_hash: None,
         env: e.name(),
         env_kind: env.kind(),
         map: a.env.map.clone().unwrap_or_else(|| env.kind().default_map().into()),

@@ -134,9 +134,7 @@ impl ReproduceArgs {
         // order of the flags.
         let mut sets: BTreeMap<String, String> = BTreeMap::new();
         for kv in &self.set {
-            let (k, v) =
-                kv.split_once('=').ok_or_else(|| anyhow!("--set {kv}: expected KEY=VALUE, e.g. stages.eps=0.2"))?;
-            let (k, v) = (k.trim(), v.trim());
+            let (k, v) = crate::runconfig::split_set(kv)?;
             if sets.insert(k.to_string(), v.to_string()).is_some() {
                 bail!("--set {k}: given twice; give each setting once");
             }
@@ -201,11 +199,7 @@ impl ReproduceArgs {
                 {
                     bail!("--set {k}: the grid sets it (use --only, --families, --seeds, --scale)");
                 }
-                let value = format!("v = {v}")
-                    .parse::<toml::Table>()
-                    .ok()
-                    .and_then(|mut t| t.remove("v"))
-                    .unwrap_or_else(|| toml::Value::String(v.to_string()));
+                let value = crate::runconfig::parse_value(v);
                 text = text.replacen("\n[axes]", &format!("{k:?} = {value}\n\n[axes]"), 1);
             }
             // DQNPR is a baseline only (its replay is already prioritised; EID with it is not
@@ -223,8 +217,10 @@ impl ReproduceArgs {
         // trained for them, and a report must not mix the two. Where it was (a moved or
         // copied directory) does not matter.
         for s in &out {
-            if let Ok(old) = std::fs::read_to_string(&s.file) {
-                if settings_of(&old).is_none() || settings_of(&old) != settings_of(&s.text) {
+            if let Some(old) = existing_sweep_file(&s.file)? {
+                if old.as_deref().and_then(settings_of).is_none()
+                    || old.as_deref().and_then(settings_of) != settings_of(&s.text)
+                {
                     bail!(
                         "{} was made with other flags (its sweep file {} differs: scale, seeds, --only, --families or --set); repeat the flags that made it, or choose another --out",
                         self.out.display(),
@@ -242,7 +238,8 @@ impl ReproduceArgs {
         let mut written = Vec::new();
         let result = (|| -> Result<()> {
             for s in sweeps {
-                let old = std::fs::read_to_string(&s.file).ok();
+                // sweeps() refused any existing file that is not this one's text, moved.
+                let old = existing_sweep_file(&s.file)?.flatten();
                 if old.is_none() {
                     let dir = s.file.parent().expect("a sweep file's directory");
                     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -264,6 +261,16 @@ impl ReproduceArgs {
             }
         }
         result
+    }
+}
+
+/// An existing sweep file's text: None when there is none, Some(None) when its bytes are not
+/// UTF-8 text (so not a file esrl wrote); other read errors fail with the path.
+fn existing_sweep_file(path: &Path) -> Result<Option<Option<String>>> {
+    match std::fs::read(path) {
+        Ok(bytes) => Ok(Some(String::from_utf8(bytes).ok())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(anyhow!("cannot read {}: {e}", path.display())),
     }
 }
 
@@ -336,35 +343,6 @@ fn map_info(env: &AnyEnv, horizon: usize, gamma: f64) -> MapInfo {
     })
 }
 
-/// Per cell (row, col) of intensity.csv: (episodes started, states used).
-fn intensity(dir: &Path) -> Result<BTreeMap<(u16, u16), (f64, f64)>> {
-    let path = dir.join("intensity.csv");
-    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "intensity file")
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let mut out = BTreeMap::new();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() < 5 {
-            continue;
-        }
-        let p = |s: &str| s.parse::<f64>().unwrap_or(f64::NAN);
-        out.insert((f[0].parse().unwrap_or(0), f[1].parse().unwrap_or(0)), (p(f[3]), p(f[4])));
-    }
-    Ok(out)
-}
-
-/// Per stage of stages/summary.csv: (episode, mean E, mean E over selected regions).
-fn stage_summary(dir: &Path) -> Vec<(u64, f64, f64)> {
-    let Ok(text) = std::fs::read_to_string(dir.join("stages").join("summary.csv")) else { return Vec::new() };
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            Some((f.get(1)?.parse().ok()?, f.get(3)?.parse().ok()?, f.get(4)?.parse().ok()?))
-        })
-        .collect()
-}
-
 /// One finished run for the report: its final check (made now if missing or older than the
 /// policy), its training intensity and stage evaluations; and how it was checked. Refuses
 /// results that do not fit the run's map.
@@ -373,11 +351,29 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
     let finite = cfg.train.env.is_finite();
     let check_dir = if finite { dir.join("check") } else { dir.join("check-paper") };
     let results = check_dir.join("results.json");
-    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    let stale = match (modified(&results), modified(&dir.join("policy.safetensors"))) {
-        (Some(checked), Some(policy)) => checked < policy,
-        (None, _) => true,
-        _ => false,
+    let policy_file = dir.join("policy.safetensors");
+    let policy = esrl_env::files::read_limited(&policy_file, crate::subject::MAX_POLICY_BYTES, "policy file")
+        .with_context(|| format!("cannot read {}", policy_file.display()))?;
+    let policy_hash = esrl_report::results::policy_hash(&policy);
+    // Results name the hash of the policy they were made for; those of older esrl, which do
+    // not, count as stale when older than the policy file.
+    let stale = match esrl_report::results::read_results(&results).ok().and_then(|r| r.policy_hash) {
+        Some(h) if h == policy_hash => false,
+        Some(h) => {
+            eprintln!(
+                "note: {} was made for another policy (hash {h}, the run's policy.safetensors has {policy_hash}); checking the run again",
+                results.display()
+            );
+            true
+        }
+        None => {
+            let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+            match (modified(&results), modified(&policy_file)) {
+                (Some(checked), Some(policy)) => checked < policy,
+                (None, _) => true,
+                _ => false,
+            }
+        }
     };
     if stale {
         let mut args =
@@ -389,6 +385,9 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         esrl(&args)?;
     }
     let res = esrl_report::results::read_results(&results).map_err(|e| anyhow!("{e}"))?;
+    if res.policy_hash.as_ref().is_some_and(|h| *h != policy_hash) {
+        bail!("{} was made for another policy than the run's; check the run again (esrl check {})", results.display(), dir.display());
+    }
     let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
     // Results of another environment, or values no check can give, are not this run's.
     let mismatch = if res.env_kind != cfg.train.env || res.map != map {
@@ -436,9 +435,23 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
             dir.display()
         );
     }
-    let counts = intensity(dir)?;
-    let (starts, states) =
-        info.region_cells.iter().map(|c| counts.get(c).copied().unwrap_or((f64::NAN, f64::NAN))).unzip();
+    let counts = esrl_report::stagefiles::read_intensity(dir)?;
+    let mut starts = Vec::with_capacity(info.region_cells.len());
+    let mut states = Vec::with_capacity(info.region_cells.len());
+    for &(r, c) in &info.region_cells {
+        let Some(&(started, used)) = counts.get(&(r, c)) else {
+            bail!("{}: region cell ({r}, {c}) of {map} is missing", dir.join("intensity.csv").display());
+        };
+        starts.push(started as f64);
+        states.push(used as f64);
+    }
+    let stages = match cfg.stages.kind {
+        esrl_stages::StageKind::None => Vec::new(),
+        _ => esrl_report::stagefiles::read_stage_summary(dir, &cfg.stages.stage_points())?
+            .into_iter()
+            .map(|r| (r.episode, r.mean_e, r.mean_e_selected))
+            .collect(),
+    };
     let run = RunData {
         variant: cfg.variant_name(),
         map,
@@ -447,15 +460,15 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         ret: res.regions.iter().map(|r| r.ret.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
         starts,
         states,
-        stages: stage_summary(dir),
+        stages,
     };
     Ok((run, how))
 }
 
 /// `esrl reproduce`.
 pub fn run(a: ReproduceArgs) -> Result<()> {
-    if a.jobs == Some(0) {
-        bail!("--jobs 0: give at least 1 (default: one per core)");
+    if !a.slurm {
+        crate::commands::sweep::resolve_jobs(a.jobs)?;
     }
     let mut a = a;
     a.out = resolve(&a.out)?;

@@ -563,15 +563,21 @@ impl Tally {
     }
 }
 
+/// Runs at a time for `--jobs`: at least 1, at most 64 per core; one per core by default.
+pub fn resolve_jobs(jobs: Option<usize>) -> Result<usize> {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    match jobs {
+        Some(0) => bail!("--jobs 0: give at least 1 (default: one per core, {cores} here)"),
+        Some(n) if n > 64 * cores => bail!("--jobs {n}: at most {} on this machine ({cores} cores)", 64 * cores),
+        Some(n) => Ok(n),
+        None => Ok(cores),
+    }
+}
+
 fn run_cmd(a: RunArgs) -> Result<()> {
     let p = a.target.plan()?;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let jobs = match a.jobs {
-        Some(0) => bail!("--jobs 0: give at least 1 (default: one per core, {cores} here)"),
-        Some(n) if n > 64 * cores => bail!("--jobs {n}: at most {} on this machine ({cores} cores)", 64 * cores),
-        Some(n) => n,
-        None => cores,
-    };
+    let jobs = resolve_jobs(a.jobs)?;
     let threads = (cores / jobs).max(1);
     p.refuse_stale()?;
     p.dir.create()?;

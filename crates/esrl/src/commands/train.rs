@@ -164,9 +164,8 @@ impl TrainArgs {
             }
         }
         for s in &self.set {
-            let (k, v) =
-                s.split_once('=').with_context(|| format!("--set {s}: expected KEY=VALUE, e.g. dqn.lr=0.001"))?;
-            set_dotted(&mut table, k.trim(), v.trim())?;
+            let (k, v) = crate::runconfig::split_set(s)?;
+            set_dotted(&mut table, k, v)?;
         }
         let source = self.config.clone().unwrap_or_else(|| "command line".into());
         // MiniGrid: the paper's MiniGrid settings where the user gave none.
