@@ -336,6 +336,24 @@ def test_a_hostile_review_found_these(tmp_path, tiny_run):
     with pytest.raises(ValueError, match='no\\\\npe|no\\npe'):
         esrl.train(map="tiny", episodes=10, set={"map": "no\npe"}, out=str(tmp_path / "q"))
     assert esrl.cli(a for a in ["maps"]) == 0
+    # A DQN policy edited to sample its actions was checked as a sampling policy: refused by
+    # its checksum, and without the checksum by the algorithm that wrote it.
+    raw = open(path, "rb").read()
+    n = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + n])
+    for drop_checksum, match in [(False, "checksum"), (True, "disagrees with algorithm")]:
+        h = json.loads(json.dumps(header))
+        h["__metadata__"]["action_rule"] = "sample"
+        if drop_checksum:
+            del h["__metadata__"]["checksum"]
+        text = json.dumps(h).encode()
+        text += b" " * (-len(text) % 8)
+        edited = tmp_path / f"edited-{drop_checksum}.safetensors"
+        edited.write_bytes(len(text).to_bytes(8, "little") + text + raw[8 + n :])
+        with pytest.raises(ValueError, match=match):
+            esrl.load_policy(edited)
+        with pytest.raises(ValueError, match=match):
+            esrl.check(str(edited), env)
 
 
 def test_a_sweep_from_python_runs_its_runs_with_this_interpreter(tmp_path):

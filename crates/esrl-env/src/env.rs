@@ -192,7 +192,7 @@ pub trait Environment: Send + Sync {
 /// observation and action sizes, and reward structure. A run records it, so a map file edited
 /// between `--stop-after` and `--resume` is noticed instead of indexing a changed grid.
 pub fn fingerprint<E: Environment>(env: &E) -> u64 {
-    let mut h = Fnv::default();
+    let mut h = esrl_rng::Fnv::default();
     h.write(env.name().as_bytes());
     let layout = env.layout();
     h.write(&(layout.height as u64).to_le_bytes());
@@ -210,33 +210,6 @@ pub fn fingerprint<E: Environment>(env: &E) -> u64 {
         h.write(&v.to_le_bytes());
     }
     h.0
-}
-
-/// 64-bit FNV-1a: a content fingerprint (not a security measure).
-#[derive(Clone, Copy, Debug)]
-pub struct Fnv(pub u64);
-
-impl Default for Fnv {
-    fn default() -> Self {
-        Fnv(0xcbf2_9ce4_8422_2325)
-    }
-}
-
-impl Fnv {
-    /// Mixes `bytes` in.
-    pub fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 ^= b as u64;
-            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-
-    /// The hash of one byte string.
-    pub fn hash(bytes: &[u8]) -> u64 {
-        let mut h = Fnv::default();
-        h.write(bytes);
-        h.0
-    }
 }
 
 /// An environment with finitely many successors per step, given explicitly.

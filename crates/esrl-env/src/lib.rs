@@ -16,12 +16,12 @@ pub mod racetrack;
 
 pub use any::{AnyEnv, EnvError, EnvKind};
 pub use env::{
-    fingerprint, Environment, FiniteEnvironment, Fnv, Outcome, RewardStructure, StateCodec, Status, TaskDefaults,
+    fingerprint, Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults,
     Transition,
 };
 /// The seeded random streams (the `esrl-rng` crate), re-exported.
 pub use esrl_rng as rng;
-pub use esrl_rng::{Purpose, Rng};
+pub use esrl_rng::{Fnv, Purpose, Rng};
 pub use grid::{Cell, GridLayout};
 pub use minigrid::{MgState, MiniGrid};
 pub use racetrack::{Racetrack, RtState};

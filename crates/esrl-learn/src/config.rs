@@ -3,6 +3,7 @@
 //! field. Evaluation stages have their own settings in `esrl-stages`, which composes both.
 
 use esrl_env::EnvKind;
+use esrl_nn::ActionRule;
 use serde::{Deserialize, Serialize};
 
 /// The learning algorithm.
@@ -39,6 +40,43 @@ impl Algo {
             Algo::Ddqn => "ddqn",
             Algo::A2c => "a2c",
         }
+    }
+
+    /// The algorithm of a lower-case name ([`Algo::as_str`]).
+    pub fn from_name(name: &str) -> Option<Algo> {
+        [Algo::Dqn, Algo::Dqnpr, Algo::Ddqn, Algo::A2c].into_iter().find(|a| a.as_str() == name)
+    }
+
+    /// How the policies it trains act: greedily on Q-values (the DQN family) or by sampling
+    /// from the actor's softmax (A2C).
+    pub fn action_rule(self) -> ActionRule {
+        match self {
+            Algo::A2c => ActionRule::Sample,
+            _ => ActionRule::Greedy,
+        }
+    }
+}
+
+/// The action rule a policy file's metadata states (`action_rule`), checked against the
+/// algorithm that wrote it (`algorithm`): a rule other than `greedy` and `sample`, or one that
+/// disagrees with a known algorithm (a DQN file edited to `sample`), is an error naming both.
+/// Without `action_rule`, the algorithm's rule, else greedy (a network made elsewhere).
+pub fn stated_action_rule(meta: &std::collections::BTreeMap<String, String>) -> Result<ActionRule, String> {
+    let algo = meta.get("algorithm").and_then(|a| Algo::from_name(a));
+    let stated = match meta.get("action_rule").map(String::as_str) {
+        None => return Ok(algo.map_or(ActionRule::Greedy, Algo::action_rule)),
+        Some("greedy") => ActionRule::Greedy,
+        Some("sample") => ActionRule::Sample,
+        Some(other) => return Err(format!("metadata action_rule {other:?}: give greedy or sample")),
+    };
+    match algo {
+        Some(a) if a.action_rule() != stated => Err(format!(
+            "metadata action_rule {:?} disagrees with algorithm {:?}, whose policies act {}; the file was edited after training",
+            stated.as_str(),
+            a.as_str(),
+            a.action_rule().as_str()
+        )),
+        _ => Ok(stated),
     }
 }
 

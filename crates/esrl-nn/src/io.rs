@@ -270,7 +270,11 @@ fn read_two_streams(
 fn serialize_sorted(mut tensors: Vec<(String, Vec<usize>, Vec<u8>)>, meta: HashMap<String, String>) -> Vec<u8> {
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
     let mut header = serde_json::Map::new();
-    let sorted: BTreeMap<String, String> = meta.into_iter().collect();
+    let mut sorted: BTreeMap<String, String> = meta.into_iter().collect();
+    // A checksum of the caller's (a file read back and written again) is replaced.
+    sorted.remove(CHECKSUM_KEY);
+    let sum = checksum(tensors.iter().map(|(n, s, d)| (n.as_str(), s.as_slice(), d.as_slice())), &sorted);
+    sorted.insert(CHECKSUM_KEY.into(), sum);
     header.insert("__metadata__".into(), serde_json::to_value(sorted).expect("string map"));
     let mut offset = 0usize;
     for (name, shape, data) in &tensors {
@@ -293,6 +297,34 @@ fn serialize_sorted(mut tensors: Vec<(String, Vec<usize>, Vec<u8>)>, meta: HashM
     out
 }
 
+/// The metadata key of a file's content checksum.
+pub const CHECKSUM_KEY: &str = "checksum";
+
+/// The content checksum esrl writes into its policy files: FNV-1a over the tensors (name,
+/// shape, little-endian data, in name order) and every other metadata entry (in key order).
+/// It tells a file changed after esrl wrote it (flipped weight bytes that stay finite, an
+/// edited action rule); it is no protection against a deliberate forgery.
+fn checksum<'a>(tensors: impl Iterator<Item = (&'a str, &'a [usize], &'a [u8])>, meta: &BTreeMap<String, String>) -> String {
+    let mut h = esrl_rng::Fnv::default();
+    for (name, shape, data) in tensors {
+        h.write(name.as_bytes());
+        h.write(&[0]);
+        for &d in shape {
+            h.write(&(d as u64).to_le_bytes());
+        }
+        h.write(&[0]);
+        h.write(&(data.len() as u64).to_le_bytes());
+        h.write(data);
+    }
+    for (k, v) in meta.iter().filter(|(k, _)| k.as_str() != CHECKSUM_KEY) {
+        h.write(k.as_bytes());
+        h.write(&[0]);
+        h.write(v.as_bytes());
+        h.write(&[0]);
+    }
+    format!("fnv1a64:{:016x}", h.0)
+}
+
 /// A tensor read from a file: shape and values.
 type Tensor = (Vec<usize>, Vec<f32>);
 
@@ -302,6 +334,20 @@ pub fn from_safetensors(bytes: &[u8]) -> Result<(Mlp, BTreeMap<String, String>),
     let meta: BTreeMap<String, String> =
         header.metadata().as_ref().map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect()).unwrap_or_default();
     let st = SafeTensors::deserialize(bytes).map_err(|e| NnFileError::Format(e.to_string()))?;
+    // Files esrl wrote carry a checksum; files made elsewhere (PyTorch, by hand) have none.
+    if let Some(want) = meta.get(CHECKSUM_KEY) {
+        let mut views = st.tensors();
+        views.sort_by(|a, b| a.0.cmp(&b.0));
+        let got = checksum(views.iter().map(|(n, t)| (n.as_str(), t.shape(), t.data())), &meta);
+        if *want != got {
+            return Err(NnFileError::Metadata {
+                field: CHECKSUM_KEY.into(),
+                problem: format!(
+                    "{want} does not match the file's contents ({got}): its weights or metadata were changed after esrl wrote it; use the run's own file (or delete the checksum entry to accept a deliberate edit)"
+                ),
+            });
+        }
+    }
     for (field, want) in [("format", "esrl-mlp/1"), ("activation", "relu")] {
         if let Some(v) = meta.get(field).filter(|v| v.as_str() != want) {
             return Err(NnFileError::Metadata {
@@ -487,6 +533,36 @@ mod tests {
             assert_eq!(m["env"], "racetrack:maze");
             assert_eq!(m["layers"], "15,64,64,9");
         }
+    }
+
+    #[test]
+    fn the_checksum_catches_any_changed_byte_of_weights_or_metadata() {
+        let net = Mlp::new(
+            MlpSpec { input: 3, hidden: vec![4], output: 2, head: Head::Linear },
+            &mut Rng::seed_from_u64(5),
+        );
+        let mut meta = BTreeMap::new();
+        meta.insert("action_rule".to_string(), "greedy".to_string());
+        let bytes = to_safetensors(&net, &meta);
+        let (_, m) = from_safetensors(&bytes).unwrap();
+        assert!(m[CHECKSUM_KEY].starts_with("fnv1a64:"));
+        // Written again from what was read: the same bytes (the checksum is recomputed).
+        assert_eq!(to_safetensors(&net, &m), bytes);
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        // Every byte of the data, flipped in its lowest bit (a weight that stays finite).
+        for i in 8 + n..bytes.len() {
+            let mut b = bytes.clone();
+            b[i] ^= 1;
+            let e = from_safetensors(&b).unwrap_err().to_string();
+            assert!(e.contains("checksum"), "byte {i}: {e}");
+        }
+        // An edited metadata value of the same length.
+        let text = String::from_utf8(bytes[8..8 + n].to_vec()).unwrap().replace("\"greedy\"", "\"sample\"");
+        let mut b = bytes[..8].to_vec();
+        b.extend_from_slice(text.as_bytes());
+        b.extend_from_slice(&bytes[8 + n..]);
+        let e = from_safetensors(&b).unwrap_err().to_string();
+        assert!(e.contains("checksum") && e.contains("changed after esrl wrote it"), "{e}");
     }
 
     #[test]

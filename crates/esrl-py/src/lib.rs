@@ -614,10 +614,11 @@ impl Controller for PyController {
 /// module); `greedy` overrides the file's action rule.
 fn policy_from_bytes(bytes: &[u8], greedy: Option<bool>) -> PyResult<Policy> {
     let (net, meta) = esrl_nn::from_safetensors(bytes).map_err(value_err)?;
-    let rule = match (greedy, meta.get("action_rule").map(String::as_str)) {
-        (Some(true), _) | (None, None | Some("greedy")) => ActionRule::Greedy,
-        (Some(false), _) | (None, Some("sample")) => ActionRule::Sample,
-        (None, Some(other)) => return Err(value_err(format!("action_rule {other:?}: greedy or sample"))),
+    let stated = esrl_learn::stated_action_rule(&meta).map_err(value_err)?;
+    let rule = match greedy {
+        Some(true) => ActionRule::Greedy,
+        Some(false) => ActionRule::Sample,
+        None => stated,
     };
     Ok(Policy { net, rule })
 }
@@ -852,6 +853,7 @@ fn read_policy_file(path: &std::path::Path) -> PyResult<Vec<u8>> {
 fn policy_info(path: std::path::PathBuf) -> PyResult<(Vec<usize>, std::collections::BTreeMap<String, String>)> {
     let bytes = read_policy_file(&path)?;
     let (net, meta) = esrl_nn::from_safetensors(&bytes).map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+    esrl_learn::stated_action_rule(&meta).map_err(|e| value_err(format!("{}: {e}", path.display())))?;
     let spec = net.spec();
     let mut sizes = vec![spec.input];
     sizes.extend(&spec.hidden);

@@ -1,4 +1,5 @@
-//! Seeded random streams: Xoshiro256++ with SplitMix64 seeding, and stream derivation.
+//! Seeded random streams: Xoshiro256++ with SplitMix64 seeding, and stream derivation; and
+//! the FNV-1a content hash that names files by their bytes.
 //!
 //! There is no global RNG in esrl. Every consumer of randomness (network init, environment
 //! noise, exploration, replay sampling, evaluation runs) gets its own stream derived from the
@@ -125,6 +126,33 @@ impl Rng {
         let u1 = 1.0 - self.uniform(); // (0, 1]
         let u2 = self.uniform();
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// 64-bit FNV-1a: a content fingerprint (not a security measure).
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv(pub u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv {
+    /// Mixes `bytes` in.
+    pub fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+
+    /// The hash of one byte string.
+    pub fn hash(bytes: &[u8]) -> u64 {
+        let mut h = Fnv::default();
+        h.write(bytes);
+        h.0
     }
 }
 

@@ -3,7 +3,7 @@
 //! has just finished training (handed over in memory).
 
 use crate::runconfig::read_run_config;
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use esrl_env::{with_env, AnyEnv, EnvKind};
 use esrl_learn::MAX_HORIZON;
 use esrl_nn::{ActionRule, Policy};
@@ -92,8 +92,8 @@ impl Subject {
         let bytes = esrl_env::files::read_limited(&path, MAX_POLICY_BYTES, "policy file")
             .with_context(|| format!("cannot read policy file {file}"))?;
         let (net, meta) = esrl_nn::from_safetensors(&bytes).with_context(|| format!("policy file {file}"))?;
-        let rule = match meta.get("action_rule").map(String::as_str) {
-            Some("sample") if !greedy => ActionRule::Sample,
+        let rule = match esrl_learn::stated_action_rule(&meta).map_err(|e| anyhow!("policy file {file}: {e}"))? {
+            ActionRule::Sample if !greedy => ActionRule::Sample,
             _ => ActionRule::Greedy,
         };
         // What the policy says of itself: `env = racetrack:maze` or `minigrid:zigzag:6`.

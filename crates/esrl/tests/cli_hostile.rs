@@ -220,8 +220,17 @@ fn check_validates_the_runs_config_like_train_does() {
     }
 }
 
-/// Rewrites a policy file's metadata (the JSON header) with `edit`.
+/// Rewrites a policy file's metadata (the JSON header) with `edit`, as a deliberate edit
+/// would: without the checksum, which the edit would fail ([`edit_keeping_checksum`]).
 fn edit_metadata(src: &Path, dst: &Path, edit: impl Fn(&mut serde_json::Map<String, serde_json::Value>)) {
+    edit_keeping_checksum(src, dst, |m| {
+        m.remove("checksum");
+        edit(m)
+    })
+}
+
+/// Rewrites a policy file's metadata with `edit`, the checksum left as it was.
+fn edit_keeping_checksum(src: &Path, dst: &Path, edit: impl Fn(&mut serde_json::Map<String, serde_json::Value>)) {
     let bytes = std::fs::read(src).unwrap();
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
     let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
@@ -267,6 +276,31 @@ fn policy_metadata_is_validated_and_non_finite_weights_refused() {
     std::fs::write(&f, esrl_nn::to_safetensors(&bad, &meta)).unwrap();
     let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
     assert!(!ok && err.contains("`hidden.0.weight`") && err.contains("finite"), "{err}");
+    // A DQN policy edited to sample its actions was checked as a sampling policy (another
+    // chain, another goal probability): the checksum refuses the edit, and without it the
+    // algorithm does.
+    edit_keeping_checksum(&src, &f, |m| {
+        m.insert("action_rule".into(), "sample".into());
+    });
+    let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
+    assert!(!ok && err.contains("`checksum`") && err.contains("changed after esrl wrote it"), "{err}");
+    for (rule, want) in [("sample", "disagrees with algorithm \"dqn\""), ("bogus", "give greedy or sample")] {
+        edit_metadata(&src, &f, |m| {
+            m.insert("action_rule".into(), rule.into());
+        });
+        let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
+        assert!(!ok && err.contains("action_rule") && err.contains(want), "{rule}: {err}");
+    }
+    // A weight byte flipped so that the weight stays finite: only the checksum tells.
+    let mut flipped = std::fs::read(&src).unwrap();
+    let last = flipped.len() - 2;
+    flipped[last] ^= 0x01;
+    std::fs::write(&f, &flipped).unwrap();
+    let (ok, err) = esrl(&["check", s(&f), "--quiet"]);
+    assert!(!ok && err.contains("`checksum`"), "{err}");
+    // The run's own file passes.
+    let (ok, err) = esrl(&["check", s(&src), "--quiet"]);
+    assert!(ok, "{err}");
 }
 
 #[test]
