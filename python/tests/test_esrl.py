@@ -254,6 +254,21 @@ def test_the_vector_env_steps_like_single_envs_and_autoresets_on_the_next_step()
     assert obs.dtype == np.float32 and obs.shape == (n, 15)
 
 
+def test_a_million_sub_environments_share_one_map():
+    # Each sub-environment once cloned the map's tables: 2**20 of them on maze took 46 GB.
+    script = (
+        "import esrl, resource\n"
+        "v = esrl.make_vec('racetrack', 2**20, map='maze')\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout) < 1_000_000, f"{done.stdout} KB"
+    # Sub-environments reset without seeds draw from streams of their own.
+    obs, _ = esrl.make_vec("racetrack", 8, map="maze").reset()
+    assert len({o.tobytes() for o in obs}) > 1
+
+
 def test_stable_baselines3_dqn_trains_on_racetrack_and_its_policy_is_checked():
     sb3 = pytest.importorskip("stable_baselines3") if not os.environ.get("ESRL_PYTHON_TESTS") else __import__("stable_baselines3")
     env = esrl.make("racetrack", map="tiny")
@@ -354,6 +369,36 @@ def test_a_hostile_review_found_these(tmp_path, tiny_run):
             esrl.load_policy(edited)
         with pytest.raises(ValueError, match=match):
             esrl.check(str(edited), env)
+
+
+def test_ctrl_c_stops_check_and_train_at_once_and_leaves_a_resumable_run(tmp_path, tiny_run):
+    # Both once ran on for 40 s and more after Ctrl-C.
+    import signal
+    import time
+
+    path = os.path.join(tiny_run, "policy.safetensors")
+    out = tmp_path / "long"
+    for name, call in [
+        ("check", f"esrl.check({path!r}, esrl.make('racetrack', map='tiny'), method='okamoto', eps=3e-4)"),
+        ("train", f"esrl.train(map='tiny', episodes=10**7, out={str(out)!r})"),
+    ]:
+        script = f"import esrl\nprint('started', flush=True)\n{call}\nprint('finished')\n"
+        p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert p.stdout.readline().strip() == "started"
+        time.sleep(3)
+        sent = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        rest, err = p.communicate(timeout=120)
+        waited = time.monotonic() - sent
+        assert "KeyboardInterrupt" in err and "finished" not in rest, f"{name}: {err}"
+        assert waited < 3, f"{name}: ended {waited:.1f} s after Ctrl-C"
+    # The interrupted run is saved as the command line leaves it: no half-written file, and it
+    # resumes from where it stopped.
+    assert not [f for f in out.rglob("*.tmp")]
+    done = sum(1 for _ in open(out / "metrics.csv")) - 1
+    assert done > 0
+    assert esrl.cli(["train", "--resume", str(out), "--stop-after", str(done + 5), "--quiet"]) == 0
+    assert sum(1 for _ in open(out / "metrics.csv")) - 1 == done + 5
 
 
 def test_a_sweep_from_python_runs_its_runs_with_this_interpreter(tmp_path):

@@ -22,7 +22,7 @@ pub mod task;
 pub use controller::Controller;
 pub use method::{Estimate, Method, Property};
 pub use task::{
-    check_exact, check_exact_within, check_statistical, summarize, ChainSize, CheckTask, RegionResult, Summary,
+    check_exact, check_exact_within, check_statistical, check_statistical_until, summarize, ChainSize, CheckTask, RegionResult, Summary,
     TaskError, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS,
 };
 

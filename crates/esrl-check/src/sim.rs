@@ -18,13 +18,27 @@ pub struct RunOutcome {
     pub steps: u32,
 }
 
-/// Reusable buffers of a simulator (one per thread).
+/// Reusable buffers of a simulator (one per thread), and the flag that stops it.
 #[derive(Default)]
 pub struct SimBuffers {
     ws: Workspace,
     obs: Vec<f32>,
     u: Vec<f64>,
     actions: Vec<usize>,
+    stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+}
+
+impl SimBuffers {
+    /// Buffers of a simulation that ends early, its outcomes incomplete, once `stop` is set
+    /// (looked at every lockstep step: well under a millisecond).
+    pub fn stopped_by(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> SimBuffers {
+        SimBuffers { stop: Some(stop), ..SimBuffers::default() }
+    }
+
+    /// Whether the stop flag is set.
+    pub fn stopped(&self) -> bool {
+        self.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+    }
 }
 
 struct Slot<S> {
@@ -68,6 +82,9 @@ pub fn simulate<E: Environment, P: Controller + ?Sized>(
         next += 1;
     }
     while !slots.is_empty() {
+        if buf.stopped() {
+            return;
+        }
         let b = slots.len();
         buf.obs.resize(b * n_in, 0.0);
         buf.u.clear();

@@ -1,6 +1,8 @@
 //! A check as a task (properties, regions, method, ε, κ, seed) handed to a checker that
 //! returns one typed result per region.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use crate::exact::{build_chain_within, solve_regions};
 use crate::method::{Acc, Estimate, Method, Property, Rule};
 use crate::sim::{simulate, RunOutcome, SimBuffers};
@@ -96,6 +98,9 @@ pub enum TaskError {
     /// Unknown region.
     #[error("region {0} does not exist (the environment has {1} regions)")]
     Region(usize, usize),
+    /// Stopped on request (Ctrl-C in the Python package) before every region was done.
+    #[error("interrupted before every region was checked")]
+    Interrupted,
     /// Exact analysis requested where it is unavailable.
     #[error(
         "exact analysis needs a finite environment; use a statistical method (okamoto, clopper-pearson, bernstein)"
@@ -296,18 +301,36 @@ pub fn check_statistical<E: Environment, P: Controller + ?Sized>(
     task: &CheckTask,
     on_region: &(dyn Fn() + Sync),
 ) -> Result<Vec<RegionResult>, TaskError> {
+    check_statistical_until(env, policy, task, on_region, &Arc::new(AtomicBool::new(false)))
+}
+
+/// [`check_statistical`] that ends with [`TaskError::Interrupted`] soon after `stop` is set
+/// (from another thread); unstopped, its results are those of [`check_statistical`].
+pub fn check_statistical_until<E: Environment, P: Controller + ?Sized>(
+    env: &E,
+    policy: &P,
+    task: &CheckTask,
+    on_region: &(dyn Fn() + Sync),
+    stop: &Arc<AtomicBool>,
+) -> Result<Vec<RegionResult>, TaskError> {
     task.validate(env, policy)?;
     let bounds = task.return_interval(env);
-    let results = task
+    let results: Option<Vec<RegionResult>> = task
         .regions
         .par_iter()
-        .map_init(SimBuffers::default, |buf, &region| {
-            let r = check_region(env, policy, task, region, bounds, buf);
-            on_region();
-            r
-        })
+        .map_init(
+            || SimBuffers::stopped_by(Arc::clone(stop)),
+            |buf, &region| {
+                let r = check_region(env, policy, task, region, bounds, buf);
+                on_region();
+                r
+            },
+        )
         .collect();
-    Ok(results)
+    match results {
+        Some(r) if !stop.load(Ordering::Relaxed) => Ok(r),
+        _ => Err(TaskError::Interrupted),
+    }
 }
 
 fn check_region<E: Environment, P: Controller + ?Sized>(
@@ -317,7 +340,7 @@ fn check_region<E: Environment, P: Controller + ?Sized>(
     region: usize,
     bounds: (f64, f64),
     buf: &mut SimBuffers,
-) -> RegionResult {
+) -> Option<RegionResult> {
     let rules: Vec<(Property, Rule)> = task.properties.iter().map(|&p| (p, task.rule(p, bounds))).collect();
     let mut accs: Vec<Acc> = rules.iter().map(|(_, r)| Acc::for_rule(r)).collect();
     let mut done: Vec<Option<Estimate>> = vec![None; rules.len()];
@@ -335,6 +358,9 @@ fn check_region<E: Environment, P: Controller + ?Sized>(
         while from < target {
             let to = target.min(from + RUNS_PER_CHUNK);
             simulate(env, policy, region, task.seed, task.horizon, task.gamma, from, to, buf, &mut outcomes);
+            if buf.stopped() {
+                return None;
+            }
             for (k, (p, _)) in rules.iter().enumerate() {
                 if done[k].is_some() {
                     continue;
@@ -370,7 +396,7 @@ fn check_region<E: Environment, P: Controller + ?Sized>(
         }
     }
     let cell = env.region_cells()[region];
-    RegionResult { region, cell, selected: env.selected()[region], goal, ret }
+    Some(RegionResult { region, cell, selected: env.selected()[region], goal, ret })
 }
 
 /// Size of an explored chain.

@@ -38,9 +38,10 @@ macro_rules! with_core {
     };
 }
 
-/// One environment, its current state and its random stream.
+/// One environment, its current state and its random stream. The environment (its map
+/// tables) is shared by the sub-environments of a vector environment.
 struct Core<E: Environment> {
-    env: E,
+    env: std::sync::Arc<E>,
     state: Option<E::State>,
     rng: Rng,
     steps: usize,
@@ -74,12 +75,12 @@ fn entropy() -> u64 {
 }
 
 impl<E: Environment> Core<E> {
-    fn new(env: E, horizon: Option<usize>) -> PyResult<Core<E>> {
+    /// A core on `env` whose unseeded resets draw from `seed`'s stream.
+    fn new(env: std::sync::Arc<E>, horizon: Option<usize>, seed: u64) -> PyResult<Core<E>> {
         let horizon = horizon.unwrap_or(env.task_defaults().horizon);
         if horizon == 0 {
             return Err(value_err("horizon must be at least 1"));
         }
-        let seed = entropy();
         Ok(Core {
             env,
             state: None,
@@ -197,8 +198,8 @@ impl Env {
         horizon: Option<usize>,
     ) -> PyResult<Env> {
         let core = match load(kind, map, noise, obstacles)? {
-            AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(e, horizon)?),
-            AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(e, horizon)?),
+            AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(std::sync::Arc::new(e), horizon, entropy())?),
+            AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(std::sync::Arc::new(e), horizon, entropy())?),
         };
         let map =
             map.map(str::to_string).unwrap_or_else(|| if kind == "minigrid" { "zigzag".into() } else { "maze".into() });
@@ -421,11 +422,23 @@ impl VecEnv {
         let env = load(kind, map, noise, obstacles)?;
         let obs_len = esrl_env::with_env!(&env, e => e.obs_len());
         let mut cores = Vec::with_capacity(num_envs);
-        for _ in 0..num_envs {
-            cores.push(match &env {
-                AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(e.clone(), horizon)?),
-                AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(e.clone(), horizon)?),
-            });
+        // One environment for all; each sub-environment its own seed (clock readings taken
+        // in a tight loop could repeat).
+        let base = entropy();
+        let seed = |i: usize| Rng::stream(base, Purpose::Other, i as u64, 1).next_u64();
+        match env {
+            AnyEnv::Racetrack(e) => {
+                let e = std::sync::Arc::new(e);
+                for i in 0..num_envs {
+                    cores.push(AnyCore::Rt(Core::new(e.clone(), horizon, seed(i))?));
+                }
+            }
+            AnyEnv::MiniGrid(e) => {
+                let e = std::sync::Arc::new(e);
+                for i in 0..num_envs {
+                    cores.push(AnyCore::Mg(Core::new(e.clone(), horizon, seed(i))?));
+                }
+            }
         }
         Ok(VecEnv { cores, ended: vec![false; num_envs], obs_len })
     }
@@ -782,29 +795,31 @@ fn check<'py>(
         (_, Some(n)) => n,
         (_, None) => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     };
-    let result: Result<Vec<RegionResult>, String> = py.detach(|| {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let result: Result<Vec<RegionResult>, String> = interruptible(py, &stop, || {
         if task.method == Method::Exact {
             match &env.core {
-                AnyCore::Rt(c) => esrl_check::check_exact_within(&c.env, controller, &task, max_states, max_steps)
+                AnyCore::Rt(c) => esrl_check::check_exact_within(&*c.env, controller, &task, max_states, max_steps)
                     .map(|r| r.0)
                     .map_err(|e| e.to_string()),
                 AnyCore::Mg(_) => Err(esrl_check::TaskError::NotFinite.to_string()),
             }
         } else {
             with_core!(&env.core, c => {
-                task.check_work(&c.env, max_steps).map_err(|e| e.to_string())?;
+                task.check_work(&*c.env, max_steps).map_err(|e| e.to_string())?;
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
-                pool.install(|| esrl_check::check_statistical(&c.env, controller, &task, &|| {})).map_err(|e| e.to_string())
+                pool.install(|| esrl_check::check_statistical_until(&*c.env, controller, &task, &|| {}, &stop))
+                    .map_err(|e| e.to_string())
             })
         }
-    });
+    })?;
     if let PolicyArg::Callable(c) = &policy {
         if let Some(e) = c.error.lock().unwrap_or_else(|e| e.into_inner()).take() {
             return Err(e);
         }
     }
     let results = result.map_err(value_err)?;
-    let guarantees = with_core!(&env.core, c => task.guarantees(&c.env));
+    let guarantees = with_core!(&env.core, c => task.guarantees(&*c.env));
     let dict = results_dict(py, &results, &guarantees)?;
     if let Some(out) = out {
         // The files `esrl check` writes: results.json, results.csv, heat maps (PNG, SVG).
@@ -833,7 +848,7 @@ fn check<'py>(
             task: task.clone(),
         });
         std::fs::create_dir_all(&out).map_err(|e| value_err(format!("cannot create {}: {e}", out.display())))?;
-        with_core!(&env.core, c => esrl_report::results::write_results(&c.env, &file, &out))
+        with_core!(&env.core, c => esrl_report::results::write_results(&*c.env, &file, &out))
             .map_err(|e| PyRuntimeError::new_err(format!("cannot write results into {}: {e}", out.display())))?;
     }
     Ok(dict)
@@ -868,10 +883,76 @@ fn policy_info(path: std::path::PathBuf) -> PyResult<(Vec<usize>, std::collectio
 fn run_cli(py: Python<'_>, args: Vec<String>, embedded: bool) -> PyResult<i32> {
     as_child_command(py)?;
     if embedded {
-        esrl::interrupt::embed();
+        embed();
     }
     let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args).collect();
-    Ok(py.detach(|| esrl::run(argv)))
+    let code = py.detach(|| esrl::run(argv));
+    match take_pending() {
+        Some(e) => Err(e),
+        None => Ok(code),
+    }
+}
+
+/// A KeyboardInterrupt (or another error of a Python signal handler) raised while an
+/// embedded command ran, kept for its caller.
+static PENDING: Mutex<Option<PyErr>> = Mutex::new(None);
+
+fn take_pending() -> Option<PyErr> {
+    PENDING.lock().unwrap_or_else(|e| e.into_inner()).take()
+}
+
+/// Starts an embedded command: Ctrl-C reaches it through [`python_stop_requested`].
+fn embed() {
+    take_pending();
+    esrl::interrupt::embed(python_stop_requested);
+}
+
+/// The embedded commands' stop poll: runs Python's signal handlers (on the main thread,
+/// where training runs); an error they raise is kept and means stop.
+fn python_stop_requested() -> bool {
+    Python::attach(|py| match py.check_signals() {
+        Ok(()) => false,
+        Err(e) => {
+            *PENDING.lock().unwrap_or_else(|e| e.into_inner()) = Some(e);
+            true
+        }
+    })
+}
+
+/// Runs `work` on a thread of its own while this thread (Python's main thread, the only one
+/// that runs signal handlers) runs Python's signal handlers every 50 ms; the error one raises
+/// (a KeyboardInterrupt) sets `stop`, which `work` obeys, and is returned once it has ended.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    stop: &std::sync::atomic::AtomicBool,
+    work: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
+    let mut interrupt: Option<PyErr> = None;
+    let out = py.detach(|| {
+        std::thread::scope(|s| {
+            let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+            let worker = s.spawn(move || {
+                let out = work();
+                let _ = done_tx.send(());
+                out
+            });
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
+                done_rx.recv_timeout(std::time::Duration::from_millis(50))
+            {
+                if interrupt.is_none() {
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        interrupt = Some(e);
+                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+            }
+            worker.join()
+        })
+    });
+    if let Some(e) = interrupt {
+        return Err(e);
+    }
+    out.map_err(|_| PyRuntimeError::new_err("the check's worker thread panicked"))
 }
 
 /// Child esrl processes (a sweep's runs) start as this interpreter with `-m esrl`.
@@ -887,9 +968,13 @@ fn as_child_command(py: Python<'_>) -> PyResult<()> {
 #[pyfunction]
 fn run_cli_checked(py: Python<'_>, args: Vec<String>) -> PyResult<()> {
     as_child_command(py)?;
-    esrl::interrupt::embed();
+    embed();
     let argv: Vec<String> = std::iter::once("esrl".to_string()).chain(args).collect();
     py.detach(|| esrl::try_run(argv)).map_err(|f| {
+        // Stopped by Ctrl-C: the KeyboardInterrupt itself, once the run is saved.
+        if let Some(e) = take_pending() {
+            return e;
+        }
         let msg = f.message.trim().trim_start_matches("error: ").to_string();
         if f.code == 1 || f.code == 2 {
             value_err(msg)

@@ -6,7 +6,7 @@
 //! ends the process at once (what was saved stays resumable). The sweep executor
 //! ([`install_counting`]) counts signals instead and passes them on to its children.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
 /// Exit status of a command stopped by an interrupt (128 + SIGINT, the shell's convention).
@@ -17,10 +17,34 @@ static COUNT: AtomicUsize = AtomicUsize::new(0);
 
 static EMBEDDED: AtomicBool = AtomicBool::new(false);
 
+/// Inside a host: a stop it reported through its poll (or [`request`]ed), until the next
+/// embedded command starts.
+static HOST_STOP: AtomicBool = AtomicBool::new(false);
+
+/// Inside a host: how it tells that its user asked to stop (the Python package: a pending
+/// KeyboardInterrupt); [`requested`] asks at most every [`HOST_POLL_EVERY`].
+static HOST_POLL: OnceLock<fn() -> bool> = OnceLock::new();
+
+/// When the host was last asked, in nanoseconds since [`start`].
+static HOST_POLLED: AtomicU64 = AtomicU64::new(0);
+
+/// How often a host is asked whether to stop.
+const HOST_POLL_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
+
+fn start() -> std::time::Instant {
+    static START: OnceLock<std::time::Instant> = OnceLock::new();
+    *START.get_or_init(std::time::Instant::now)
+}
+
 /// Inside another program (the Python package): leave its signal handling alone, so
-/// [`install`] installs nothing and a Ctrl-C is the host's to handle.
-pub fn embed() {
+/// [`install`] installs nothing and a Ctrl-C is the host's to handle. `poll` says whether the
+/// host's user asked to stop; training polls it as it would the flag. Call it before each
+/// embedded command: an earlier command's stop is forgotten.
+pub fn embed(poll: fn() -> bool) {
     EMBEDDED.store(true, Ordering::Relaxed);
+    let _ = HOST_POLL.set(poll);
+    HOST_STOP.store(false, Ordering::Relaxed);
+    HOST_POLLED.store(0, Ordering::Relaxed);
 }
 
 /// Installs the flag handlers (once); a failure to install leaves the default behaviour.
@@ -39,9 +63,21 @@ pub fn install() {
     });
 }
 
-/// Whether a stop was requested (after [`install`]).
+/// Whether a stop was requested (after [`install`], or inside a host that reports one).
 pub fn requested() -> bool {
-    FLAG.get().is_some_and(|f| f.load(Ordering::Relaxed))
+    if FLAG.get().is_some_and(|f| f.load(Ordering::Relaxed)) || HOST_STOP.load(Ordering::Relaxed) {
+        return true;
+    }
+    let Some(poll) = HOST_POLL.get().filter(|_| EMBEDDED.load(Ordering::Relaxed)) else { return false };
+    let now = start().elapsed().as_nanos() as u64;
+    if now.saturating_sub(HOST_POLLED.load(Ordering::Relaxed)) < HOST_POLL_EVERY.as_nanos() as u64 {
+        return false;
+    }
+    HOST_POLLED.store(now, Ordering::Relaxed);
+    if poll() {
+        HOST_STOP.store(true, Ordering::Relaxed);
+    }
+    HOST_STOP.load(Ordering::Relaxed)
 }
 
 /// Requests a stop as a signal would (after [`install`]): a sweep task whose executor
@@ -49,6 +85,9 @@ pub fn requested() -> bool {
 pub fn request() {
     if let Some(f) = FLAG.get() {
         f.store(true, Ordering::Relaxed);
+    }
+    if EMBEDDED.load(Ordering::Relaxed) {
+        HOST_STOP.store(true, Ordering::Relaxed);
     }
 }
 
