@@ -22,8 +22,8 @@ pub mod task;
 pub use controller::Controller;
 pub use method::{Estimate, Method, Property};
 pub use task::{
-    check_exact, check_exact_within, check_statistical, check_statistical_until, summarize, ChainSize, CheckTask, RegionResult, Summary,
-    TaskError, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS,
+    check_exact, check_exact_within, check_statistical, check_statistical_until, summarize, ChainSize, CheckTask,
+    RegionResult, Summary, TaskError, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS,
 };
 
 /// Reads a number that JSON may hold as `null`: serde_json writes NaN (e.g. the mean over

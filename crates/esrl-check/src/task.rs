@@ -1,8 +1,6 @@
 //! A check as a task (properties, regions, method, ε, κ, seed) handed to a checker that
 //! returns one typed result per region.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use crate::exact::{build_chain_within, solve_regions};
 use crate::method::{Acc, Estimate, Method, Property, Rule};
 use crate::sim::{simulate, RunOutcome, SimBuffers};
@@ -10,6 +8,8 @@ use crate::Controller;
 use esrl_env::{Environment, FiniteEnvironment};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// What to check and how.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

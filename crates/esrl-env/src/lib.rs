@@ -16,8 +16,7 @@ pub mod racetrack;
 
 pub use any::{AnyEnv, EnvError, EnvKind};
 pub use env::{
-    fingerprint, Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults,
-    Transition,
+    fingerprint, Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults, Transition,
 };
 /// The seeded random streams (the `esrl-rng` crate), re-exported.
 pub use esrl_rng as rng;

@@ -392,7 +392,10 @@ impl TrainConfig {
             return err(
                 "dqn.buffer_capacity",
                 d.buffer_capacity.to_string(),
-                &format!("the buffer must hold at least one batch (dqn.batch = {}): raise it or lower dqn.batch", d.batch),
+                &format!(
+                    "the buffer must hold at least one batch (dqn.batch = {}): raise it or lower dqn.batch",
+                    d.batch
+                ),
             );
         }
         if d.train_every == 0 {

@@ -16,7 +16,10 @@ pub mod replay;
 pub mod sumtree;
 pub mod trainer;
 
-pub use config::{stated_action_rule, A2cConfig, Algo, ConfigError, DqnConfig, DuelingStreams, Loss, ReplayKind, TrainConfig, MAX_HORIZON};
+pub use config::{
+    stated_action_rule, A2cConfig, Algo, ConfigError, DqnConfig, DuelingStreams, Loss, ReplayKind, TrainConfig,
+    MAX_HORIZON,
+};
 pub use episode::{EpisodeEnd, EpisodeStats};
 pub use learner::Learner;
 pub use trainer::{checkpoint_environment_of, BestPolicy, EpisodeRecord, Trainer, BEST_WINDOW};

@@ -304,7 +304,10 @@ pub const CHECKSUM_KEY: &str = "checksum";
 /// shape, little-endian data, in name order) and every other metadata entry (in key order).
 /// It tells a file changed after esrl wrote it (flipped weight bytes that stay finite, an
 /// edited action rule); it is no protection against a deliberate forgery.
-fn checksum<'a>(tensors: impl Iterator<Item = (&'a str, &'a [usize], &'a [u8])>, meta: &BTreeMap<String, String>) -> String {
+fn checksum<'a>(
+    tensors: impl Iterator<Item = (&'a str, &'a [usize], &'a [u8])>,
+    meta: &BTreeMap<String, String>,
+) -> String {
     let mut h = esrl_rng::Fnv::default();
     for (name, shape, data) in tensors {
         h.write(name.as_bytes());
@@ -537,10 +540,8 @@ mod tests {
 
     #[test]
     fn the_checksum_catches_any_changed_byte_of_weights_or_metadata() {
-        let net = Mlp::new(
-            MlpSpec { input: 3, hidden: vec![4], output: 2, head: Head::Linear },
-            &mut Rng::seed_from_u64(5),
-        );
+        let net =
+            Mlp::new(MlpSpec { input: 3, hidden: vec![4], output: 2, head: Head::Linear }, &mut Rng::seed_from_u64(5));
         let mut meta = BTreeMap::new();
         meta.insert("action_rule".to_string(), "greedy".to_string());
         let bytes = to_safetensors(&net, &meta);

@@ -784,11 +784,15 @@ fn absurd_schedules_and_batches_name_their_own_setting() {
     let d = dir("sweep-schedule");
     std::fs::create_dir_all(&d).unwrap();
     let file = d.join("s.toml");
-    std::fs::write(&file, "[fixed]\nmap = \"tiny\"\nstages = \"eid\"\n\"stages.count\" = 1000000000\n[axes]\nseed = [1]\n")
-        .unwrap();
+    std::fs::write(
+        &file,
+        "[fixed]\nmap = \"tiny\"\nstages = \"eid\"\n\"stages.count\" = 1000000000\n[axes]\nseed = [1]\n",
+    )
+    .unwrap();
     let (ok, err) = esrl(&["sweep", "plan", s(&file)]);
     assert!(!ok && err.contains("stages.count") && err.contains("at most 100000"), "{err}");
     // The message of a batch larger than the buffer names both settings.
-    let (ok, err) = run(&train_args(&dir("batch"), 20, &["--set", "dqn.batch=4096", "--set", "dqn.buffer_capacity=1000"]));
+    let (ok, err) =
+        run(&train_args(&dir("batch"), 20, &["--set", "dqn.batch=4096", "--set", "dqn.buffer_capacity=1000"]));
     assert!(!ok && err.contains("dqn.buffer_capacity") && err.contains("dqn.batch = 4096"), "{err}");
 }

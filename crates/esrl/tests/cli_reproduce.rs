@@ -142,7 +142,10 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     // Damaged training files leave their run out, named (their cells once read as NaN or 0).
     let staged = runs.join("maze-eid-g-dqn-seed2");
     for (file, garbage) in [
-        (runs.join("maze-dqn-seed2/intensity.csv"), "row,col,cell,episodes_started,states_used_for_learning\n1,2,free,NaN,0\n"),
+        (
+            runs.join("maze-dqn-seed2/intensity.csv"),
+            "row,col,cell,episodes_started,states_used_for_learning\n1,2,free,NaN,0\n",
+        ),
         (runs.join("maze-dqn-seed2/intensity.csv"), "row,col,cell,episodes_started,states_used_for_learning\n"),
         (staged.join("stages/summary.csv"), "stage,episode,seconds,mean_E,mean_E_selected\n1,x,0.1,0.5,0.5\n"),
         (staged.join("stages/summary.csv"), "stage,episode,seconds,mean_E,mean_E_selected\n"),
@@ -179,8 +182,17 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     let (code, text) = esrl(&["reproduce", "--only", "maze", "--families", "dqn", "--jobs", "100000", "--out", f]);
     assert!(code == 1 && text.matches("--jobs 100000").count() == 1, "{text}");
     assert!(!fresh.join("sweeps/racetrack-0.toml").exists());
-    let (code, text) =
-        esrl(&["reproduce", "--only", "maze", "--families", "dqn", "--set", "stages.eps=0.3\nstages.count=1", "--out", f]);
+    let (code, text) = esrl(&[
+        "reproduce",
+        "--only",
+        "maze",
+        "--families",
+        "dqn",
+        "--set",
+        "stages.eps=0.3\nstages.count=1",
+        "--out",
+        f,
+    ]);
     assert!(code == 1 && text.contains("one line"), "{text}");
     assert!(!fresh.join("sweeps/racetrack-0.toml").exists());
     // A sweep file that is not text is not one esrl wrote: refused, and left as it is.

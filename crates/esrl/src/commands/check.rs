@@ -239,7 +239,8 @@ pub fn check_finished_run(subject: Subject, threads: usize, out: &str) -> Result
             );
             eprint!("{note}");
             // The note stands for the results: the run is finished without them.
-            std::fs::create_dir_all(dir.join(out)).with_context(|| format!("cannot create {}", dir.join(out).display()))?;
+            std::fs::create_dir_all(dir.join(out))
+                .with_context(|| format!("cannot create {}", dir.join(out).display()))?;
             write_atomic(&dir.join(out).join("skipped.txt"), note.as_bytes())?;
             Ok(())
         }

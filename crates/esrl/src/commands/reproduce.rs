@@ -386,7 +386,11 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
     }
     let res = esrl_report::results::read_results(&results).map_err(|e| anyhow!("{e}"))?;
     if res.policy_hash.as_ref().is_some_and(|h| *h != policy_hash) {
-        bail!("{} was made for another policy than the run's; check the run again (esrl check {})", results.display(), dir.display());
+        bail!(
+            "{} was made for another policy than the run's; check the run again (esrl check {})",
+            results.display(),
+            dir.display()
+        );
     }
     let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
     // Results of another environment, or values no check can give, are not this run's.
