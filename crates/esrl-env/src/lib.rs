@@ -9,7 +9,7 @@
 
 pub mod any;
 pub mod env;
-pub mod files;
+pub use esrl_io::files;
 pub mod grid;
 pub mod minigrid;
 pub mod racetrack;

@@ -214,7 +214,7 @@ fn valid_key(key: &str) -> bool {
 impl SweepFile {
     /// Reads and checks a sweep file.
     pub fn read(path: &Path) -> Result<SweepFile, SweepError> {
-        let text = esrl_env::files::read_text_limited(path, MAX_FILE_BYTES, "sweep file")
+        let text = esrl_io::files::read_text_limited(path, MAX_FILE_BYTES, "sweep file")
             .map_err(|cause| SweepError::Io { file: path.display().to_string(), cause })?;
         SweepFile::parse(&text, path)
     }
@@ -547,7 +547,7 @@ pub struct NamedRun {
 /// file alone, so a task can check it before it resolves (and names) its own run, without
 /// resolving the whole plan; a run's name is a function of its settings.
 pub fn fingerprint<'a>(specs: impl IntoIterator<Item = &'a RunSpec>) -> String {
-    let mut h = esrl_env::Fnv::default();
+    let mut h = esrl_rng::Fnv::default();
     for spec in specs {
         for s in spec.set_args() {
             h.write(s.as_bytes());

@@ -125,8 +125,7 @@ impl SweepDir {
 
     /// A run's record; a missing or unreadable one is None (the run directory then decides).
     pub fn record(&self, name: &str) -> Option<Record> {
-        let text =
-            esrl_env::files::read_text_limited(&self.record_file(name), MAX_RECORD_BYTES, "state record").ok()?;
+        let text = esrl_io::files::read_text_limited(&self.record_file(name), MAX_RECORD_BYTES, "state record").ok()?;
         serde_json::from_str(&text).ok()
     }
 
@@ -137,7 +136,7 @@ impl SweepDir {
             std::fs::create_dir_all(dir)?;
         }
         let text = serde_json::to_string_pretty(record).map_err(std::io::Error::other)? + "\n";
-        esrl_report::write_atomic(&path, text.as_bytes())
+        esrl_io::write_atomic(&path, text.as_bytes())
     }
 
     /// Removes a run's record (a new attempt starts).
@@ -157,11 +156,11 @@ impl SweepDir {
         if let Some(r @ Record::Done { .. }) = &record {
             // Done only with its final files in place: a run whose policy or results were
             // removed since is stopped, and resuming it writes them again.
-            if esrl_report::rundir::missing_final_file(&dir).is_none() {
+            if esrl_io::rundir::missing_final_file(&dir).is_none() {
                 return RunStatus::Done(r.clone());
             }
         }
-        if let Some(holder) = esrl_report::rundir::writer(&dir) {
+        if let Some(holder) = esrl_io::rundir::writer(&dir) {
             return RunStatus::Running { holder };
         }
         match record {
@@ -173,7 +172,7 @@ impl SweepDir {
 
     /// The process running `esrl sweep run` on this directory, if one is.
     pub fn executor(&self) -> Option<String> {
-        esrl_report::rundir::writer(&self.lock_dir())
+        esrl_io::rundir::writer(&self.lock_dir())
     }
 
     /// The last `n` lines of a run's log.
@@ -205,7 +204,7 @@ mod tests {
         d.write_record("a", &done).unwrap();
         // A done record alone is not enough: the final files must be there.
         assert_eq!(d.status("a"), RunStatus::Stopped);
-        for f in esrl_report::rundir::FINAL_FILES.into_iter().chain(["check/results.json"]) {
+        for f in esrl_io::rundir::FINAL_FILES.into_iter().chain(["check/results.json"]) {
             let path = d.run_dir("a").join(f);
             std::fs::create_dir_all(path.parent().unwrap()).unwrap();
             if !path.exists() {
@@ -225,13 +224,13 @@ mod tests {
         assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
         {
             // A check of a done run holds its lock: still done.
-            let _lock = esrl_report::rundir::RunLock::acquire(&d.run_dir("a")).unwrap();
+            let _lock = esrl_io::rundir::RunLock::acquire(&d.run_dir("a")).unwrap();
             assert_eq!(d.status("a"), RunStatus::Done(done.clone()));
         }
         {
             std::fs::create_dir_all(d.run_dir("c")).unwrap();
             std::fs::write(d.run_dir("c").join("config.toml"), "seed = 1\n").unwrap();
-            let _lock = esrl_report::rundir::RunLock::acquire(&d.run_dir("c")).unwrap();
+            let _lock = esrl_io::rundir::RunLock::acquire(&d.run_dir("c")).unwrap();
             assert!(matches!(d.status("c"), RunStatus::Running { .. }));
         }
         // A done record without the run directory (the user deleted it) is not done.

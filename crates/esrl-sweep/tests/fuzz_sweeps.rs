@@ -3,7 +3,7 @@
 //! parse and expand to a plan or give an error, never panic, and never expand to more than
 //! the runs a sweep may have. Runs for half of `ESRL_FUZZ_SECONDS` (default 3; CI sets 30).
 
-use esrl_env::Rng;
+use esrl_rng::Rng;
 use esrl_sweep::{file::fingerprint, SweepFile};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::Path;

@@ -1,0 +1,46 @@
+//! The crate graph ARCHITECTURE.md states, checked from every crate's Cargo.toml: the layers
+//! point one way, the bottom crates stay small, and no library depends on a front end.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+/// Every workspace crate's normal dependencies on other esrl crates.
+fn graph() -> BTreeMap<String, BTreeSet<String>> {
+    let crates = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let mut g = BTreeMap::new();
+    for entry in std::fs::read_dir(crates).unwrap() {
+        let manifest = entry.unwrap().path().join("Cargo.toml");
+        let Ok(text) = std::fs::read_to_string(&manifest) else { continue };
+        let t: toml::Table = text.parse().unwrap();
+        let name = t["package"]["name"].as_str().unwrap().to_string();
+        let deps = t.get("dependencies").and_then(|d| d.as_table()).map(|d| {
+            d.keys().filter(|k| *k == "esrl" || k.starts_with("esrl-")).cloned().collect::<BTreeSet<_>>()
+        });
+        g.insert(name, deps.unwrap_or_default());
+    }
+    g
+}
+
+#[test]
+fn the_layers_point_one_way() {
+    let g = graph();
+    let deps = |c: &str| g.get(c).unwrap_or_else(|| panic!("no crate {c}")).clone();
+    let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<BTreeSet<String>>();
+    // The bottom: random streams and hashing, and file handling, depend on no esrl crate.
+    assert_eq!(deps("esrl-rng"), set(&[]));
+    assert_eq!(deps("esrl-io"), set(&[]));
+    // Networks need only the random streams; environments those and file handling.
+    assert_eq!(deps("esrl-nn"), set(&["esrl-rng"]));
+    assert!(deps("esrl-env").is_subset(&set(&["esrl-rng", "esrl-io"])), "{:?}", deps("esrl-env"));
+    // The checker never depends on the learners, nor they on it.
+    assert!(!deps("esrl-check").contains("esrl-learn"));
+    assert!(!deps("esrl-learn").contains("esrl-check"));
+    // Sweeps run esrl processes: file handling and hashing, none of the learning stack.
+    assert_eq!(deps("esrl-sweep"), set(&["esrl-io", "esrl-rng"]));
+    // No library depends on a front end (the binary's crate or the Python module).
+    for (c, d) in &g {
+        if c != "esrl" && c != "esrl-py" {
+            assert!(!d.contains("esrl") && !d.contains("esrl-py"), "{c} depends on a front end: {d:?}");
+        }
+    }
+    assert!(!g.values().any(|d| d.contains("esrl-py")));
+}
