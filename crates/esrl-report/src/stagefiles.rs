@@ -4,7 +4,6 @@ use crate::mapview::{HeatValues, MapPicture};
 use crate::write_atomic;
 use esrl_check::Property;
 use esrl_env::{Cell, Environment};
-use esrl_learn::Trainer;
 use esrl_stages::StageOutcome;
 use esrl_stages::{RunConfig, StageKind};
 use std::fmt::Write as _;
@@ -140,16 +139,25 @@ pub fn write_stage_summary(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// How much training touched each start region and cell, after `episode` episodes.
+pub struct Intensity<'a> {
+    /// Episodes started per region (in region order).
+    pub starts_per_region: &'a [u64],
+    /// States on each cell of the layout used for learning (row-major).
+    pub used_per_cell: &'a [u64],
+    /// Episodes trained.
+    pub episode: u64,
+}
+
 /// Writes training intensity: per cell, episodes started there and states on it used for
 /// learning (CSV and two heat maps).
-pub fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path) -> Result<()> {
-    let env = t.env();
+pub fn write_intensity<E: Environment>(env: &E, t: &Intensity, cfg: &RunConfig, dir: &Path) -> Result<()> {
     let layout = env.layout();
     let mut starts = vec![0u64; layout.cells.len()];
     for (k, &(r, c)) in env.region_cells().iter().enumerate() {
-        starts[r as usize * layout.width + c as usize] = t.start_counts[k];
+        starts[r as usize * layout.width + c as usize] = t.starts_per_region[k];
     }
-    let used = t.used_per_cell();
+    let used = t.used_per_cell;
     let mut csv = format!("{INTENSITY_HEADER}\n");
     for i in 0..layout.cells.len() {
         if layout.cells[i] == Cell::Wall {

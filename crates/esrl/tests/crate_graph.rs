@@ -34,6 +34,8 @@ fn the_layers_point_one_way() {
     // The checker never depends on the learners, nor they on it.
     assert!(!deps("esrl-check").contains("esrl-learn"));
     assert!(!deps("esrl-learn").contains("esrl-check"));
+    // Files and pictures are made from values: no learner needed.
+    assert!(!deps("esrl-report").contains("esrl-learn"), "{:?}", deps("esrl-report"));
     // Sweeps run esrl processes: file handling and hashing, none of the learning stack.
     assert_eq!(deps("esrl-sweep"), set(&["esrl-io", "esrl-rng"]));
     // No library depends on a front end (the binary's crate or the Python module).

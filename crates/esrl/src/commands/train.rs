@@ -462,7 +462,7 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
         finish(&trainer, cfg, dir, text)?;
     } else {
         save(&trainer, cfg, dir, text, false)?;
-        esrl_report::stagefiles::write_intensity(&trainer, cfg, dir)?;
+        write_intensity(&trainer, cfg, dir)?;
     }
     bar.finish_and_clear();
     if !complete {
@@ -485,6 +485,16 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
     );
     eprintln!("run directory: {}", dir.display());
     Ok((end, complete.then(|| final_policies(&trainer))))
+}
+
+/// The run's training intensity files (`intensity.csv` and its heat maps).
+fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path) -> Result<()> {
+    let intensity = esrl_report::stagefiles::Intensity {
+        starts_per_region: &t.start_counts,
+        used_per_cell: t.used_per_cell(),
+        episode: t.episode,
+    };
+    Ok(esrl_report::stagefiles::write_intensity(t.env(), &intensity, cfg, dir)?)
 }
 
 /// The final policy and the best one by the training window.
@@ -592,7 +602,7 @@ fn save_state<E: Environment>(t: &Trainer<E>, dir: &Path, text: &str) -> Result<
 fn finish<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str) -> Result<()> {
     std::fs::create_dir_all(dir.join("checkpoints")).with_context(|| format!("cannot create {}", dir.display()))?;
     save(t, cfg, dir, text, true)?;
-    esrl_report::stagefiles::write_intensity(t, cfg, dir)?;
+    write_intensity(t, cfg, dir)?;
     if !cfg.stages.stage_points().is_empty() {
         esrl_report::stagefiles::write_stage_summary(dir)?;
         replay_shares(t, cfg, dir, cfg.stages.count as usize + 1)?;
