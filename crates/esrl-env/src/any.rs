@@ -38,6 +38,13 @@ impl EnvKind {
         }
     }
 
+    /// Its task's step limit T and discount γ (the paper's: 100 and 0.99 on both).
+    pub fn task_defaults(self) -> crate::TaskDefaults {
+        match self {
+            EnvKind::Racetrack | EnvKind::Minigrid => crate::TaskDefaults { horizon: 100, gamma: 0.99 },
+        }
+    }
+
     /// Whether its state space can be enumerated (exact analysis).
     pub fn is_finite(self) -> bool {
         matches!(self, EnvKind::Racetrack)

@@ -256,14 +256,14 @@ impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
             env: EnvKind::Racetrack,
-            map: "maze".into(),
+            map: EnvKind::Racetrack.default_map().into(),
             noise: None,
-            obstacles: 6,
+            obstacles: esrl_env::minigrid::DEFAULT_OBSTACLES,
             algo: Algo::Dqn,
             episodes: 110_000,
             seed: 1,
-            horizon: 100,
-            gamma: 0.99,
+            horizon: EnvKind::Racetrack.task_defaults().horizon,
+            gamma: EnvKind::Racetrack.task_defaults().gamma,
             hidden: vec![64, 64],
             checkpoint_every: 10_000,
             checkpoint_minutes: 5.0,

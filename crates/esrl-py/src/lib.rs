@@ -66,7 +66,7 @@ fn load(kind: &str, map: Option<&str>, noise: Option<f64>, obstacles: Option<usi
     if !map.is_empty() && (map.ends_with(".track") || map.contains('/')) && !std::path::Path::new(map).exists() {
         return Err(PyFileNotFoundError::new_err(format!("map file {map} does not exist")));
     }
-    AnyEnv::load(kind, map, noise, obstacles.unwrap_or(6)).map_err(value_err)
+    AnyEnv::load(kind, map, noise, obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES)).map_err(value_err)
 }
 
 /// Seeds from the clock when the user gives none (Gymnasium's "seeded from entropy").
@@ -203,7 +203,7 @@ impl Env {
         };
         let map =
             map.map(str::to_string).unwrap_or_else(|| if kind == "minigrid" { "zigzag".into() } else { "maze".into() });
-        Ok(Env { core, map, noise, obstacles: obstacles.unwrap_or(6) })
+        Ok(Env { core, map, noise, obstacles: obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES) })
     }
 
     /// The environment's name (e.g. `racetrack:maze`).

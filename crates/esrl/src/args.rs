@@ -29,7 +29,12 @@ impl EnvArgs {
     /// The environment these flags name.
     pub fn load(&self) -> Result<AnyEnv> {
         let kind = self.env.unwrap_or(EnvKind::Racetrack);
-        Ok(AnyEnv::load(kind, self.map.as_deref().unwrap_or(""), self.noise, self.obstacles.unwrap_or(6))?)
+        Ok(AnyEnv::load(
+            kind,
+            self.map.as_deref().unwrap_or(""),
+            self.noise,
+            self.obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES),
+        )?)
     }
 }
 

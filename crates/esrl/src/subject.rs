@@ -108,13 +108,15 @@ impl Subject {
                 (t.env, Some(t.map), t.noise, t.obstacles, t.horizon, t.gamma)
             }
             None => {
-                let (kind, map, obstacles) = named.clone().unwrap_or((EnvKind::Racetrack, None, 6));
+                let (kind, map, obstacles) =
+                    named.clone().unwrap_or((EnvKind::Racetrack, None, esrl_env::minigrid::DEFAULT_OBSTACLES));
+                let task = kind.task_defaults();
                 let obstacles = meta_value(&meta, &file, "obstacles", Some(obstacles), |_| true, "a whole number")?;
                 let horizon = meta_value(
                     &meta,
                     &file,
                     "horizon",
-                    Some(100),
+                    Some(task.horizon),
                     |h: &usize| (1..=MAX_HORIZON).contains(h),
                     &format!("a step limit in 1..={MAX_HORIZON}"),
                 )?;
@@ -122,11 +124,18 @@ impl Subject {
                     &meta,
                     &file,
                     "gamma",
-                    Some(0.99),
+                    Some(task.gamma),
                     |g: &f64| (0.0..=1.0).contains(g),
                     "a discount in [0, 1]",
                 )?;
-                (kind, map, meta_noise, obstacles.unwrap_or(6), horizon.unwrap_or(100), gamma.unwrap_or(0.99))
+                (
+                    kind,
+                    map,
+                    meta_noise,
+                    obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES),
+                    horizon.unwrap_or(task.horizon),
+                    gamma.unwrap_or(task.gamma),
+                )
             }
         };
         let meta_map = meta.get("map").cloned().or_else(|| named.and_then(|n| n.1));
@@ -203,7 +212,7 @@ fn parse_env_name(name: &str, file: &str) -> Result<(EnvKind, Option<String>, us
         .parse::<EnvKind>()
         .map_err(|e| anyhow::anyhow!("policy file {file}: metadata field `env` = `{name}`: {e}"))?;
     let map = parts.next().map(str::to_string);
-    let obstacles = parts.next().and_then(|v| v.parse().ok()).unwrap_or(6);
+    let obstacles = parts.next().and_then(|v| v.parse().ok()).unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES);
     Ok((kind, map, obstacles))
 }
 

@@ -12,9 +12,10 @@ fn graph() -> BTreeMap<String, BTreeSet<String>> {
         let Ok(text) = std::fs::read_to_string(&manifest) else { continue };
         let t: toml::Table = text.parse().unwrap();
         let name = t["package"]["name"].as_str().unwrap().to_string();
-        let deps = t.get("dependencies").and_then(|d| d.as_table()).map(|d| {
-            d.keys().filter(|k| *k == "esrl" || k.starts_with("esrl-")).cloned().collect::<BTreeSet<_>>()
-        });
+        let deps = t
+            .get("dependencies")
+            .and_then(|d| d.as_table())
+            .map(|d| d.keys().filter(|k| *k == "esrl" || k.starts_with("esrl-")).cloned().collect::<BTreeSet<_>>());
         g.insert(name, deps.unwrap_or_default());
     }
     g

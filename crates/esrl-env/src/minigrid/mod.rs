@@ -27,6 +27,9 @@ use std::path::Path;
 pub const MAX_CELLS: usize = 4096;
 /// Most obstacles a state can hold.
 pub const MAX_OBSTACLES: usize = 12;
+
+/// Moving obstacles when none are asked for (the paper's MiniGrid has 6).
+pub const DEFAULT_OBSTACLES: usize = 6;
 /// Number of actions.
 pub const N_ACTIONS: usize = 3;
 /// Turn left.
@@ -465,7 +468,7 @@ impl Environment for MiniGrid {
     }
 
     fn task_defaults(&self) -> TaskDefaults {
-        TaskDefaults { horizon: 100, gamma: 0.99 }
+        crate::EnvKind::Minigrid.task_defaults()
     }
 
     fn obs_layout(&self) -> String {

@@ -382,7 +382,7 @@ impl Environment for Racetrack {
     }
 
     fn task_defaults(&self) -> TaskDefaults {
-        TaskDefaults { horizon: 100, gamma: 0.99 }
+        crate::EnvKind::Racetrack.task_defaults()
     }
 
     fn obs_layout(&self) -> String {

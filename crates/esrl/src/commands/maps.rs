@@ -82,7 +82,7 @@ pub fn run(c: MapCommand) -> Result<()> {
 
 /// Loads a map or layout, with an optional selected-region overlay file.
 fn load_with_overlay(kind: EnvKind, map: &str, overlay: Option<&str>) -> Result<AnyEnv> {
-    let mut env = AnyEnv::load(kind, map, None, 6)?;
+    let mut env = AnyEnv::load(kind, map, None, esrl_env::minigrid::DEFAULT_OBSTACLES)?;
     if let Some(path) = overlay {
         let text = esrl_env::files::read_text_limited(Path::new(path), esrl_env::files::MAX_MAP_BYTES, "overlay file")
             .with_context(|| format!("cannot read selected-region overlay {path}"))?;
