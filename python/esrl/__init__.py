@@ -93,7 +93,9 @@ def train(
     """Trains a policy exactly as ``esrl train`` does and returns the run directory (its
     ``policy.safetensors``, ``metrics.csv``, ``check/`` ...). ``set`` holds further settings,
     e.g. ``{"dqn.lr": 1e-3}``. Raises ``ValueError`` with the command line's message when a
-    setting is refused or training fails, ``RuntimeError`` when it was interrupted."""
+    setting is refused or training fails. Ctrl-C stops training at the next episode with a
+    checkpoint (resume with ``esrl.cli(["train", "--resume", run])``) and raises the
+    ``KeyboardInterrupt``."""
     import os
 
     args: List[str] = ["train"]
