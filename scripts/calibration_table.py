@@ -93,7 +93,7 @@ def main():
             group.append((cfg["seed"], g, r, score))
     print("score: the mean goal probability (no optimum)\n" if goal_only else f"optimum: G* = {g_opt:.4f}, R* = {r_opt:.3f}\n")
     print("| " + " | ".join(keys) + " | policy | seeds | G (mean) | R (mean) | G/G* | R/R* | score | spread (sd) | score range |")
-    print("|" + "---|" * (len(keys) + 10))
+    print("|" + "---|" * (len(keys) + 9))
     rows = []
     for (setting, policy), vals in sorted(groups.items()):
         vals.sort()
