@@ -6,8 +6,9 @@
 //! A task stops with a checkpoint `stop_before` seconds ahead of its time limit, exits with
 //! [`crate::EXIT_DEADLINE`], and the script requeues it: the next attempt resumes the run.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Largest array index used (Slurm's default `MaxArraySize` is 1001: indices 0..=1000);
 /// larger sweeps are submitted as several arrays with an offset.
@@ -181,6 +182,146 @@ impl JobScript {
     }
 }
 
+/// A task's state as Slurm names it (`squeue`'s `%T`, `sacct`'s `State`), sorted by what it
+/// means for the run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TaskState {
+    /// It will run, or is running, without anyone acting (PENDING, RUNNING, REQUEUED, ...).
+    Active(String),
+    /// It waits for someone (SUSPENDED, REQUEUE_HOLD, STOPPED).
+    Held(String),
+    /// It ended well.
+    Completed,
+    /// It ended otherwise (FAILED, TIMEOUT, CANCELLED, OUT_OF_MEMORY, NODE_FAIL, ...).
+    Ended(String),
+}
+
+impl TaskState {
+    /// The state of a Slurm state name.
+    pub fn from_slurm(name: &str) -> TaskState {
+        match name {
+            "PENDING" | "RUNNING" | "REQUEUED" | "REQUEUE_FED" | "CONFIGURING" | "COMPLETING" | "RESIZING" => {
+                TaskState::Active(name.to_string())
+            }
+            "SUSPENDED" | "REQUEUE_HOLD" | "STOPPED" => TaskState::Held(name.to_string()),
+            "COMPLETED" => TaskState::Completed,
+            other => TaskState::Ended(other.to_string()),
+        }
+    }
+
+    /// Slurm's name of it.
+    pub fn name(&self) -> &str {
+        match self {
+            TaskState::Active(s) | TaskState::Held(s) | TaskState::Ended(s) => s,
+            TaskState::Completed => "COMPLETED",
+        }
+    }
+
+    /// Whether it will run, or runs, without anyone acting.
+    pub fn is_active(&self) -> bool {
+        matches!(self, TaskState::Active(_))
+    }
+
+    /// Whether it waits for someone.
+    pub fn is_held(&self) -> bool {
+        matches!(self, TaskState::Held(_))
+    }
+
+    /// Whether it ended well.
+    pub fn is_completed(&self) -> bool {
+        matches!(self, TaskState::Completed)
+    }
+}
+
+impl std::fmt::Display for TaskState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A job array submitted for a sweep, as `SWEEP/slurm/jobs.txt` lists it (one line `JOBID
+/// OFFSET PLAN` per submission, in submission order).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SubmittedJob {
+    /// Slurm's job id.
+    pub job: String,
+    /// Run index of its array index 0.
+    pub offset: usize,
+    /// The fingerprint of the plan it was submitted for.
+    pub plan: String,
+}
+
+fn jobs_file(sweep_root: &Path) -> std::path::PathBuf {
+    sweep_root.join("slurm").join("jobs.txt")
+}
+
+/// The jobs submitted for the sweep in `sweep_root`, in submission order.
+pub fn read_jobs(sweep_root: &Path) -> Vec<SubmittedJob> {
+    let Ok(text) = esrl_io::files::read_text_limited(&jobs_file(sweep_root), 1 << 24, "job list") else {
+        return Vec::new();
+    };
+    text.lines()
+        .filter_map(|l| {
+            let mut it = l.split_whitespace();
+            Some(SubmittedJob {
+                job: it.next()?.to_string(),
+                offset: it.next()?.parse().ok()?,
+                plan: it.next()?.to_string(),
+            })
+        })
+        .collect()
+}
+
+/// Appends a submission to the sweep's job list.
+pub fn record_job(sweep_root: &Path, job: &SubmittedJob) -> std::io::Result<()> {
+    let path = jobs_file(sweep_root);
+    let mut text = std::fs::read_to_string(&path).unwrap_or_default();
+    text.push_str(&format!("{} {} {}\n", job.job, job.offset, job.plan));
+    esrl_io::write_atomic(&path, text.as_bytes())
+}
+
+/// What Slurm says of each run of the plan with `fingerprint` (`squeue`, and `sacct` for
+/// tasks that have left the queue): run index → state, the latest submission's winning.
+/// Empty where nothing was submitted or Slurm cannot be asked.
+pub fn queue_states(sweep_root: &Path, fingerprint: &str) -> BTreeMap<usize, TaskState> {
+    let jobs: Vec<SubmittedJob> = read_jobs(sweep_root).into_iter().filter(|j| j.plan == fingerprint).collect();
+    let mut states = BTreeMap::new();
+    if jobs.is_empty() {
+        return states;
+    }
+    let ids = jobs.iter().map(|j| j.job.as_str()).collect::<Vec<_>>().join(",");
+    let run = |cmd: &str, args: &[&str]| {
+        std::process::Command::new(cmd)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+    };
+    let mut listed = run("squeue", &["-h", "-r", "-t", "all", "-o", "%F %K %T", "-j", &ids])
+        .map(|t| parse_squeue(&t))
+        .unwrap_or_default();
+    // Finished jobs leave squeue after MinJobAge; sacct (with accounting) still knows them.
+    if let Some(text) = run("sacct", &["-n", "-P", "-X", "-o", "JobID,State", "-j", &ids]) {
+        for line in text.lines() {
+            let Some((id, state)) = line.split_once('|') else { continue };
+            let Some((job, task)) = id.split_once('_') else { continue };
+            let Ok(index) = task.parse::<usize>() else { continue };
+            if !listed.iter().any(|q| q.job == job && q.index == index) {
+                let state = state.split_whitespace().next().unwrap_or("").to_string();
+                listed.push(QueuedTask { job: job.to_string(), index, state });
+            }
+        }
+    }
+    // Later jobs override earlier ones.
+    for j in &jobs {
+        for q in listed.iter().filter(|q| q.job == j.job) {
+            states.insert(j.offset + q.index, TaskState::from_slurm(&q.state));
+        }
+    }
+    states
+}
+
 /// A task as `squeue` lists it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct QueuedTask {
@@ -209,6 +350,46 @@ pub fn parse_squeue(text: &str) -> Vec<QueuedTask> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn task_states_are_sorted_by_what_they_mean_for_the_run() {
+        for (name, active, held, completed) in [
+            ("PENDING", true, false, false),
+            ("RUNNING", true, false, false),
+            ("REQUEUED", true, false, false),
+            ("SUSPENDED", false, true, false),
+            ("REQUEUE_HOLD", false, true, false),
+            ("COMPLETED", false, false, true),
+            ("FAILED", false, false, false),
+            ("TIMEOUT", false, false, false),
+            ("OUT_OF_MEMORY", false, false, false),
+        ] {
+            let s = TaskState::from_slurm(name);
+            assert_eq!((s.is_active(), s.is_held(), s.is_completed()), (active, held, completed), "{name}");
+            assert_eq!(s.to_string(), name);
+        }
+    }
+
+    #[test]
+    fn submitted_jobs_read_back_in_order() {
+        let root = std::env::temp_dir().join(format!("esrl-slurm-jobs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(root.join("slurm")).unwrap();
+        assert!(read_jobs(&root).is_empty());
+        let a = SubmittedJob { job: "17".into(), offset: 0, plan: "00ff".into() };
+        let b = SubmittedJob { job: "18".into(), offset: 1000, plan: "00ff".into() };
+        record_job(&root, &a).unwrap();
+        record_job(&root, &b).unwrap();
+        std::fs::write(
+            root.join("slurm/jobs.txt"),
+            std::fs::read_to_string(root.join("slurm/jobs.txt")).unwrap() + "garbage\n",
+        )
+        .unwrap();
+        assert_eq!(read_jobs(&root), vec![a, b]);
+        // No Slurm here, or no job of this plan: no states, and no error.
+        assert!(queue_states(&root, "other").is_empty());
+        let _ = std::fs::remove_dir_all(&root);
+    }
 
     #[test]
     fn slurm_time_formats() {

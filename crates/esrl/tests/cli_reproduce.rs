@@ -113,30 +113,39 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     let m = moved.to_str().unwrap();
     let mut at_moved: Vec<&str> = quick.iter().map(|a| if *a == o { m } else { a }).collect();
     at_moved.insert(1, "--report-only");
-    // A run whose results no longer fit its map is left out and named, not a crash.
+    // A run whose results no longer fit its map is checked again, not a crash; so is one
+    // whose values no check can give (a goal probability of 2).
     let results = moved.join("sweeps/racetrack-0/runs/maze-dqn-seed2/check/results.json");
     let json = std::fs::read_to_string(&results).unwrap();
+    let regions = |t: &str| serde_json::from_str::<serde_json::Value>(t).unwrap()["regions"].clone();
     let cut = json.find("\"regions\"").unwrap();
     std::fs::write(&results, format!("{}\"regions\": []}}", &json[..cut])).unwrap();
     let (code, text) = esrl(&at_moved);
-    assert_eq!(code, 0, "{text}");
-    assert!(text.contains("left out of the report") && text.contains("maze-dqn-seed2"), "{text}");
+    assert!(code == 0 && text.contains("checking the run again") && text.contains("maze-dqn-seed2"), "{text}");
     let report = std::fs::read_to_string(moved.join("report/report.md")).unwrap();
-    assert!(report.contains("11 runs found") && report.contains("**Left out:** 1 finished runs"), "{report}");
-    // So is one whose values no check can give (a goal probability of 2).
+    assert!(report.contains("12 runs found"), "{report}");
+    assert_eq!(regions(&std::fs::read_to_string(&results).unwrap()), regions(&json));
     let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
     v["regions"][0]["goal"]["value"] = 2.0.into();
     std::fs::write(&results, v.to_string()).unwrap();
     let (code, text) = esrl(&at_moved);
-    assert_eq!(code, 0, "{text}");
-    assert!(text.contains("goal estimate 2") && text.contains("maze-dqn-seed2"), "{text}");
+    assert!(code == 0 && text.contains("goal estimate 2") && text.contains("checking the run again"), "{text}");
+    assert_eq!(regions(&std::fs::read_to_string(&results).unwrap()), regions(&json));
+    // A run that cannot be read at all is left out and named.
+    let config = moved.join("sweeps/racetrack-0/runs/maze-dqn-seed2/config.toml");
+    let config_text = std::fs::read(&config).unwrap();
+    std::fs::write(&config, "[train\n").unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("left out of the report") && text.contains("maze-dqn-seed2"), "{text}");
+    let report = std::fs::read_to_string(moved.join("report/report.md")).unwrap();
+    assert!(report.contains("11 runs found") && report.contains("**Left out:** 1 finished runs"), "{report}");
+    std::fs::write(&config, config_text).unwrap();
     // Results copied from another seed's run name another policy's hash: the run is checked
     // again, and its own results come back (once they counted seed 1 twice).
     let runs = moved.join("sweeps/racetrack-0/runs");
     std::fs::copy(runs.join("maze-dqn-seed1/check/results.json"), &results).unwrap();
     let (code, text) = esrl(&at_moved);
     assert!(code == 0 && text.contains("made for another policy"), "{text}");
-    let regions = |t: &str| serde_json::from_str::<serde_json::Value>(t).unwrap()["regions"].clone();
     assert_eq!(regions(&std::fs::read_to_string(&results).unwrap()), regions(&json));
     std::fs::write(&results, &json).unwrap();
     // Damaged training files leave their run out, named (their cells once read as NaN or 0).
@@ -157,6 +166,52 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
         assert!(code == 0 && text.contains("left out of the report") && text.contains(name), "{garbage}: {text}");
         std::fs::write(&file, good).unwrap();
     }
+    // A second hostile pass: runs relabelled by their config.toml, or holding another run's
+    // policy, were counted under the wrong variant or seed; results of a looser check, or of
+    // another T, replaced the exact final check. Each is now left out, named, or checked again.
+    let (dqn, dqnpr) = (runs.join("maze-dqn-seed1/config.toml"), runs.join("maze-dqnpr-seed1/config.toml"));
+    let (a, b) = (std::fs::read(&dqn).unwrap(), std::fs::read(&dqnpr).unwrap());
+    std::fs::write(&dqn, &b).unwrap();
+    std::fs::write(&dqnpr, &a).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("maze-dqn-seed1: ") && text.contains("maze-dqnpr-seed1: "), "{text}");
+    assert!(text.contains("trained with other settings"), "{text}");
+    std::fs::write(&dqnpr, &b).unwrap();
+    std::fs::write(&dqn, String::from_utf8(a.clone()).unwrap().replace("\nseed = 1\n", "\nseed = 2\n")).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("maze-dqn-seed1: ") && text.contains("(seed"), "{text}");
+    std::fs::write(&dqn, &a).unwrap();
+    let own = runs.join("maze-eid-g-dqn-seed2/policy.safetensors");
+    let kept = std::fs::read(&own).unwrap();
+    std::fs::copy(runs.join("maze-dqnpr-seed2/policy.safetensors"), &own).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("is not this run's policy") && text.contains("variant = DQNPR"), "{text}");
+    std::fs::write(&own, kept).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["task"]["horizon"] = 50.into();
+    std::fs::write(&results, v.to_string()).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("T = 50") && text.contains("checking the run again"), "{text}");
+    assert_eq!(regions(&std::fs::read_to_string(&results).unwrap()), regions(&json));
+    let seed2 = runs.join("maze-dqn-seed2");
+    let (code, text) = esrl(&[
+        "check",
+        seed2.to_str().unwrap(),
+        "--method",
+        "okamoto",
+        "--eps",
+        "0.45",
+        "--eps-return",
+        "45",
+        "--quiet",
+    ]);
+    assert_eq!(code, 0, "{text}");
+    let (code, text) = esrl(&at_moved);
+    assert!(
+        code == 0 && text.contains("not the paper's final check") && text.contains("checking the run again"),
+        "{text}"
+    );
+    assert_eq!(regions(&std::fs::read_to_string(&results).unwrap()), regions(&json));
     std::fs::write(&results, json).unwrap();
     std::fs::rename(&moved, &out).unwrap();
     // Other flags on the same directory are refused, before anything changes, for training

@@ -355,25 +355,109 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
     let policy = esrl_env::files::read_limited(&policy_file, crate::subject::MAX_POLICY_BYTES, "policy file")
         .with_context(|| format!("cannot read {}", policy_file.display()))?;
     let policy_hash = esrl_report::results::policy_hash(&policy);
-    // Results name the hash of the policy they were made for; those of older esrl, which do
-    // not, count as stale when older than the policy file.
-    let stale = match esrl_report::results::read_results(&results).ok().and_then(|r| r.policy_hash) {
-        Some(h) if h == policy_hash => false,
-        Some(h) => {
-            eprintln!(
-                "note: {} was made for another policy (hash {h}, the run's policy.safetensors has {policy_hash}); checking the run again",
-                results.display()
+    // The policy must be the one this configuration trained (a file copied in from another
+    // run names another variant or seed in its metadata).
+    let (_, meta) =
+        esrl_nn::from_safetensors(&policy).with_context(|| format!("policy file {}", policy_file.display()))?;
+    for (key, want) in [
+        ("variant", cfg.variant_name()),
+        ("algorithm", cfg.train.algo.as_str().to_string()),
+        ("seed", cfg.train.seed.to_string()),
+        ("episodes", cfg.train.episodes.to_string()),
+    ] {
+        if let Some(got) = meta.get(key).filter(|got| **got != want) {
+            bail!(
+                "{} is not this run's policy: its metadata says {key} = {got}, the run's config.toml {want}",
+                policy_file.display()
             );
-            true
         }
-        None => {
-            let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-            match (modified(&results), modified(&policy_file)) {
-                (Some(checked), Some(policy)) => checked < policy,
-                (None, _) => true,
-                _ => false,
+    }
+    let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
+    let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+    // What this run's final check must be: of this policy, on the run's environment, T, γ and
+    // action rule, at the paper's final precision, every region; values any check can give.
+    let fits = |res: &esrl_report::results::ResultsFile| -> std::result::Result<(), String> {
+        let noise = match &env {
+            AnyEnv::Racetrack(e) => Some(e.noise()),
+            AnyEnv::MiniGrid(_) => None,
+        };
+        let t = &res.task;
+        let precision = if finite {
+            t.method == esrl_check::Method::Exact
+        } else {
+            t.method == esrl_check::Method::Betting && t.eps_goal == 0.01 && t.eps_return == 0.01 && t.kappa == 0.05
+        };
+        if res.policy_hash.as_ref().is_some_and(|h| *h != policy_hash) {
+            Err("they were made for another policy than the run's".into())
+        } else if res.env_kind != cfg.train.env || res.map != map {
+            Err(format!(
+                "they are of {} {}, the run is on {} {map}",
+                res.env_kind.as_str(),
+                res.map,
+                cfg.train.env.as_str()
+            ))
+        } else if res.noise.or(if cfg.train.noise.is_none() { noise } else { None }) != noise {
+            Err(format!("their noise {:?} is not the run's {noise:?}", res.noise))
+        } else if res.obstacles != cfg.train.obstacles && !finite {
+            Err(format!("they have {} obstacles, the run {}", res.obstacles, cfg.train.obstacles))
+        } else if t.horizon != cfg.train.horizon || t.gamma != cfg.train.gamma {
+            Err(format!(
+                "they are for T = {}, γ = {}; the run has T = {}, γ = {}",
+                t.horizon, t.gamma, cfg.train.horizon, cfg.train.gamma
+            ))
+        } else if res.action_rule != cfg.train.algo.action_rule().as_str() {
+            Err(format!(
+                "they check the action rule {:?}, the run's policy acts {}",
+                res.action_rule,
+                cfg.train.algo.action_rule().as_str()
+            ))
+        } else if !precision
+            || t.properties.len() != 2
+            || t.regions != (0..with_env!(&env, e => e.n_regions())).collect::<Vec<_>>()
+        {
+            Err(format!(
+                "they are a {} check of {} properties on {} regions, not the paper's final check ({} of both properties on every region)",
+                t.method.as_str(),
+                t.properties.len(),
+                t.regions.len(),
+                if finite { "exact" } else { "betting at ε = 0.01, κ = 0.05" }
+            ))
+        } else {
+            t.accepts(&res.regions)?;
+            let (lo, hi) = with_env!(&env, e => t.return_interval(e));
+            match res
+                .regions
+                .iter()
+                .filter_map(|r| r.ret.as_ref())
+                .find(|e| !(lo - 1e-6..=hi + 1e-6).contains(&e.value))
+            {
+                Some(e) => Err(format!("a return of {} lies outside the possible [{lo}, {hi}]", e.value)),
+                None => Ok(()),
             }
         }
+    };
+    // Results that do not fit are made again; results of older esrl, without the policy's
+    // hash, also when they are older than the policy file.
+    let stale = match esrl_report::results::read_results(&results) {
+        Err(_) if !results.exists() => true,
+        Err(e) => {
+            eprintln!("note: {e}; checking the run again");
+            true
+        }
+        Ok(res) => match fits(&res) {
+            Err(why) => {
+                eprintln!(
+                    "note: {} cannot be this run's final check ({why}); checking the run again",
+                    results.display()
+                );
+                true
+            }
+            Ok(()) if res.policy_hash.is_some() => false,
+            Ok(()) => {
+                let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+                matches!((modified(&results), modified(&policy_file)), (Some(checked), Some(policy)) if checked < policy)
+            }
+        },
     };
     if stale {
         let mut args =
@@ -385,28 +469,7 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         esrl(&args)?;
     }
     let res = esrl_report::results::read_results(&results).map_err(|e| anyhow!("{e}"))?;
-    if res.policy_hash.as_ref().is_some_and(|h| *h != policy_hash) {
-        bail!(
-            "{} was made for another policy than the run's; check the run again (esrl check {})",
-            results.display(),
-            dir.display()
-        );
-    }
-    let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
-    // Results of another environment, or values no check can give, are not this run's.
-    let mismatch = if res.env_kind != cfg.train.env || res.map != map {
-        Some(format!(
-            "they are of {} {}, the run is on {} {map}",
-            res.env_kind.as_str(),
-            res.map,
-            cfg.train.env.as_str()
-        ))
-    } else if cfg.train.noise.is_some_and(|n| res.noise != Some(n)) {
-        Some(format!("their noise {:?} is not the run's {:?}", res.noise, cfg.train.noise))
-    } else {
-        res.task.accepts(&res.regions).err()
-    };
-    if let Some(why) = mismatch {
+    if let Err(why) = fits(&res) {
         bail!(
             "{} cannot be this run's final check: {why}; check the run again (esrl check {})",
             results.display(),
@@ -425,7 +488,6 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
         )
     };
     if !maps.contains_key(&map) {
-        let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
         maps.insert(map.clone(), map_info(&env, cfg.train.horizon, cfg.train.gamma));
     }
     let info = &maps[&map];
@@ -526,23 +588,46 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
     let mut skipped = Vec::new();
     let mut not_done = 0;
     let mut missing = 0;
+    let mut seen = BTreeSet::new();
     for s in &sweeps {
         let sweep_dir =
             esrl_sweep::state::SweepDir::new(&a.out.join("sweeps").join(s.file.file_stem().unwrap_or_default()));
-        let Ok(entries) = std::fs::read_dir(sweep_dir.root().join("runs")) else {
+        if !sweep_dir.root().join("runs").is_dir() {
             missing += 1;
             continue;
-        };
-        let mut names: Vec<String> = entries.flatten().map(|e| e.file_name().to_string_lossy().into_owned()).collect();
-        names.sort();
-        for name in names {
-            if !matches!(sweep_dir.status(&name), esrl_sweep::state::RunStatus::Done(_)) {
-                not_done += 1;
+        }
+        // The plan's runs only, each checked against the settings the plan gives it: a run
+        // directory whose config.toml was edited, swapped or emptied, or that links to
+        // another run, is not the run its name says.
+        for (name, cfg) in crate::commands::sweep::planned_runs(&s.file)? {
+            let dir = sweep_dir.run_dir(&name);
+            if !dir.exists() {
                 continue;
             }
-            let dir = sweep_dir.run_dir(&name);
+            match crate::commands::sweep::run_status(&sweep_dir, &name, &cfg) {
+                Err(why) => {
+                    skipped.push(format!("{}: {why}", dir.display()));
+                    continue;
+                }
+                Ok(esrl_sweep::state::RunStatus::Done(_)) => {}
+                Ok(_) => {
+                    not_done += 1;
+                    continue;
+                }
+            }
             match load_run(&dir, &mut maps) {
                 Ok((run, how)) => {
+                    let key = (run.variant.clone(), run.map.clone(), run.seed);
+                    if !seen.insert(key) {
+                        skipped.push(format!(
+                            "{}: a second run of {} on {} with seed {}",
+                            dir.display(),
+                            run.variant,
+                            run.map,
+                            run.seed
+                        ));
+                        continue;
+                    }
                     checking.entry(s.block.env).or_default().insert(how);
                     runs.push(run);
                 }

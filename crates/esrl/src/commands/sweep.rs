@@ -314,13 +314,16 @@ fn named_run(path: &str, i: usize, spec: esrl_sweep::RunSpec) -> Result<(NamedRu
 
 /// A run directory's state; one trained with other settings than `config` is `Err` with
 /// the fields that differ.
-fn run_status(dir: &SweepDir, name: &str, config: &RunConfig) -> std::result::Result<RunStatus, String> {
+pub fn run_status(dir: &SweepDir, name: &str, config: &RunConfig) -> std::result::Result<RunStatus, String> {
     let run_dir = dir.run_dir(name);
     if run_dir.join("config.toml").exists() {
         match read_run_config(&run_dir) {
             Ok((_, text)) if same_values(config, &text) => {}
             Ok((stored, _)) => {
-                let fields = crate::commands::compare::differing_fields(&stored, config);
+                let mut fields = crate::commands::compare::differing_fields(&stored, config);
+                if stored.train.seed != config.train.seed {
+                    fields.insert(0, "seed".into());
+                }
                 return Err(format!(
                     "{} was trained with other settings than the sweep file gives it ({})",
                     run_dir.display(),
@@ -359,6 +362,13 @@ impl SweepPlan {
 /// its directory (for `esrl reproduce`, which writes sweep files).
 pub fn validate(file: &Path) -> Result<()> {
     SweepTarget { file: file.to_path_buf(), out: None }.plan().map(|_| ())
+}
+
+/// The runs a sweep file gives, in plan order: each run's name and resolved configuration
+/// (what `esrl reproduce` checks every run directory against).
+pub fn planned_runs(file: &Path) -> Result<Vec<(String, RunConfig)>> {
+    let p = SweepTarget { file: file.to_path_buf(), out: None }.plan()?;
+    Ok(p.plan.runs.iter().map(|r| r.name.clone()).zip(p.configs).collect())
 }
 
 /// Rough single-core seconds per episode for `sweep plan`'s estimate: DQN and dueling DQN
@@ -759,65 +769,6 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// The Slurm jobs submitted for a sweep: `slurm/jobs.txt`, one line `JOBID OFFSET PLAN`.
-fn read_jobs(dir: &SweepDir) -> Vec<(String, usize, String)> {
-    let Ok(text) = std::fs::read_to_string(dir.root().join("slurm").join("jobs.txt")) else { return Vec::new() };
-    text.lines()
-        .filter_map(|l| {
-            let mut it = l.split_whitespace();
-            Some((it.next()?.to_string(), it.next()?.parse().ok()?, it.next()?.to_string()))
-        })
-        .collect()
-}
-
-/// What Slurm says of each run of the current plan (latest job first): run index → state.
-fn slurm_states(dir: &SweepDir, plan: &Plan) -> BTreeMap<usize, String> {
-    let jobs: Vec<(String, usize, String)> =
-        read_jobs(dir).into_iter().filter(|(_, _, fp)| *fp == plan.fingerprint).collect();
-    let mut states = BTreeMap::new();
-    if jobs.is_empty() {
-        return states;
-    }
-    let ids: Vec<&str> = jobs.iter().map(|(j, _, _)| j.as_str()).collect();
-    let offset: BTreeMap<&str, usize> = jobs.iter().map(|(j, o, _)| (j.as_str(), *o)).collect();
-    let squeue =
-        Command::new("squeue").args(["-h", "-r", "-t", "all", "-o", "%F %K %T", "-j", &ids.join(",")]).output();
-    let mut listed = Vec::new();
-    if let Some(out) = squeue.ok().filter(|o| o.status.success()) {
-        listed = slurm::parse_squeue(&String::from_utf8_lossy(&out.stdout));
-    }
-    // Finished jobs leave squeue after MinJobAge; sacct (with accounting) still knows them.
-    let sacct = Command::new("sacct").args(["-n", "-P", "-X", "-o", "JobID,State", "-j", &ids.join(",")]).output();
-    if let Some(out) = sacct.ok().filter(|o| o.status.success()) {
-        for line in String::from_utf8_lossy(&out.stdout).lines() {
-            let Some((id, state)) = line.split_once('|') else { continue };
-            let Some((job, task)) = id.split_once('_') else { continue };
-            let Ok(index) = task.parse::<usize>() else { continue };
-            if !listed.iter().any(|q| q.job == job && q.index == index) {
-                let state = state.split_whitespace().next().unwrap_or("").to_string();
-                listed.push(slurm::QueuedTask { job: job.to_string(), index, state });
-            }
-        }
-    }
-    // Later jobs override earlier ones (jobs.txt is in submission order).
-    for (job, _, _) in &jobs {
-        for q in listed.iter().filter(|q| q.job == *job) {
-            states.insert(offset[job.as_str()] + q.index, q.state.clone());
-        }
-    }
-    states
-}
-
-/// Whether a Slurm state means the task will run (or is running) without anyone acting.
-fn slurm_active(state: &str) -> bool {
-    matches!(state, "PENDING" | "RUNNING" | "REQUEUED" | "REQUEUE_FED" | "CONFIGURING" | "COMPLETING" | "RESIZING")
-}
-
-/// Whether a Slurm state means the task waits for someone (held or suspended).
-fn slurm_held(state: &str) -> bool {
-    matches!(state, "SUSPENDED" | "REQUEUE_HOLD" | "STOPPED")
-}
-
 fn submit_cmd(a: SubmitArgs) -> Result<()> {
     let _ = a.slurm; // Slurm is the one scheduler; the flag states it.
     let time = slurm::parse_time(&a.time).map_err(|e| anyhow!(e))?;
@@ -854,7 +805,7 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
         }
     }
     p.dir.create()?;
-    let active = slurm_states(&p.dir, &p.plan);
+    let active = slurm::queue_states(p.dir.root(), &p.plan.fingerprint);
     let mut pending = Vec::new();
     let mut skipped = (0, 0, 0);
     for (i, r) in p.plan.runs.iter().enumerate() {
@@ -862,7 +813,7 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
             RunStatus::Done(_) => skipped.0 += 1,
             RunStatus::Failed(_) if !a.retry_failed => skipped.1 += 1,
             RunStatus::Running { .. } => skipped.2 += 1,
-            _ if active.get(&i).is_some_and(|s| slurm_active(s) || slurm_held(s)) => skipped.2 += 1,
+            _ if active.get(&i).is_some_and(|s| s.is_active() || s.is_held()) => skipped.2 += 1,
             _ => pending.push(i),
         }
     }
@@ -933,9 +884,10 @@ fn submit_cmd(a: SubmitArgs) -> Result<()> {
             bail!("sbatch printed {:?}, not a job id", String::from_utf8_lossy(&out.stdout));
         }
         previous = Some(job.clone());
-        let mut jobs = std::fs::read_to_string(slurm_dir.join("jobs.txt")).unwrap_or_default();
-        jobs.push_str(&format!("{job} {offset} {}\n", p.plan.fingerprint));
-        esrl_report::write_atomic(&slurm_dir.join("jobs.txt"), jobs.as_bytes())?;
+        slurm::record_job(
+            p.dir.root(),
+            &slurm::SubmittedJob { job: job.clone(), offset, plan: p.plan.fingerprint.clone() },
+        )?;
         eprintln!(
             "submitted job {job}: {} tasks (array {}), script {}",
             indices.len(),
@@ -953,15 +905,15 @@ fn status_cmd(a: StatusArgs) -> Result<()> {
     let p = a.target.plan()?;
     let started = std::time::Instant::now();
     loop {
-        let slurm = slurm_states(&p.dir, &p.plan);
+        let slurm = slurm::queue_states(p.dir.root(), &p.plan.fingerprint);
         let executor = p.dir.executor();
-        let rows: Vec<(usize, std::result::Result<RunStatus, String>, Option<&String>)> =
+        let rows: Vec<(usize, std::result::Result<RunStatus, String>, Option<&slurm::TaskState>)> =
             (0..p.plan.runs.len()).map(|i| (i, p.status(i), slurm.get(&i))).collect();
         let active = executor.is_some()
             || rows.iter().any(|(_, s, q)| match s {
                 Ok(RunStatus::Running { .. }) => true,
                 Ok(RunStatus::Done(_)) | Err(_) => false,
-                Ok(_) => q.is_some_and(|q| slurm_active(q)),
+                Ok(_) => q.is_some_and(|q| q.is_active()),
             });
         let timed_out = a.timeout.is_some_and(|t| started.elapsed().as_secs_f64() >= t as f64);
         if a.wait && active && !timed_out {
@@ -973,8 +925,8 @@ fn status_cmd(a: StatusArgs) -> Result<()> {
         let mut lines = Vec::new();
         for (i, status, queued) in &rows {
             let name = &p.plan.runs[*i].name;
-            let slurm_note = |q: Option<&String>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
-            let (word, detail) = match (status, queued.map(|s| s.as_str())) {
+            let slurm_note = |q: Option<&slurm::TaskState>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
+            let (word, detail) = match (status, *queued) {
                 (Err(e), _) => ("stale", e.clone()),
                 (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
                 (Ok(RunStatus::Running { holder }), q) => {
@@ -989,12 +941,12 @@ fn status_cmd(a: StatusArgs) -> Result<()> {
                         p.dir.log(name).display()
                     ),
                 ),
-                (_, Some(q)) if slurm_active(q) => ("queued", format!("slurm {q}")),
-                (_, Some(q)) if slurm_held(q) => (
+                (_, Some(q)) if q.is_active() => ("queued", format!("slurm {q}")),
+                (_, Some(q)) if q.is_held() => (
                     "held",
                     format!("slurm {q}: release or resume it (scontrol release/resume), or cancel it and submit again"),
                 ),
-                (Ok(s), Some(q)) if q != "COMPLETED" => (
+                (Ok(s), Some(q)) if !q.is_completed() => (
                     "failed",
                     format!(
                         "slurm {q}{}; log {}/logs/slurm-*",
