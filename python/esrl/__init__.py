@@ -121,11 +121,13 @@ def train(
     if out is None:
         raise ValueError("train(out=...): give the run directory to write (e.g. out='runs/maze-dqn-seed1')")
     args.append(f"--out={os.fspath(out)}")
-    if force:
+    from .envs import _bool
+
+    if _bool("force", force):
         args.append("--force")
-    if not check:
+    if not _bool("check", check):
         args.append("--no-check")
-    if quiet:
+    if _bool("quiet", quiet):
         args.append("--quiet")
     _native.run_cli_checked(args)
     return os.fspath(out)

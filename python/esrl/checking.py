@@ -12,7 +12,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 import numpy as np
 
 from . import _native
-from .envs import EsrlEnv, _int, make
+from .envs import EsrlEnv, _bool, _int, make
 
 
 @dataclass(frozen=True)
@@ -248,11 +248,11 @@ def check(
         None if eps_return is None else float(eps_return),
         float(kappa),
         _int("seed", seed, 0, 2**64 - 1),
-        bool(simultaneous),
+        _bool("simultaneous", simultaneous),
         None if threads is None else _int("threads", threads, 1, 4096),
         float(max_steps),
         _int("max_states", max_states, 1, 2**62),
-        greedy,
+        None if greedy is None else _bool("greedy", greedy),
         None if out is None else os.fspath(out),
         arg if kind == "path" else type(policy).__name__,
     )

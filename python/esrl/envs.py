@@ -23,6 +23,23 @@ def _int(name: str, value: Any, lo: int = 0, hi: int = 2**63 - 1) -> int:
     return v
 
 
+def _bool(name: str, value: Any) -> bool:
+    """A True/False argument (Python's or NumPy's bool), or a TypeError naming it: a string
+    such as "False" is true in Python and must not pass as one."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise TypeError(f"{name} must be True or False, not {type(value).__name__} {value!r}")
+
+
+def _opt_float(name: str, value: Any) -> Optional[float]:
+    """None, or a real number (not a bool) as a float, or a TypeError naming it."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a number, not {type(value).__name__} {value!r}")
+    return float(value)
+
+
 def _opt_int(name: str, value: Any, lo: int = 0, hi: int = 2**63 - 1) -> Optional[int]:
     return None if value is None else _int(name, value, lo, hi)
 
@@ -56,7 +73,7 @@ class EsrlEnv(gym.Env):
         horizon: Optional[int] = None,
     ) -> None:
         self._core = _native.Env(
-            kind, map, noise, _opt_int("obstacles", obstacles, 0, 255), _opt_int("horizon", horizon, 1, 10**9)
+            kind, map, _opt_float("noise", noise), _opt_int("obstacles", obstacles, 0, 255), _opt_int("horizon", horizon, 1, 10**9)
         )
         n = self._core.obs_len
         self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(n,), dtype=np.float32)
@@ -150,6 +167,8 @@ class VectorEnv(gym.vector.VectorEnv):
         for k in ("obstacles", "horizon"):
             if kwargs.get(k) is not None:
                 kwargs[k] = _int(k, kwargs[k], 1 if k == "horizon" else 0, 10**9)
+        if "noise" in kwargs:
+            kwargs["noise"] = _opt_float("noise", kwargs["noise"])
         self._core = _native.VecEnv(kind, num_envs, **kwargs)
         one = _native.Env(kind, **kwargs)
         self.num_envs = num_envs

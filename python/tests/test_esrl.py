@@ -351,6 +351,17 @@ def test_a_hostile_review_found_these(tmp_path, tiny_run):
     with pytest.raises(ValueError, match='no\\\\npe|no\\npe'):
         esrl.train(map="tiny", episodes=10, set={"map": "no\npe"}, out=str(tmp_path / "q"))
     assert esrl.cli(a for a in ["maps"]) == 0
+    # Arguments meant as True/False take nothing else: force="False" once replaced a run.
+    esrl.train(map="tiny", episodes=50, out=str(tmp_path / "keep"))
+    with pytest.raises(TypeError, match="force must be True or False"):
+        esrl.train(map="tiny", episodes=60, out=str(tmp_path / "keep"), force="False")
+    assert "episodes = 50" in (tmp_path / "keep" / "config.toml").read_text()
+    with pytest.raises(TypeError, match="simultaneous"):
+        esrl.check(path, env, method="okamoto", eps=0.2, simultaneous="no")
+    with pytest.raises(TypeError, match="noise must be a number"):
+        esrl.make("racetrack", map="tiny", noise=True)
+    with pytest.raises(TypeError, match="noise must be a number"):
+        esrl.make_vec("racetrack", 2, map="tiny", noise=True)
     # A DQN policy edited to sample its actions was checked as a sampling policy: refused by
     # its checksum, and without the checksum by the algorithm that wrote it.
     raw = open(path, "rb").read()
@@ -392,6 +403,27 @@ def test_ctrl_c_stops_check_and_train_at_once_and_leaves_a_resumable_run(tmp_pat
         waited = time.monotonic() - sent
         assert "KeyboardInterrupt" in err and "finished" not in rest, f"{name}: {err}"
         assert waited < 3, f"{name}: ended {waited:.1f} s after Ctrl-C"
+    # The command line in-process: a statistical check, and a sweep (which ran every run to
+    # its end before the KeyboardInterrupt came).
+    sweep = tmp_path / "long.toml"
+    sweep.write_text('[fixed]\nepisodes = 10000000\n[axes]\nmap = ["tiny"]\nseed = [1, 2]\n')
+    for name, argv in [
+        ("cli check", ["check", path, "--method", "okamoto", "--eps", "0.0003", "--quiet", "--out", str(tmp_path / "c")]),
+        ("cli sweep run", ["sweep", "run", str(sweep), "--out", str(tmp_path / "sw"), "--jobs", "1", "--quiet"]),
+    ]:
+        script = f"import esrl\nprint('started', flush=True)\nesrl.cli({argv!r})\nprint('finished')\n"
+        p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert p.stdout.readline().strip() == "started"
+        time.sleep(3)
+        sent = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        rest, err = p.communicate(timeout=120)
+        waited = time.monotonic() - sent
+        assert "KeyboardInterrupt" in err and "finished" not in rest, f"{name}: {err}"
+        assert waited < 5, f"{name}: ended {waited:.1f} s after Ctrl-C"
+    assert not (tmp_path / "sw" / ".sweep" / "state").exists() or not any(
+        "failed" in f.read_text() for f in (tmp_path / "sw" / ".sweep" / "state").iterdir()
+    )
     # The interrupted run is saved as the command line leaves it: no half-written file, and it
     # resumes from where it stopped.
     assert not [f for f in out.rglob("*.tmp")]

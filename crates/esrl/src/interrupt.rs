@@ -47,6 +47,12 @@ pub fn embed(poll: fn() -> bool) {
     HOST_POLLED.store(0, Ordering::Relaxed);
 }
 
+/// Whether esrl runs inside another program ([`embed`]), where a Ctrl-C does not end the
+/// process and long work must poll [`requested`].
+pub fn embedded() -> bool {
+    EMBEDDED.load(Ordering::Relaxed)
+}
+
 /// Installs the flag handlers (once); a failure to install leaves the default behaviour.
 pub fn install() {
     if EMBEDDED.load(Ordering::Relaxed) {

@@ -796,3 +796,32 @@ fn absurd_schedules_and_batches_name_their_own_setting() {
         run(&train_args(&dir("batch"), 20, &["--set", "dqn.batch=4096", "--set", "dqn.buffer_capacity=1000"]));
     assert!(!ok && err.contains("dqn.buffer_capacity") && err.contains("dqn.batch = 4096"), "{err}");
 }
+
+/// A run stopped early keeps only the fixed snapshot counts in checkpoints/ (an interrupted,
+/// killed or deadline-stopped run once left `policy-<episode it stopped at>` behind, so its
+/// directory was not the uninterrupted run's).
+#[test]
+fn a_run_stopped_early_has_the_snapshots_of_an_uninterrupted_one() {
+    let snapshots = |d: &Path| {
+        let mut v: Vec<String> = std::fs::read_dir(d.join("checkpoints"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    };
+    let (straight, stopped) = (dir("snap-straight"), dir("snap-stopped"));
+    let every = ["--set", "checkpoint_every=100"];
+    let (ok, err) = run(&train_args(&straight, 300, &every));
+    assert!(ok, "{err}");
+    let (ok, err) = run(&train_args(&stopped, 300, &[&every[..], &["--stop-after", "150"]].concat()));
+    assert!(ok, "{err}");
+    assert_eq!(snapshots(&stopped), ["policy-0000100.safetensors"]);
+    let (ok, err) = esrl(&["train", "--resume", s(&stopped), "--quiet"]);
+    assert!(ok, "{err}");
+    assert_eq!(snapshots(&stopped), snapshots(&straight));
+    assert_eq!(
+        std::fs::read(stopped.join("policy.safetensors")).unwrap(),
+        std::fs::read(straight.join("policy.safetensors")).unwrap()
+    );
+}

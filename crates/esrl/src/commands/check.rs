@@ -4,9 +4,7 @@ use crate::args::{resolve_threads, MethodArgs, PropertyFlag, Regions};
 use crate::subject::Subject;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use esrl_check::{
-    check_exact_within, check_statistical, summarize, CheckTask, Method, Property, RegionResult, TaskError,
-};
+use esrl_check::{check_exact_within, summarize, CheckTask, Method, Property, RegionResult, TaskError};
 use esrl_env::{with_env, with_finite_env, AnyEnv, Environment};
 use esrl_report::results::{read_results, write_heatmaps, write_results, OptimumBeside, ResultsFile};
 use esrl_report::write_atomic;
@@ -130,11 +128,40 @@ pub fn check_with_bar<E: Environment>(
     task: &CheckTask,
     what: &str,
     quiet: bool,
+    pool: Option<&rayon::ThreadPool>,
 ) -> Result<Vec<RegionResult>> {
     let bar = region_bar(task.regions.len(), what, quiet);
-    let r = check_statistical(env, policy, task, &|| bar.inc(1))?;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let work = || {
+        let check = || esrl_check::check_statistical_until(env, policy, task, &|| bar.inc(1), &stop);
+        match pool {
+            Some(p) => p.install(check),
+            None => check(),
+        }
+    };
+    // Inside a host (Python) a Ctrl-C does not end the process: the check runs beside this
+    // thread, which asks the host whether to stop.
+    let r = if crate::interrupt::embedded() {
+        std::thread::scope(|s| {
+            let worker = s.spawn(work);
+            while !worker.is_finished() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+                if crate::interrupt::requested() {
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+            worker.join().unwrap_or(Err(TaskError::Interrupted))
+        })
+    } else {
+        work()
+    };
     bar.finish_and_clear();
-    Ok(r)
+    match r {
+        Err(TaskError::Interrupted) => Err(crate::interrupt::Exit::interrupted(
+            "interrupted: the check stopped before its end; nothing was written".into(),
+        )),
+        other => Ok(other?),
+    }
 }
 
 /// Builds and validates the task of `subject` from the method flags (work bound included).
@@ -265,7 +292,8 @@ pub fn execute(p: CheckPlan) -> Result<()> {
             .num_threads(threads)
             .build()
             .map_err(|e| anyhow::anyhow!("cannot start {threads} worker threads: {e}"))?;
-        let r = with_env!(&subject.env, e => pool.install(|| check_with_bar(e, &subject.policy, &task, "checking", quiet))?);
+        let r =
+            with_env!(&subject.env, e => check_with_bar(e, &subject.policy, &task, "checking", quiet, Some(&pool))?);
         (r, None)
     };
     let seconds = started.elapsed().as_secs_f64();

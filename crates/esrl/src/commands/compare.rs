@@ -169,7 +169,7 @@ fn check_run(p: &PlannedRun, a: &CompareArgs) -> Result<Vec<esrl_check::RegionRe
         }
     }
     let label = dir.display().to_string();
-    let r = with_env!(&subject.env, e => check_with_bar(e, &subject.policy, task, &label, a.quiet)?);
+    let r = with_env!(&subject.env, e => check_with_bar(e, &subject.policy, task, &label, a.quiet, None)?);
     if !a.no_cache {
         // One writer per run directory; one we may not write (read-only, full, in use) still
         // compares, uncached.

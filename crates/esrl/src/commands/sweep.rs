@@ -663,7 +663,8 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     // An edited sweep file stops the sweep as an interrupt would: every later task would
     // refuse to run.
     let plan_changed = std::cell::Cell::new(false);
-    let stops = || interrupt::count() + plan_changed.get() as usize;
+    // Inside a host (Python), its own stop request counts as an interrupt.
+    let stops = || interrupt::count() + plan_changed.get() as usize + interrupt::requested() as usize;
     local::run(jobs, tasks, &stops, |event| {
         match event {
             Event::Started(_) => tally.running += 1,
@@ -752,7 +753,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
             p.file.path.display()
         );
     }
-    if interrupt::count() > 0 {
+    if interrupt::count() > 0 || interrupt::requested() {
         return Err(Exit::interrupted("interrupted: run the same command again to continue the sweep".into()));
     }
     if !tally.failed.is_empty() || !failed_before.is_empty() {

@@ -461,7 +461,13 @@ fn train<E: Environment, V: Evaluator<E>>(env: &E, p: &TrainPlan, evaluator: &V)
     if complete {
         finish(&trainer, cfg, dir, text)?;
     } else {
-        save(&trainer, cfg, dir, text, false)?;
+        // Stopped early (interrupt, deadline, --stop-after): the state only, unless this is
+        // one of the fixed snapshot counts, so the run's files do not depend on when it stopped.
+        if cfg.train.checkpoint_every > 0 && trainer.episode % cfg.train.checkpoint_every == 0 {
+            save(&trainer, cfg, dir, text, false)?;
+        } else {
+            save_state(&trainer, dir, text)?;
+        }
         write_intensity(&trainer, cfg, dir)?;
     }
     bar.finish_and_clear();
