@@ -206,7 +206,8 @@ pub const SUMMARY_HEADER: &str = "stage,episode,seconds,mean_E,mean_E_selected";
 pub fn read_intensity(dir: &Path) -> Result<std::collections::BTreeMap<(u16, u16), (u64, u64)>> {
     let path = dir.join("intensity.csv");
     let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
-    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "intensity file")?;
+    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "intensity file")
+        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot read {}: {e}", path.display())))?;
     let mut lines = text.lines();
     if lines.next() != Some(INTENSITY_HEADER) {
         return Err(bad(format!("the first line is not `{INTENSITY_HEADER}`")));
@@ -248,7 +249,8 @@ pub struct StageRow {
 pub fn read_stage_summary(dir: &Path, points: &[u64]) -> Result<Vec<StageRow>> {
     let path = dir.join("stages").join("summary.csv");
     let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
-    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "stage summary")?;
+    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "stage summary")
+        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot read {}: {e}", path.display())))?;
     let mut lines = text.lines();
     if lines.next() != Some(SUMMARY_HEADER) {
         return Err(bad(format!("the first line is not `{SUMMARY_HEADER}`")));

@@ -476,6 +476,11 @@ fn a_done_run_whose_policy_was_deleted_is_trained_to_its_files_again() {
     assert_eq!(std::fs::read(run.join("policy.safetensors")).unwrap(), policy);
     let again = std::fs::read_to_string(run.join("check/results.json")).unwrap();
     assert_eq!(strip_times(&again), strip_times(&String::from_utf8(results).unwrap()));
+    // A damaged policy (cut short) is written again too.
+    std::fs::write(run.join("policy.safetensors"), &policy[..policy.len() / 2]).unwrap();
+    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+    assert!(code == 0 && text.contains("1 of 1 runs done"), "{text}");
+    assert_eq!(std::fs::read(run.join("policy.safetensors")).unwrap(), policy);
     let _ = std::fs::remove_dir_all(&root);
 }
 

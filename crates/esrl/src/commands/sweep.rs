@@ -312,6 +312,13 @@ fn named_run(path: &str, i: usize, spec: esrl_sweep::RunSpec) -> Result<(NamedRu
     Ok((NamedRun { name, spec, episodes: cfg.train.episodes }, cfg, text))
 }
 
+/// Whether a run's final policy reads back whole (its checksum matches): a damaged one makes a
+/// done run one to resume, which writes it again.
+fn policy_reads_back(run_dir: &Path) -> bool {
+    esrl_env::files::read_limited(&run_dir.join("policy.safetensors"), crate::subject::MAX_POLICY_BYTES, "policy file")
+        .is_ok_and(|b| esrl_nn::from_safetensors(&b).is_ok())
+}
+
 /// A run directory's state; one trained with other settings than `config` is `Err` with
 /// the fields that differ.
 pub fn run_status(dir: &SweepDir, name: &str, config: &RunConfig) -> std::result::Result<RunStatus, String> {
@@ -470,8 +477,11 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
     let dir = p.dir.run_dir(name);
     let stale = |e: String| anyhow!("{e}; remove that directory to train the run afresh, or restore the sweep file");
     if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
-        eprintln!("run {name} is done already");
-        return Ok(());
+        if policy_reads_back(&dir) {
+            eprintln!("run {name} is done already");
+            return Ok(());
+        }
+        eprintln!("run {name}: its policy.safetensors does not read back; resuming the run writes it again");
     }
     p.dir.create()?;
     // The run's lock, held from the decision how to start it to the end of training.
@@ -487,8 +497,11 @@ fn run_one_cmd(a: RunOneArgs) -> Result<()> {
     };
     // Decided under the lock: done (by a process that finished meanwhile), or how to start.
     if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
-        eprintln!("run {name} is done already");
-        return Ok(());
+        if policy_reads_back(&dir) {
+            eprintln!("run {name} is done already");
+            return Ok(());
+        }
+        eprintln!("run {name}: its policy.safetensors does not read back; resuming the run writes it again");
     }
     let resume = dir.join("config.toml").exists();
     p.dir.clear_record(name)?;
@@ -599,7 +612,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
     let mut tally = Tally::default();
     for (i, r) in p.plan.runs.iter().enumerate() {
         match p.dir.status(&r.name) {
-            RunStatus::Done(_) => done_before += 1,
+            RunStatus::Done(_) if policy_reads_back(&p.dir.run_dir(&r.name)) => done_before += 1,
             RunStatus::Failed(_) if !a.retry_failed => failed_before.push(r.name.clone()),
             RunStatus::Running { holder } => tally.elsewhere.push(format!("{} (process {holder})", r.name)),
             _ => todo.push(i),
