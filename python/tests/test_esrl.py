@@ -206,6 +206,9 @@ def test_a_python_callable_gives_the_native_networks_results(tiny_run):
 
     with pytest.raises(KeyError, match="from the policy"):
         esrl.check(raises, env, method="okamoto", eps=0.1)
+    # Booleans are no actions (they passed as 0 and 1).
+    with pytest.raises(TypeError, match="booleans"):
+        esrl.check(lambda obs: np.zeros(len(obs), dtype=bool), env, method="okamoto", eps=0.1)
 
     class LooksLikeTorch:
         """A callable with state_dict() and modules() that is no torch module: it was once

@@ -13,7 +13,7 @@ use esrl_check::{CheckTask, Controller, Method, Property, RegionResult};
 use esrl_env::{AnyEnv, EnvKind, Environment, FiniteEnvironment, MiniGrid, Purpose, Racetrack, Rng, RtState, Status};
 use esrl_nn::{ActionRule, Policy, Workspace};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
-use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use std::sync::Mutex;
@@ -554,6 +554,13 @@ impl PyController {
             let out = self.f.bind(py).call1((arr,))?;
             let np = py.import("numpy")?;
             let out = np.call_method1("asarray", (out,))?;
+            // Booleans would pass as actions 0 and 1: refuse them, as VectorEnv.step does.
+            let kind: String = out.getattr("dtype")?.getattr("kind")?.extract()?;
+            if kind == "b" {
+                return Err(PyTypeError::new_err(
+                    "the policy callable returned booleans; return integer actions (one per observation)",
+                ));
+            }
             let flat = out.call_method1("reshape", (-1,))?;
             let values: Vec<i64> = flat
                 .call_method0("tolist")?
