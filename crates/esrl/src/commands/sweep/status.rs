@@ -1,0 +1,140 @@
+//! `esrl sweep status` (each run's state, and Slurm's) and `esrl sweep collect` (the
+//! finished runs compared).
+
+use super::*;
+
+pub(super) fn status_cmd(a: StatusArgs) -> Result<()> {
+    let p = a.target.plan()?;
+    let started = std::time::Instant::now();
+    loop {
+        let slurm = slurm::queue_states(p.dir.root(), &p.plan.fingerprint);
+        let executor = p.dir.executor();
+        let rows: Vec<(usize, std::result::Result<RunStatus, String>, Option<&slurm::TaskState>)> =
+            (0..p.plan.runs.len()).map(|i| (i, p.status(i), slurm.get(&i))).collect();
+        let active = executor.is_some()
+            || rows.iter().any(|(_, s, q)| match s {
+                Ok(RunStatus::Running { .. }) => true,
+                Ok(RunStatus::Done(_)) | Err(_) => false,
+                Ok(_) => q.is_some_and(|q| q.is_active()),
+            });
+        let timed_out = a.timeout.is_some_and(|t| started.elapsed().as_secs_f64() >= t as f64);
+        if a.wait && active && !timed_out {
+            std::thread::sleep(std::time::Duration::from_millis(500));
+            continue;
+        }
+        let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+        let width = p.plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(4);
+        let mut lines = Vec::new();
+        for (i, status, queued) in &rows {
+            let name = &p.plan.runs[*i].name;
+            let slurm_note = |q: Option<&slurm::TaskState>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
+            let (word, detail) = match (status, *queued) {
+                (Err(e), _) => ("stale", e.clone()),
+                (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
+                (Ok(RunStatus::Running { holder }), q) => {
+                    ("running", format!("process {holder}{}", slurm_note(q.and(*queued))))
+                }
+                (Ok(RunStatus::Failed(Record::Failed { error, .. })), q) => (
+                    "failed",
+                    format!(
+                        "{}{}; log {}",
+                        error.lines().next().unwrap_or(""),
+                        slurm_note(q.and(*queued)),
+                        p.dir.log(name).display()
+                    ),
+                ),
+                (_, Some(q)) if q.is_active() => ("queued", format!("slurm {q}")),
+                (_, Some(q)) if q.is_held() => (
+                    "held",
+                    format!("slurm {q}: release or resume it (scontrol release/resume), or cancel it and submit again"),
+                ),
+                (Ok(s), Some(q)) if !q.is_completed() => (
+                    "failed",
+                    format!(
+                        "slurm {q}{}; log {}/logs/slurm-*",
+                        if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" },
+                        p.dir.root().display()
+                    ),
+                ),
+                (Ok(RunStatus::Stopped), _) => ("stopped", "resumes from its checkpoint".to_string()),
+                _ => ("waiting", String::new()),
+            };
+            *counts.entry(word).or_default() += 1;
+            if a.all || word != "done" {
+                lines.push(format!("{i:>5}  {name:<width$}  {word:<8}  {detail}"));
+            }
+        }
+        for l in &lines {
+            println!("{l}");
+        }
+        let summary: Vec<String> = ["done", "running", "queued", "held", "failed", "stopped", "stale", "waiting"]
+            .iter()
+            .map(|w| format!("{} {w}", counts.get(w).copied().unwrap_or(0)))
+            .collect();
+        println!("sweep {}: {} runs: {}", p.file.name, p.plan.runs.len(), summary.join(", "));
+        if let Some(pid) = &executor {
+            println!("esrl sweep run (process {pid}) is running this sweep");
+        }
+        if a.wait {
+            if timed_out && active {
+                return Err(Exit {
+                    code: 2,
+                    message: format!("--timeout {}: runs are still running or queued", a.timeout.unwrap_or(0)),
+                }
+                .into());
+            }
+            if counts.get("done").copied().unwrap_or(0) != p.plan.runs.len() {
+                return Err(Exit { code: 1, message: String::new() }.into());
+            }
+        }
+        return Ok(());
+    }
+}
+
+pub(super) fn collect_cmd(a: CollectArgs) -> Result<()> {
+    let p = a.target.plan()?;
+    p.refuse_stale()?;
+    // One table per map and per value of the axes beyond variant and seed.
+    let mut groups: BTreeMap<String, (String, Vec<PathBuf>)> = BTreeMap::new();
+    let mut missing = Vec::new();
+    for (r, cfg) in p.plan.runs.iter().zip(&p.configs) {
+        if !matches!(p.dir.status(&r.name), RunStatus::Done(_)) {
+            missing.push(r.name.clone());
+            continue;
+        }
+        let stem = Path::new(&cfg.train.map).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let group = esrl_sweep::file::group_name(&stem, &r.spec.extras());
+        // Two maps whose file names look alike must not share a table.
+        let key = format!("{} {:?}", cfg.train.map, r.spec.extras());
+        let entry = groups.entry(group.clone()).or_insert_with(|| (key.clone(), Vec::new()));
+        if entry.0 != key {
+            bail!(
+                "two groups of runs would share the table {group} (maps {} and {}); give the map files distinct names",
+                entry.0,
+                key
+            );
+        }
+        entry.1.push(p.dir.run_dir(&r.name));
+    }
+    if groups.is_empty() {
+        bail!("no run of {} is done yet (esrl sweep status {} shows them)", p.file.name, a.target.file.display());
+    }
+    let collect = p.dir.root().join("collect");
+    let mut index = format!("# Sweep {}: comparison tables\n\n", p.file.name);
+    for (group, (_, runs)) in &groups {
+        let out = collect.join(group);
+        eprintln!("== {group}: {} runs", runs.len());
+        println!("## {group}\n");
+        crate::commands::compare::run(CompareArgs::for_collect(runs.clone(), a.method.clone(), out.clone(), a.quiet))
+            .with_context(|| format!("comparing the runs of {group}"))?;
+        println!();
+        index.push_str(&format!("* [{group}]({group}/table.md): {} runs\n", runs.len()));
+    }
+    if !missing.is_empty() {
+        index.push_str(&format!("\nNot done when collected ({}): {}\n", missing.len(), missing.join(", ")));
+        eprintln!("note: {} of {} runs are not done and are not in the tables", missing.len(), p.plan.runs.len());
+    }
+    esrl_report::write_atomic(&collect.join("index.md"), index.as_bytes())?;
+    eprintln!("wrote {} tables under {}", groups.len(), collect.display());
+    Ok(())
+}
