@@ -232,6 +232,11 @@ impl Racetrack {
         &self.features[x * self.layout.width + y]
     }
 
+    /// The distance from cell `(x, y)` to the nearest goal cell (the observation's `gdist`).
+    pub fn goal_distance(&self, x: usize, y: usize) -> f32 {
+        self.features(x, y)[10]
+    }
+
     /// Checks that a state given from outside is a state of this map.
     pub fn validate(&self, x: i64, y: i64, vx: i64, vy: i64) -> Result<RtState, StateError> {
         let (h, w) = (self.layout.height, self.layout.width);

@@ -316,3 +316,15 @@ fn observation_equals_recomputation_from_scratch() {
         })
         .unwrap();
 }
+
+#[test]
+fn the_goal_distance_of_a_region_is_its_start_observations_gdist() {
+    let t = Racetrack::load("maze", None).unwrap();
+    let mut rng = Rng::seed_from_u64(2);
+    for (r, &(x, y)) in t.region_cells().iter().enumerate() {
+        let s = t.sample_initial(r, &mut rng);
+        let mut o = vec![0.0; t.obs_len()];
+        t.observe(&s, &mut o);
+        assert_eq!(t.goal_distance(x as usize, y as usize), o[14], "region {r}");
+    }
+}

@@ -6,7 +6,7 @@
 use crate::runconfig::read_run_config;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
-use esrl_env::{with_env, AnyEnv, EnvKind, Environment, Purpose, Rng};
+use esrl_env::{with_env, AnyEnv, Environment};
 use esrl_report::paper::{variant_settings, Block, GRID};
 use esrl_report::reproduce::{write_report, MapInfo, ReportHeader, RunData};
 use std::collections::{BTreeMap, BTreeSet};
@@ -320,25 +320,27 @@ fn map_info(env: &AnyEnv, horizon: usize, gamma: f64) -> MapInfo {
         }
         AnyEnv::MiniGrid(_) => None,
     };
-    with_env!(env, e => {
-        let n = e.n_regions();
-        // Goal distance of each region's start (the observation's last entry on Racetrack;
-        // MiniGrid has none, and no figure asks for it).
-        let mut dist: Vec<(f64, usize)> = (0..n)
-            .map(|r| {
-                let s = e.sample_initial(r, &mut Rng::stream(0, Purpose::Other, r as u64, 0));
-                let mut o = vec![0.0; e.obs_len()];
-                e.observe(&s, &mut o);
-                (if env.kind() == EnvKind::Racetrack { o[14] as f64 } else { 0.0 }, r)
-            })
-            .collect();
-        dist.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut near_goal = vec![false; n];
-        if env.kind() == EnvKind::Racetrack {
+    // The quarter of Racetrack's regions nearest the goal (a region is one start cell);
+    // MiniGrid has no such figure.
+    let near_goal = match env {
+        AnyEnv::Racetrack(t) => {
+            let n = t.n_regions();
+            let mut dist: Vec<(f32, usize)> = t
+                .region_cells()
+                .iter()
+                .enumerate()
+                .map(|(r, &(x, y))| (t.goal_distance(x as usize, y as usize), r))
+                .collect();
+            dist.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut near = vec![false; n];
             for &(_, r) in dist.iter().take(n.div_ceil(4)) {
-                near_goal[r] = true;
+                near[r] = true;
             }
+            near
         }
+        AnyEnv::MiniGrid(m) => vec![false; m.n_regions()],
+    };
+    with_env!(env, e => {
         MapInfo { layout: e.layout().clone(), region_cells: e.region_cells().to_vec(), selected: e.selected().to_vec(), near_goal, optimum }
     })
 }
