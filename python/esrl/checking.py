@@ -12,7 +12,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 import numpy as np
 
 from . import _native
-from .envs import EsrlEnv, _bool, _int, make
+from .envs import EsrlEnv, _bool, _int, _opt_float, make
 
 
 @dataclass(frozen=True)
@@ -244,13 +244,13 @@ def check(
         props,
         region_list,
         method,
-        float(eps),
-        None if eps_return is None else float(eps_return),
-        float(kappa),
+        _opt_float("eps", eps),
+        _opt_float("eps_return", eps_return),
+        _opt_float("kappa", kappa),
         _int("seed", seed, 0, 2**64 - 1),
         _bool("simultaneous", simultaneous),
         None if threads is None else _int("threads", threads, 1, 4096),
-        float(max_steps),
+        _opt_float("max_steps", max_steps),
         _int("max_states", max_states, 1, 2**62),
         None if greedy is None else _bool("greedy", greedy),
         None if out is None else os.fspath(out),

@@ -93,6 +93,17 @@ pub struct Failure {
     pub message: String,
 }
 
+thread_local! {
+    /// The command lines being run on this thread, outermost first (`reproduce` runs others).
+    static COMMANDS: std::cell::RefCell<Vec<String>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The outermost esrl command line this thread runs, as given (`esrl reproduce ...`; inside
+/// Python too, where the process's own arguments are the interpreter's).
+pub fn command_line() -> String {
+    COMMANDS.with(|c| c.borrow().first().cloned()).unwrap_or_else(|| std::env::args().collect::<Vec<_>>().join(" "))
+}
+
 /// Runs the command line `argv` (program name first) in this process and returns how it
 /// failed, without printing the failure (the Python package raises it as an exception).
 pub fn try_run<I, T>(argv: I) -> Result<(), Failure>
@@ -100,6 +111,14 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
+    let argv: Vec<std::ffi::OsString> = argv.into_iter().map(Into::into).collect();
+    COMMANDS.with(|c| c.borrow_mut().push(argv.iter().map(|a| a.to_string_lossy()).collect::<Vec<_>>().join(" ")));
+    let result = dispatch(argv);
+    COMMANDS.with(|c| c.borrow_mut().pop());
+    result
+}
+
+fn dispatch(argv: Vec<std::ffi::OsString>) -> Result<(), Failure> {
     let cli = match Cli::try_parse_from(argv) {
         Ok(c) => c,
         Err(e) => {

@@ -187,6 +187,33 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     let (code, text) = esrl(&at_moved);
     assert!(code == 0 && text.contains("is not this run's policy") && text.contains("variant = DQNPR"), "{text}");
     std::fs::write(&own, kept).unwrap();
+    // A policy of the same variant, seed and length trained with other settings: its metadata
+    // agrees, but it is not the run's last snapshot.
+    let other = out.with_file_name(format!("{name}-other"));
+    let (code, text) = esrl(&[
+        "train",
+        "--map",
+        "maze",
+        "--seed",
+        "1",
+        "--episodes",
+        "150",
+        "--set",
+        "dqn.batch=64",
+        "--set",
+        "dqn.learn_start=64",
+        "--quiet",
+        "--out",
+        other.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{text}");
+    let dqn_policy = runs.join("maze-dqn-seed1/policy.safetensors");
+    let kept = std::fs::read(&dqn_policy).unwrap();
+    std::fs::copy(other.join("policy.safetensors"), &dqn_policy).unwrap();
+    let (code, text) = esrl(&at_moved);
+    assert!(code == 0 && text.contains("differs from its last snapshot"), "{text}");
+    std::fs::write(&dqn_policy, kept).unwrap();
+    let _ = std::fs::remove_dir_all(&other);
     let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
     v["task"]["horizon"] = 50.into();
     std::fs::write(&results, v.to_string()).unwrap();

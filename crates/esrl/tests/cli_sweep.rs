@@ -459,7 +459,7 @@ fn a_task_resolves_its_own_run_only() {
 fn a_done_run_whose_policy_was_deleted_is_trained_to_its_files_again() {
     let root = dir("deleted-policy");
     let file = root.join("s.toml");
-    std::fs::write(&file, "[fixed]\nepisodes = 30\n[axes]\nmap = [\"tiny\"]\nseed = [1]\n").unwrap();
+    std::fs::write(&file, "[fixed]\nepisodes = 150\n[axes]\nmap = [\"tiny\"]\nseed = [1]\n").unwrap();
     let out = root.join("out");
     let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
     assert_eq!(code, 0, "{text}");
@@ -476,11 +476,14 @@ fn a_done_run_whose_policy_was_deleted_is_trained_to_its_files_again() {
     assert_eq!(std::fs::read(run.join("policy.safetensors")).unwrap(), policy);
     let again = std::fs::read_to_string(run.join("check/results.json")).unwrap();
     assert_eq!(strip_times(&again), strip_times(&String::from_utf8(results).unwrap()));
-    // A damaged policy (cut short) is written again too.
-    std::fs::write(run.join("policy.safetensors"), &policy[..policy.len() / 2]).unwrap();
-    let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
-    assert!(code == 0 && text.contains("1 of 1 runs done"), "{text}");
-    assert_eq!(std::fs::read(run.join("policy.safetensors")).unwrap(), policy);
+    // A damaged policy (cut short) is written again too, and so is the best-window network.
+    let best = std::fs::read(run.join("policy-best.safetensors")).unwrap();
+    for (name, bytes) in [("policy.safetensors", &policy), ("policy-best.safetensors", &best)] {
+        std::fs::write(run.join(name), &bytes[..bytes.len() / 2]).unwrap();
+        let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
+        assert!(code == 0 && text.contains("1 of 1 runs done"), "{name}: {text}");
+        assert_eq!(&std::fs::read(run.join(name)).unwrap(), bytes, "{name}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 

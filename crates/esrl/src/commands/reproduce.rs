@@ -374,6 +374,18 @@ fn load_run(dir: &Path, maps: &mut BTreeMap<String, MapInfo>) -> Result<(RunData
             );
         }
     }
+    // Training wrote the final policy twice: as policy.safetensors and as the last snapshot
+    // (archives keep only the former). A policy trained with other settings differs.
+    let snapshot = dir.join("checkpoints").join(format!("policy-{:07}.safetensors", cfg.train.episodes));
+    if let Ok(last) = esrl_env::files::read_limited(&snapshot, crate::subject::MAX_POLICY_BYTES, "policy file") {
+        if last != policy {
+            bail!(
+                "{} is not the policy this run trained: it differs from its last snapshot {}",
+                policy_file.display(),
+                snapshot.display()
+            );
+        }
+    }
     let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
     let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
     // What this run's final check must be: of this policy, on the run's environment, T, γ and
@@ -641,7 +653,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         bail!("no finished run under {} yet; run esrl reproduce without --report-only first", a.out.display());
     }
     let header = ReportHeader {
-        command: std::env::args().collect::<Vec<_>>().join(" "),
+        command: crate::command_line(),
         version: env!("CARGO_PKG_VERSION").into(),
         checking: checking
             .iter()

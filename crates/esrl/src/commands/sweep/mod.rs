@@ -325,8 +325,13 @@ fn named_run(path: &str, i: usize, spec: esrl_sweep::RunSpec) -> Result<(NamedRu
 /// Whether a run's final policy reads back whole (its checksum matches): a damaged one makes a
 /// done run one to resume, which writes it again.
 fn policy_reads_back(run_dir: &Path) -> bool {
-    esrl_env::files::read_limited(&run_dir.join("policy.safetensors"), crate::subject::MAX_POLICY_BYTES, "policy file")
-        .is_ok_and(|b| esrl_nn::from_safetensors(&b).is_ok())
+    let reads = |name: &str| {
+        esrl_env::files::read_limited(&run_dir.join(name), crate::subject::MAX_POLICY_BYTES, "policy file")
+            .is_ok_and(|b| esrl_nn::from_safetensors(&b).is_ok())
+    };
+    // The best-window network, where the run has one, too.
+    reads("policy.safetensors")
+        && (!run_dir.join("policy-best.safetensors").exists() || reads("policy-best.safetensors"))
 }
 
 /// A run directory's state; one trained with other settings than `config` is `Err` with
