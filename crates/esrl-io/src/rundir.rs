@@ -123,10 +123,11 @@ pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
 }
 
 /// The files every finished run directory holds (paths relative to it), written last by
-/// training. A run missing any of them, or both of [`FINAL_CHECK`], is not finished, whatever
-/// its record says; resuming it rewrites them from the checkpoint.
-pub const FINAL_FILES: [&str; 5] =
-    ["config.toml", "metrics.csv", "checkpoint.bin", "intensity.csv", "policy.safetensors"];
+/// training: what its results are read from, and what an archive of it keeps (a finished run
+/// needs neither its metrics nor its checkpoint, and archives leave the checkpoint out). A
+/// run missing any of them, or both of [`FINAL_CHECK`], is not finished, whatever its record
+/// says; resuming it rewrites them from the checkpoint.
+pub const FINAL_FILES: [&str; 3] = ["config.toml", "intensity.csv", "policy.safetensors"];
 
 /// The final check's files: its results, or the note that it was skipped (a chain too large to
 /// enumerate); a finished run holds one of them.

@@ -88,6 +88,7 @@ pub fn check_isa_request() -> Result<(), String> {
     Ok(())
 }
 
+#[cfg(target_arch = "x86_64")]
 fn level_name(l: u8) -> &'static str {
     match l {
         3 => "avx512",
@@ -593,10 +594,12 @@ pub fn transpose(dst: &mut [f32], src: &[f32], rows: usize, cols: usize, rs: usi
     }
     assert!((rows - 1) * rs + cols <= src.len(), "transpose: source too short");
     assert!(rows * cols <= dst.len(), "transpose: destination too short");
-    let mut done = 0;
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
     #[cfg(target_arch = "x86_64")]
-    if level() >= 2 {
-        done = rows / 8 * 8;
+    let done = if level() >= 2 { rows / 8 * 8 } else { 0 };
+    #[cfg(target_arch = "x86_64")]
+    {
         for r0 in (0..done).step_by(8) {
             for c0 in (0..cols).step_by(8) {
                 // SAFETY: rows r0..r0+8 ≤ rows and columns c0..c0+cw ≤ cols are inside

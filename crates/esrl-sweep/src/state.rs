@@ -202,7 +202,8 @@ mod tests {
         assert_eq!(d.status("a"), RunStatus::Stopped);
         let done = Record::Done { seconds: 1.5, started: 1.0, finished: 2.5, episodes: 10, esrl_version: "0".into() };
         d.write_record("a", &done).unwrap();
-        // A done record alone is not enough: the final files must be there.
+        // A done record alone is not enough: the final files must be there (those an archive
+        // keeps: no metrics, no checkpoint).
         assert_eq!(d.status("a"), RunStatus::Stopped);
         for f in esrl_io::rundir::FINAL_FILES.into_iter().chain(["check/results.json"]) {
             let path = d.run_dir("a").join(f);
