@@ -39,9 +39,13 @@ for record in "$dir"/.sweep/state/*.json; do
     cut -d, -f2-5,7 "$run/metrics.csv" > "$stage$run/metrics-audit.csv"
     echo "${run#/}/metrics-audit.csv" >> "$audits"
   fi
-  for f in config.toml policy.safetensors policy-best.safetensors check/results.json \
-           check-best/results.json check-paper/results.json intensity.csv; do
+  for f in config.toml policy.safetensors policy-best.safetensors intensity.csv; do
     [ -f "$run/$f" ] && echo "${run#/}/$f" >> "$list"
+  done
+  # Every check of the run (check/, check-best/, check-paper/, and checks made for a study,
+  # such as the calibration's check-cp/), and a skipped check's note.
+  for f in "$run"/check/results.json "$run"/check-*/results.json "$run"/check/skipped.txt; do
+    [ -f "$f" ] && echo "${f#/}" >> "$list"
   done
   if [ -d "$run/stages" ]; then echo "${run#/}/stages" >> "$list"; fi
   n=$((n + 1))
