@@ -392,9 +392,17 @@ def test_ctrl_c_stops_check_and_train_at_once_and_leaves_a_resumable_run(tmp_pat
 
     path = os.path.join(tiny_run, "policy.safetensors")
     out = tmp_path / "long"
-    for name, call in [
-        ("check", f"esrl.check({path!r}, esrl.make('racetrack', map='tiny'), method='okamoto', eps=3e-4)"),
-        ("train", f"esrl.train(map='tiny', episodes=10**7, out={str(out)!r})"),
+    # The command line in-process too: a statistical check, and a sweep (which ran every run
+    # to its end before the KeyboardInterrupt came).
+    sweep = tmp_path / "long.toml"
+    sweep.write_text('[fixed]\nepisodes = 10000000\n[axes]\nmap = ["tiny"]\nseed = [1, 2]\n')
+    cli_check = ["check", path, "--method", "okamoto", "--eps", "0.0003", "--quiet", "--out", str(tmp_path / "c")]
+    cli_sweep = ["sweep", "run", str(sweep), "--out", str(tmp_path / "sw"), "--jobs", "1", "--quiet"]
+    for name, call, limit in [
+        ("check", f"esrl.check({path!r}, esrl.make('racetrack', map='tiny'), method='okamoto', eps=3e-4)", 3),
+        ("train", f"esrl.train(map='tiny', episodes=10**7, out={str(out)!r})", 3),
+        ("cli check", f"esrl.cli({cli_check!r})", 5),
+        ("cli sweep run", f"esrl.cli({cli_sweep!r})", 5),
     ]:
         script = f"import esrl\nprint('started', flush=True)\n{call}\nprint('finished')\n"
         p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -405,25 +413,7 @@ def test_ctrl_c_stops_check_and_train_at_once_and_leaves_a_resumable_run(tmp_pat
         rest, err = p.communicate(timeout=120)
         waited = time.monotonic() - sent
         assert "KeyboardInterrupt" in err and "finished" not in rest, f"{name}: {err}"
-        assert waited < 3, f"{name}: ended {waited:.1f} s after Ctrl-C"
-    # The command line in-process: a statistical check, and a sweep (which ran every run to
-    # its end before the KeyboardInterrupt came).
-    sweep = tmp_path / "long.toml"
-    sweep.write_text('[fixed]\nepisodes = 10000000\n[axes]\nmap = ["tiny"]\nseed = [1, 2]\n')
-    for name, argv in [
-        ("cli check", ["check", path, "--method", "okamoto", "--eps", "0.0003", "--quiet", "--out", str(tmp_path / "c")]),
-        ("cli sweep run", ["sweep", "run", str(sweep), "--out", str(tmp_path / "sw"), "--jobs", "1", "--quiet"]),
-    ]:
-        script = f"import esrl\nprint('started', flush=True)\nesrl.cli({argv!r})\nprint('finished')\n"
-        p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        assert p.stdout.readline().strip() == "started"
-        time.sleep(3)
-        sent = time.monotonic()
-        p.send_signal(signal.SIGINT)
-        rest, err = p.communicate(timeout=120)
-        waited = time.monotonic() - sent
-        assert "KeyboardInterrupt" in err and "finished" not in rest, f"{name}: {err}"
-        assert waited < 5, f"{name}: ended {waited:.1f} s after Ctrl-C"
+        assert waited < limit, f"{name}: ended {waited:.1f} s after Ctrl-C"
     assert not (tmp_path / "sw" / ".sweep" / "state").exists() or not any(
         "failed" in f.read_text() for f in (tmp_path / "sw" / ".sweep" / "state").iterdir()
     )

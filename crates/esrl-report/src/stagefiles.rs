@@ -200,18 +200,25 @@ pub const INTENSITY_HEADER: &str = "row,col,cell,episodes_started,states_used_fo
 /// The header of `stages/summary.csv`.
 pub const SUMMARY_HEADER: &str = "stage,episode,seconds,mean_E,mean_E_selected";
 
+/// A CSV file esrl wrote, whole, whose first line must be `header`; errors name the file.
+fn read_csv(path: &Path, header: &str, what: &str) -> Result<String> {
+    let text = esrl_env::files::read_text_limited(path, 64 << 20, what)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot read {}: {e}", path.display())))?;
+    if text.lines().next() != Some(header) {
+        let m = format!("{}: the first line is not `{header}`", path.display());
+        return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, m));
+    }
+    Ok(text)
+}
+
 /// Reads `intensity.csv` as [`write_intensity`] writes it: per cell (row, col), the episodes
 /// started there and the states on it used for learning. Any other header, a row that is not
 /// `row,col,cell,count,count`, or a cell given twice is an error naming the file and line.
 pub fn read_intensity(dir: &Path) -> Result<std::collections::BTreeMap<(u16, u16), (u64, u64)>> {
     let path = dir.join("intensity.csv");
     let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
-    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "intensity file")
-        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot read {}: {e}", path.display())))?;
-    let mut lines = text.lines();
-    if lines.next() != Some(INTENSITY_HEADER) {
-        return Err(bad(format!("the first line is not `{INTENSITY_HEADER}`")));
-    }
+    let text = read_csv(&path, INTENSITY_HEADER, "intensity file")?;
+    let lines = text.lines().skip(1);
     let mut out = std::collections::BTreeMap::new();
     for (i, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
@@ -249,12 +256,8 @@ pub struct StageRow {
 pub fn read_stage_summary(dir: &Path, points: &[u64]) -> Result<Vec<StageRow>> {
     let path = dir.join("stages").join("summary.csv");
     let bad = |m: String| std::io::Error::new(std::io::ErrorKind::InvalidData, format!("{}: {m}", path.display()));
-    let text = esrl_env::files::read_text_limited(&path, 64 << 20, "stage summary")
-        .map_err(|e| std::io::Error::new(e.kind(), format!("cannot read {}: {e}", path.display())))?;
-    let mut lines = text.lines();
-    if lines.next() != Some(SUMMARY_HEADER) {
-        return Err(bad(format!("the first line is not `{SUMMARY_HEADER}`")));
-    }
+    let text = read_csv(&path, SUMMARY_HEADER, "stage summary")?;
+    let lines = text.lines().skip(1);
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
