@@ -194,14 +194,22 @@ impl CheckTask {
         Ok(())
     }
 
+    /// How far a result read back may lie outside its bounds (or a goal probability outside
+    /// [0, 1]) and still count as rounding: see [`Self::accepts`].
+    pub const READ_BACK_TOLERANCE: f64 = 1e-6;
+
     /// Whether `results`, read back from a file, can be this task's answer: one result per
     /// task region, in order, with an estimate for exactly the task's properties, each finite
     /// with `lo ≤ value ≤ hi`, goal probabilities in [0, 1]. The error says what is wrong.
+    ///
+    /// Both tests allow [`Self::READ_BACK_TOLERANCE`]: backward induction over long chains sums
+    /// many products in f64, and a certain goal can come out as 1 + 1.2e-9 (seen on Racetrack
+    /// A2C policies), which is a rounded 1, not an impossible result.
     pub fn accepts(&self, results: &[RegionResult]) -> Result<(), String> {
         if results.len() != self.regions.len() {
             return Err(format!("{} region results for a task of {} regions", results.len(), self.regions.len()));
         }
-        let tol = 1e-9;
+        let tol = Self::READ_BACK_TOLERANCE;
         for (r, &want) in results.iter().zip(&self.regions) {
             if r.region != want {
                 return Err(format!("region {} where the task has region {want}", r.region));

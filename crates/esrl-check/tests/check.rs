@@ -150,6 +150,17 @@ fn results_read_back_are_refused_when_they_cannot_be_the_tasks_answer() {
     })
     .contains("not a possible result"));
     assert!(damaged(&|r| r[1].goal = None).contains("no goal estimate"));
+    // A certain goal that backward induction rounded to 1 + 1.2e-9 (as on Racetrack A2C
+    // policies) is a possible result; 1.001 is not.
+    let mut rounded = res.clone();
+    let g = rounded[0].goal.as_mut().unwrap();
+    (g.value, g.lo, g.hi) = (1.0 + 1.2e-9, 1.0 + 1.2e-9, 1.0 + 1.2e-9);
+    assert_eq!(t.accepts(&rounded), Ok(()));
+    assert!(damaged(&|r| {
+        let g = r[0].goal.as_mut().unwrap();
+        (g.value, g.lo, g.hi) = (1.001, 1.001, 1.001);
+    })
+    .contains("goal estimate 1.001"));
 }
 
 #[test]
