@@ -12,6 +12,7 @@
 use esrl_check::{CheckTask, Controller, Method, Property, RegionResult};
 use esrl_env::{AnyEnv, EnvKind, Environment, FiniteEnvironment, MiniGrid, Purpose, Racetrack, Rng, RtState, Status};
 use esrl_nn::{ActionRule, Policy, Workspace};
+use esrl_run::check::{results_file, About, MethodChoice, Outcome};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -644,14 +645,16 @@ fn policy_from_bytes(bytes: &[u8], greedy: Option<bool>) -> PyResult<Policy> {
 }
 
 fn parse_method(method: &str, finite: bool) -> PyResult<Method> {
-    if method == "auto" {
-        return Ok(if finite { Method::Exact } else { Method::Betting });
-    }
-    serde_json::from_value(serde_json::Value::String(method.to_string())).map_err(|_| {
-        value_err(format!(
-            "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, betting, wilson or chow-robbins"
-        ))
-    })
+    let choice = if method == "auto" {
+        MethodChoice::Auto
+    } else {
+        MethodChoice::Given(serde_json::from_value(serde_json::Value::String(method.to_string())).map_err(|_| {
+            value_err(format!(
+                "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, betting, wilson or chow-robbins"
+            ))
+        })?)
+    };
+    choice.resolve(finite).map_err(value_err)
 }
 
 /// The per-region results as a dict of equal-length lists (pandas.DataFrame takes it).
@@ -830,30 +833,20 @@ fn check<'py>(
     let dict = results_dict(py, &results, &guarantees)?;
     if let Some(out) = out {
         // The files `esrl check` writes: results.json, results.csv, heat maps (PNG, SVG).
-        let rule = match &policy {
-            PolicyArg::Net(p) => p.rule.as_str().to_string(),
-            PolicyArg::Callable(_) => "python callable".to_string(),
-        };
-        let file = with_core!(&env.core, c => esrl_report::results::ResultsFile {
-            esrl_version: env!("CARGO_PKG_VERSION").into(),
+        let about = About {
             policy: label.unwrap_or_else(|| kind.to_string()),
-            policy_hash: policy_hash.clone(),
-            env: c.env.name(),
+            policy_hash,
             env_kind: if matches!(env.core, AnyCore::Rt(_)) { EnvKind::Racetrack } else { EnvKind::Minigrid },
             map: env.map.clone(),
             noise: env.noise,
             obstacles: env.obstacles,
-            action_rule: rule,
-            guarantees: guarantees.clone(),
-            goal_summary: esrl_check::summarize(&results, Property::Goal),
-            return_summary: esrl_check::summarize(&results, Property::Return),
-            chain: None,
-            seconds: started.elapsed().as_secs_f64(),
-            threads: if task.method == Method::Exact { 1 } else { threads },
-            regions: results.clone(),
-            optimum: None,
-            task: task.clone(),
-        });
+            action_rule: match &policy {
+                PolicyArg::Net(p) => p.rule.as_str().to_string(),
+                PolicyArg::Callable(_) => "python callable".to_string(),
+            },
+        };
+        let outcome = Outcome { chain: None, seconds: started.elapsed().as_secs_f64(), threads, optimum: None };
+        let file = with_core!(&env.core, c => results_file(&*c.env, about, task.clone(), results, outcome));
         std::fs::create_dir_all(&out).map_err(|e| value_err(format!("cannot create {}: {e}", out.display())))?;
         with_core!(&env.core, c => esrl_report::results::write_results(&*c.env, &file, &out))
             .map_err(|e| PyRuntimeError::new_err(format!("cannot write results into {}: {e}", out.display())))?;
@@ -866,7 +859,7 @@ fn read_policy_file(path: &std::path::Path) -> PyResult<Vec<u8>> {
     if !path.exists() {
         return Err(PyFileNotFoundError::new_err(format!("policy file {} does not exist", path.display())));
     }
-    esrl_env::files::read_limited(path, esrl::subject::MAX_POLICY_BYTES, "policy file")
+    esrl_env::files::read_limited(path, esrl_run::subject::MAX_POLICY_BYTES, "policy file")
         .map_err(|e| value_err(format!("{}: {e}", path.display())))
 }
 
@@ -911,7 +904,7 @@ fn take_pending() -> Option<PyErr> {
 /// Starts an embedded command: Ctrl-C reaches it through [`python_stop_requested`].
 fn embed() {
     take_pending();
-    esrl::interrupt::embed(python_stop_requested);
+    esrl_run::interrupt::embed(python_stop_requested);
 }
 
 /// The embedded commands' stop poll: runs Python's signal handlers (on the main thread,
@@ -935,27 +928,14 @@ fn interruptible<T: Send>(
     work: impl FnOnce() -> T + Send,
 ) -> PyResult<T> {
     let mut interrupt: Option<PyErr> = None;
-    let out = py.detach(|| {
-        std::thread::scope(|s| {
-            let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
-            let worker = s.spawn(move || {
-                let out = work();
-                let _ = done_tx.send(());
-                out
-            });
-            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) =
-                done_rx.recv_timeout(std::time::Duration::from_millis(50))
-            {
-                if interrupt.is_none() {
-                    if let Err(e) = Python::attach(|py| py.check_signals()) {
-                        interrupt = Some(e);
-                        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-                    }
-                }
-            }
-            worker.join()
-        })
-    });
+    let poll = || match Python::attach(|py| py.check_signals()) {
+        Ok(()) => false,
+        Err(e) => {
+            interrupt = Some(e);
+            true
+        }
+    };
+    let out = py.detach(|| esrl_run::interrupt::beside(std::time::Duration::from_millis(50), stop, poll, work));
     if let Some(e) = interrupt {
         return Err(e);
     }
@@ -965,7 +945,7 @@ fn interruptible<T: Send>(
 /// Child esrl processes (a sweep's runs) start as this interpreter with `-m esrl`.
 fn as_child_command(py: Python<'_>) -> PyResult<()> {
     let exe: String = py.import("sys")?.getattr("executable")?.extract()?;
-    esrl::set_self_command(vec![exe.into(), "-m".into(), "esrl".into()]);
+    esrl_run::process::set_self_command(vec![exe.into(), "-m".into(), "esrl".into()]);
     Ok(())
 }
 

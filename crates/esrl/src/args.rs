@@ -1,11 +1,12 @@
 //! Argument groups shared between commands (flattened into each), and the typed flag values
 //! that exist only on the command line (`auto` method, `both` properties, region selection).
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use clap::{Args, ValueEnum};
 use esrl_check::{Method, Property, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS};
-use esrl_env::{AnyEnv, EnvKind, Environment};
-use std::path::PathBuf;
+use esrl_env::{AnyEnv, EnvKind};
+pub use esrl_run::check::{resolve_threads, Regions};
+use esrl_run::check::{MethodChoice, MethodSettings};
 
 /// Which environment a command runs on.
 #[derive(Args, Debug, Clone, Default)]
@@ -62,14 +63,10 @@ pub enum MethodFlag {
 }
 
 impl MethodFlag {
-    /// The method for an environment that is (or is not) finite.
-    pub fn resolve(self, finite: bool) -> Result<Method> {
-        Ok(match self {
-            MethodFlag::Auto if finite => Method::Exact,
-            MethodFlag::Auto => Method::Betting,
-            MethodFlag::Exact if !finite => {
-                bail!("--method exact needs a finite environment (Racetrack); use a statistical method such as clopper-pearson")
-            }
+    /// The method this flag asks for.
+    pub fn choice(self) -> MethodChoice {
+        MethodChoice::Given(match self {
+            MethodFlag::Auto => return MethodChoice::Auto,
             MethodFlag::Exact => Method::Exact,
             MethodFlag::Okamoto => Method::Okamoto,
             MethodFlag::ClopperPearson => Method::ClopperPearson,
@@ -108,24 +105,16 @@ pub struct MethodArgs {
 }
 
 impl MethodArgs {
-    /// The return half-width for `kind`: as given, or 1 on Racetrack (the paper's), 0.01 on
-    /// MiniGrid, whose returns lie in [−1, 1].
-    pub fn eps_return(&self, kind: EnvKind) -> f64 {
-        self.eps_return.unwrap_or(match kind {
-            EnvKind::Racetrack => 1.0,
-            EnvKind::Minigrid => 0.01,
-        })
-    }
-
-    /// Checks the work bounds themselves.
-    pub fn validate(&self) -> Result<()> {
-        if self.max_steps.is_nan() || self.max_steps <= 0.0 || self.max_states == 0 {
-            bail!("--max-steps and --max-states must be positive");
+    /// The settings these flags give.
+    pub fn settings(&self) -> MethodSettings {
+        MethodSettings {
+            method: self.method.choice(),
+            eps: self.eps,
+            eps_return: self.eps_return,
+            kappa: self.kappa,
+            max_steps: self.max_steps,
+            max_states: self.max_states,
         }
-        if !(self.eps > 0.0 && self.eps < 1.0) {
-            bail!("--eps {}: the half-width of a probability lies strictly between 0 and 1, e.g. 0.01", self.eps);
-        }
-        Ok(())
     }
 }
 
@@ -148,70 +137,5 @@ impl PropertyFlag {
             PropertyFlag::Return => vec![Property::Return],
             PropertyFlag::Both => vec![Property::Goal, Property::Return],
         }
-    }
-}
-
-/// `--regions all | selected | FILE`.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Regions {
-    /// Every region.
-    All,
-    /// The environment's selected regions.
-    Selected,
-    /// The cells marked `#` in an overlay file of the map's shape.
-    File(PathBuf),
-}
-
-impl std::str::FromStr for Regions {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Ok(match s {
-            "all" => Regions::All,
-            "selected" => Regions::Selected,
-            "" => return Err("give all, selected or an overlay file".into()),
-            file => Regions::File(PathBuf::from(file)),
-        })
-    }
-}
-
-impl Regions {
-    /// The region indices of `env` this selection names (never empty).
-    pub fn resolve<E: Environment>(&self, env: &E) -> Result<Vec<usize>> {
-        let pick = |mask: &[bool]| (0..env.n_regions()).filter(|&r| mask[r]).collect::<Vec<usize>>();
-        Ok(match self {
-            Regions::All => (0..env.n_regions()).collect(),
-            Regions::Selected => {
-                let v = pick(env.selected());
-                if v.is_empty() {
-                    bail!("--regions selected: {} has no selected regions; give an overlay file", env.name());
-                }
-                v
-            }
-            Regions::File(path) => {
-                let file = path.display().to_string();
-                let text = esrl_env::files::read_text_limited(path, esrl_env::files::MAX_MAP_BYTES, "overlay file")
-                    .map_err(|e| {
-                        anyhow::anyhow!("--regions {file}: not all, selected, or a readable overlay file: {e}")
-                    })?;
-                let mask = esrl_env::grid::parse_overlay(&file, &text, env.layout(), env.region_cells())?;
-                let v = pick(&mask);
-                if v.is_empty() {
-                    bail!("{file}: no region cell is marked with #");
-                }
-                v
-            }
-        })
-    }
-}
-
-/// Worker threads: all cores by default; at least 1, at most 8 per core (64 at least).
-pub fn resolve_threads(threads: Option<usize>) -> Result<usize> {
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let max = (8 * cores).max(64);
-    match threads {
-        None => Ok(cores),
-        Some(0) => bail!("--threads 0: give at least 1 worker thread (default: all {cores} cores)"),
-        Some(n) if n > max => bail!("--threads {n}: at most {max} on this machine ({cores} cores)"),
-        Some(n) => Ok(n),
     }
 }

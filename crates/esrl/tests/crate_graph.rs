@@ -46,4 +46,23 @@ fn the_layers_point_one_way() {
         }
     }
     assert!(!g.values().any(|d| d.contains("esrl-py")));
+    // The application layer sits under both front ends: the Python module binds it.
+    assert!(deps("esrl").contains("esrl-run") && deps("esrl-py").contains("esrl-run"));
+}
+
+#[test]
+fn the_application_layer_knows_no_front_end_library() {
+    // esrl-run is what the command line and Python share: it prints nothing, parses no flags
+    // and knows nothing of Python, so neither clap, nor indicatif, nor pyo3 is among its
+    // dependencies (nor a feature that pulls clap into the crates below it).
+    let crates = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    let t: toml::Table = std::fs::read_to_string(crates.join("esrl-run/Cargo.toml")).unwrap().parse().unwrap();
+    let deps = t["dependencies"].as_table().unwrap();
+    for front in ["clap", "indicatif", "pyo3", "numpy"] {
+        assert!(!deps.contains_key(front), "esrl-run depends on {front}");
+    }
+    for (name, spec) in deps {
+        let features = spec.get("features").and_then(|f| f.as_array()).cloned().unwrap_or_default();
+        assert!(!features.iter().any(|f| f.as_str() == Some("clap")), "esrl-run turns on {name}'s clap feature");
+    }
 }

@@ -2,7 +2,8 @@
 //! the paper's measures per variant (mean ± 95% interval over seeds, and the best seed).
 
 use crate::args::{MethodArgs, Regions};
-use crate::commands::check::{check_with_bar, plan_task};
+use crate::terminal::Terminal;
+use esrl_run::check::{optimum_beside, plan_task, statistical};
 use crate::runconfig::read_run_config;
 use crate::subject::Subject;
 use anyhow::{bail, Context, Result};
@@ -67,7 +68,7 @@ impl CompareArgs {
             let (cfg, _) = read_run_config(dir)?;
             let subject = Subject::load(&dir.display().to_string(), None, None, false)?;
             let props = vec![Property::Goal, Property::Return];
-            let task = plan_task(&subject, &self.method, props, &Regions::All, false, 1)
+            let task = plan_task(&subject, &self.method.settings(), props, &Regions::All, false, 1)
                 .with_context(|| dir.display().to_string())?;
             planned.push(PlannedRun { dir: dir.clone(), cfg, subject, task });
         }
@@ -169,7 +170,8 @@ fn check_run(p: &PlannedRun, a: &CompareArgs) -> Result<Vec<esrl_check::RegionRe
         }
     }
     let label = dir.display().to_string();
-    let r = with_env!(&subject.env, e => check_with_bar(e, &subject.policy, task, &label, a.quiet, None)?);
+    let observer = Terminal::new(a.quiet, "regions");
+    let r = with_env!(&subject.env, e => statistical(e, &subject.policy, task, None, &label, &observer)?);
     if !a.no_cache {
         // One writer per run directory; one we may not write (read-only, full, in use) still
         // compares, uncached.
@@ -237,7 +239,8 @@ pub fn run(a: CompareArgs) -> Result<()> {
             continue;
         }
         let states = a.method.max_states;
-        let beside = with_finite_env!(&p.subject.env, e => crate::commands::check::optimum_beside(e, &p.task, states), _ => None);
+        let observer = Terminal::new(a.quiet, "regions");
+        let beside = with_finite_env!(&p.subject.env, e => optimum_beside(e, &p.task, states, &observer), _ => None);
         if let Some(o) = beside {
             if let (Some(g), Some(r)) = (o.goal_summary, o.return_summary) {
                 optimum.insert(

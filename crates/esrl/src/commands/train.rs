@@ -6,6 +6,7 @@
 //! policy, in memory, to the check.
 
 use crate::args::{resolve_threads, EnvArgs};
+use crate::terminal::Terminal;
 use crate::runconfig::{
     apply_env_defaults, read_run_config, read_table, same_values, set_dotted, set_value, to_config,
     to_config_unchecked, to_toml,
@@ -318,10 +319,11 @@ pub fn execute_locked(plan: TrainPlan, _lock: esrl_report::rundir::RunLock) -> R
         if let Some(best) = best.filter(|_| !dir.join(BEST_CHECK_DIR).join("results.json").exists()) {
             let mut subject = Subject::of_run(&cfg, load_env(&cfg)?, best, &dir);
             subject.policy_file = dir.join(BEST_POLICY_FILE);
-            crate::commands::check::check_finished_run(subject, threads, BEST_CHECK_DIR)?;
+            esrl_run::check::check_finished_run(subject, threads, BEST_CHECK_DIR, &Terminal::new(true, "regions"))?;
         }
         if esrl_report::rundir::FINAL_CHECK.iter().all(|f| !dir.join(f).exists()) {
-            crate::commands::check::check_finished_run(Subject::of_run(&cfg, env, policy, &dir), threads, "check")?;
+            let subject = Subject::of_run(&cfg, env, policy, &dir);
+            esrl_run::check::check_finished_run(subject, threads, "check", &Terminal::new(true, "regions"))?;
         }
     }
     Ok(end)

@@ -146,3 +146,31 @@ impl std::fmt::Display for Exit {
 }
 
 impl std::error::Error for Exit {}
+
+/// Runs `work` on a thread of its own while this thread asks `poll` every `every` whether to
+/// stop; the first yes sets `stop`, which `work` must obey, and `poll` is not asked again.
+/// For hosts whose stop request can only be seen from the calling thread (Python runs its
+/// signal handlers on its main thread). `Err` if the worker panicked.
+pub fn beside<T: Send>(
+    every: std::time::Duration,
+    stop: &AtomicBool,
+    mut poll: impl FnMut() -> bool,
+    work: impl FnOnce() -> T + Send,
+) -> std::thread::Result<T> {
+    std::thread::scope(|s| {
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+        let worker = s.spawn(move || {
+            let out = work();
+            let _ = done_tx.send(());
+            out
+        });
+        let mut asked = false;
+        while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = done_rx.recv_timeout(every) {
+            if !asked && poll() {
+                asked = true;
+                stop.store(true, Ordering::Relaxed);
+            }
+        }
+        worker.join()
+    })
+}

@@ -1,0 +1,20 @@
+//! How long work reports on itself: the command line draws progress bars and prints notes,
+//! the Python package and nested work stay silent. Work calls an [`Observer`]; it never
+//! prints.
+
+/// Receives the progress and the notes of long work. Every method has a silent default.
+pub trait Observer: Sync {
+    /// Work over `total` units (regions, runs, ...) starts; `what` labels it.
+    fn start(&self, _what: &str, _total: u64) {}
+    /// One more unit is done.
+    fn advance(&self) {}
+    /// The work of the last [`Observer::start`] ended (done, failed or stopped).
+    fn finish(&self) {}
+    /// Something a person should read (a skipped step, a fallback): one line, no prefix.
+    fn note(&self, _text: &str) {}
+}
+
+/// An observer that reports nothing.
+pub struct Silent;
+
+impl Observer for Silent {}
