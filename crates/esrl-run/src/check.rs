@@ -333,7 +333,8 @@ pub fn execute(p: CheckPlan, observer: &dyn Observer) -> Result<ResultsFile> {
             .num_threads(threads)
             .build()
             .map_err(|e| anyhow!("cannot start {threads} worker threads: {e}"))?;
-        let r = with_env!(&subject.env, e => statistical(e, &subject.policy, &task, Some(&pool), "checking", observer)?);
+        let r =
+            with_env!(&subject.env, e => statistical(e, &subject.policy, &task, Some(&pool), "checking", observer)?);
         (r, None)
     };
     let seconds = started.elapsed().as_secs_f64();

@@ -8,6 +8,10 @@ pub trait Observer: Sync {
     fn start(&self, _what: &str, _total: u64) {}
     /// One more unit is done.
     fn advance(&self) {}
+    /// `done` units are done in all, with a short status (`""` for none).
+    fn progress(&self, _done: u64, _status: &str) {}
+    /// A line of progress detail (a stage's result): shown where progress is shown.
+    fn detail(&self, _text: &str) {}
     /// The work of the last [`Observer::start`] ended (done, failed or stopped).
     fn finish(&self) {}
     /// Something a person should read (a skipped step, a fallback): one line, no prefix.
@@ -18,3 +22,13 @@ pub trait Observer: Sync {
 pub struct Silent;
 
 impl Observer for Silent {}
+
+/// Passes on the notes of another observer and nothing else (the check after training shows
+/// no progress bar of its own).
+pub struct NotesOnly<'a>(pub &'a dyn Observer);
+
+impl Observer for NotesOnly<'_> {
+    fn note(&self, text: &str) {
+        self.0.note(text);
+    }
+}

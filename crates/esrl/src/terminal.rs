@@ -27,11 +27,18 @@ impl Terminal {
 impl Observer for Terminal {
     fn start(&self, what: &str, total: u64) {
         let bar = if self.quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
+        // Episodes come with their rate and the trainer's status; regions with their count.
+        let rate = if self.unit == "episodes" { "  {per_sec}" } else { "" };
+        let status = if self.unit == "episodes" { "  {msg}" } else { "" };
         bar.set_style(
-            ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {}  eta {{eta}}", self.unit))
-                .expect("template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(&format!(
+                "{{prefix}} [{{bar:30}}] {{pos}}/{{len}} {}{rate}  eta {{eta}}{status}",
+                self.unit
+            ))
+            .expect("template")
+            .progress_chars("=> "),
         );
+        bar.set_prefix(what.to_string());
         self.with_bar(|b| *b = Some(bar));
     }
 
@@ -43,6 +50,21 @@ impl Observer for Terminal {
         });
     }
 
+    fn progress(&self, done: u64, status: &str) {
+        self.with_bar(|b| {
+            if let Some(bar) = b {
+                bar.set_message(status.to_string());
+                bar.set_position(done);
+            }
+        });
+    }
+
+    fn detail(&self, text: &str) {
+        if !self.quiet {
+            self.note(text);
+        }
+    }
+
     fn finish(&self) {
         self.with_bar(|b| {
             if let Some(bar) = b.take() {
@@ -52,6 +74,11 @@ impl Observer for Terminal {
     }
 
     fn note(&self, text: &str) {
-        eprintln!("{text}");
+        // Above the bar, which is drawn again below.
+        let printed =
+            self.bar.lock().unwrap_or_else(|e| e.into_inner()).as_ref().map(|bar| bar.suspend(|| eprintln!("{text}")));
+        if printed.is_none() {
+            eprintln!("{text}");
+        }
     }
 }

@@ -2,15 +2,15 @@
 //! the paper's measures per variant (mean ± 95% interval over seeds, and the best seed).
 
 use crate::args::{MethodArgs, Regions};
-use crate::terminal::Terminal;
-use esrl_run::check::{optimum_beside, plan_task, statistical};
 use crate::runconfig::read_run_config;
 use crate::subject::Subject;
+use crate::terminal::Terminal;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use esrl_check::{check_exact_within, summarize, CheckTask, Method, Property};
 use esrl_env::{with_env, with_finite_env, AnyEnv};
 use esrl_report::compare::{write_comparison, MapOptimum, RunMeasures};
+use esrl_run::check::{optimum_beside, plan_task, statistical};
 use esrl_stages::{RunConfig, StageKind};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -51,7 +51,9 @@ pub(super) fn run_one_cmd(a: RunOneArgs) -> Result<()> {
     eprintln!("run {} ({name}): {}", a.index, run.spec.set_args().join(" "));
     let args = TrainArgs::for_sweep(run.spec.set_args(), dir.clone(), resume, threads);
     let deadline = a.deadline_seconds.and_then(|s| started.checked_add(std::time::Duration::from_secs(s)));
-    let mut plan = args.plan()?.with_deadline(deadline);
+    // Quiet (no bar), with the notes in the run's log.
+    let observer = crate::terminal::Terminal::new(true, "episodes");
+    let mut plan = args.plan(&observer)?.with_deadline(deadline);
     if a.progress {
         plan = plan.with_progress_lines();
     }
@@ -59,7 +61,7 @@ pub(super) fn run_one_cmd(a: RunOneArgs) -> Result<()> {
         p.dir.write_record(name, &Record::Failed { error: format!("{e:#}"), exit: None, finished: unix_now() })?;
         Ok(())
     };
-    match train::execute_locked(plan, lock) {
+    match train::execute_locked(plan, lock, &observer) {
         Ok(TrainEnd::Complete) | Ok(TrainEnd::StoppedAfter) => {
             let finished = unix_now();
             p.dir.write_record(
