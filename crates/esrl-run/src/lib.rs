@@ -1,12 +1,14 @@
 //! esrl's application layer: what the command line and the Python package both do, as
 //! library calls that take typed values and report through an [`observe::Observer`] instead
 //! of printing. It holds the run configuration's resolution ([`runconfig`]), the loader of
-//! what a check is about ([`subject`]), the one check runner ([`check`]), training a run into its directory ([`train`]), how long work
-//! learns that its user asked it to stop ([`interrupt`]) and how esrl starts itself as a
-//! child process ([`process`]). It depends on no command-line or Python crate.
+//! what a check is about ([`subject`]), the one check runner ([`check`]), training a run
+//! into its directory ([`train`]), the model as a JSON-lines service ([`model_service`]),
+//! how long work learns that its user asked it to stop ([`interrupt`]) and how esrl starts
+//! itself as a child process ([`process`]). It depends on no command-line or Python crate.
 
 pub mod check;
 pub mod interrupt;
+pub mod model_service;
 pub mod observe;
 pub mod process;
 pub mod runconfig;
