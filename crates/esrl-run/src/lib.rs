@@ -2,7 +2,8 @@
 //! library calls that take typed values and report through an [`observe::Observer`] instead
 //! of printing. It holds the run configuration's resolution ([`runconfig`]), the loader of
 //! what a check is about ([`subject`]), the one check runner ([`check`]), training a run
-//! into its directory ([`train`]), the model as a JSON-lines service ([`model_service`]),
+//! into its directory ([`train`]), what `reproduce` reads back from a run
+//! ([`reproduce`]), the model as a JSON-lines service ([`model_service`]),
 //! how long work learns that its user asked it to stop ([`interrupt`]) and how esrl starts
 //! itself as a child process ([`process`]). It depends on no command-line or Python crate.
 
@@ -11,6 +12,7 @@ pub mod interrupt;
 pub mod model_service;
 pub mod observe;
 pub mod process;
+pub mod reproduce;
 pub mod runconfig;
 pub mod subject;
 pub mod train;

@@ -1,0 +1,307 @@
+//! What `esrl reproduce` reads back from a finished run for its report: the run checked
+//! against its own configuration, its final check at the paper's precision (made again
+//! through the check runner when it is missing or does not fit), its training intensity and
+//! stage evaluations, and the map's picture data and optimum.
+
+use crate::check::{execute, plan_task, resolve_threads, CheckPlan, MethodChoice, MethodSettings, Regions};
+use crate::observe::{NotesOnly, Observer};
+use crate::runconfig::read_run_config;
+use crate::subject::{Subject, MAX_POLICY_BYTES};
+use anyhow::{anyhow, bail, Context, Result};
+use esrl_check::{Method, Property};
+use esrl_env::{with_env, AnyEnv, Environment};
+use esrl_report::reproduce::{MapInfo, RunData};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// What the report must say was changed or added after a result was seen.
+pub fn disclosures(runs: &[esrl_report::reproduce::RunData]) -> Vec<String> {
+    let mut d = Vec::new();
+    if runs.iter().any(|r| r.variant == "DQNPR") {
+        d.push("DQNPR uses importance-sampling weights (`dqn.per_beta0`, docs/decisions.md#dqnpr-priority). They were added after the first DQNPR seed, trained without them as the paper describes, diverged on Maze (the mean squared TD error doubled about every 2,000 episodes; the final average return was −239, against DQN's +37); that run was deleted. The weights follow the authors' later code and Schaul et al., but the choice was made after a DQNPR result was seen, so the comparisons against DQNPR are not fully pre-declared.".into());
+    }
+    d.push("Added after the first 8-seed Maze results were seen: the differences in differences (where a gain lies), the claims of the text with the near-optimal threshold 0.9 of the optimum, the report-wide Holm column, the Welch column, the power range, and best of N by the measure compared.".into());
+    d
+}
+
+/// The picture data of a map, which regions are the quarter nearest the goal, and the
+/// optimum per region within `horizon` steps at discount `gamma` (finite maps).
+pub fn map_info(env: &AnyEnv, horizon: usize, gamma: f64, observer: &dyn Observer) -> MapInfo {
+    let optimum = match env {
+        AnyEnv::Racetrack(e) => {
+            let all = (0..e.n_regions()).collect();
+            let task = esrl_check::CheckTask::exact(
+                vec![esrl_check::Property::Goal, esrl_check::Property::Return],
+                all,
+                horizon,
+                gamma,
+            );
+            match esrl_check::optimal::optimal_within(
+                e,
+                &task,
+                esrl_check::DEFAULT_MAX_STATES,
+                esrl_check::DEFAULT_MAX_STEPS,
+            ) {
+                Ok((r, _, _)) => Some((
+                    r.iter().map(|x| x.goal.as_ref().map_or(f64::NAN, |v| v.value)).collect(),
+                    r.iter().map(|x| x.ret.as_ref().map_or(f64::NAN, |v| v.value)).collect(),
+                )),
+                Err(err) => {
+                    observer.note(&format!("note: no optimum for {} in the report: {err}", e.name()));
+                    None
+                }
+            }
+        }
+        AnyEnv::MiniGrid(_) => None,
+    };
+    // The quarter of Racetrack's regions nearest the goal (a region is one start cell);
+    // MiniGrid has no such figure.
+    let near_goal = match env {
+        AnyEnv::Racetrack(t) => {
+            let n = t.n_regions();
+            let mut dist: Vec<(f32, usize)> = t
+                .region_cells()
+                .iter()
+                .enumerate()
+                .map(|(r, &(x, y))| (t.goal_distance(x as usize, y as usize), r))
+                .collect();
+            dist.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut near = vec![false; n];
+            for &(_, r) in dist.iter().take(n.div_ceil(4)) {
+                near[r] = true;
+            }
+            near
+        }
+        AnyEnv::MiniGrid(m) => vec![false; m.n_regions()],
+    };
+    with_env!(env, e => {
+        MapInfo { layout: e.layout().clone(), region_cells: e.region_cells().to_vec(), selected: e.selected().to_vec(), near_goal, optimum }
+    })
+}
+
+/// One finished run for the report: its final check (made now, into the run directory, if
+/// missing, older than the policy or not the paper's final check), its training intensity
+/// and stage evaluations; and how it was checked. Refuses results that do not fit the run's
+/// map. Notes (a check made again, a map without an optimum) go to `observer`.
+pub fn load_run(
+    dir: &Path,
+    maps: &mut BTreeMap<String, MapInfo>,
+    observer: &dyn Observer,
+) -> Result<(RunData, String)> {
+    let (cfg, _) = read_run_config(dir)?;
+    let finite = cfg.train.env.is_finite();
+    let check_dir = if finite { dir.join("check") } else { dir.join("check-paper") };
+    let results = check_dir.join("results.json");
+    let policy_file = dir.join("policy.safetensors");
+    let policy = esrl_env::files::read_limited(&policy_file, MAX_POLICY_BYTES, "policy file")
+        .with_context(|| format!("cannot read {}", policy_file.display()))?;
+    let policy_hash = esrl_report::results::policy_hash(&policy);
+    // The policy must be the one this configuration trained (a file copied in from another
+    // run names another variant or seed in its metadata).
+    let (_, meta) =
+        esrl_nn::from_safetensors(&policy).with_context(|| format!("policy file {}", policy_file.display()))?;
+    for (key, want) in [
+        ("variant", cfg.variant_name()),
+        ("algorithm", cfg.train.algo.as_str().to_string()),
+        ("seed", cfg.train.seed.to_string()),
+        ("episodes", cfg.train.episodes.to_string()),
+    ] {
+        if let Some(got) = meta.get(key).filter(|got| **got != want) {
+            bail!(
+                "{} is not this run's policy: its metadata says {key} = {got}, the run's config.toml {want}",
+                policy_file.display()
+            );
+        }
+    }
+    // Training wrote the final policy twice: as policy.safetensors and as the last snapshot
+    // (archives keep only the former). A policy trained with other settings differs.
+    let snapshot = dir.join("checkpoints").join(format!("policy-{:07}.safetensors", cfg.train.episodes));
+    if let Ok(last) = esrl_env::files::read_limited(&snapshot, MAX_POLICY_BYTES, "policy file") {
+        if last != policy {
+            bail!(
+                "{} is not the policy this run trained: it differs from its last snapshot {}",
+                policy_file.display(),
+                snapshot.display()
+            );
+        }
+    }
+    let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
+    let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+    // What this run's final check must be: of this policy, on the run's environment, T, γ and
+    // action rule, at the paper's final precision, every region; values any check can give.
+    let fits = |res: &esrl_report::results::ResultsFile| -> std::result::Result<(), String> {
+        let noise = match &env {
+            AnyEnv::Racetrack(e) => Some(e.noise()),
+            AnyEnv::MiniGrid(_) => None,
+        };
+        let t = &res.task;
+        let precision = if finite {
+            t.method == esrl_check::Method::Exact
+        } else {
+            t.method == esrl_check::Method::Betting && t.eps_goal == 0.01 && t.eps_return == 0.01 && t.kappa == 0.05
+        };
+        if res.policy_hash.as_ref().is_some_and(|h| *h != policy_hash) {
+            Err("they were made for another policy than the run's".into())
+        } else if res.env_kind != cfg.train.env || res.map != map {
+            Err(format!(
+                "they are of {} {}, the run is on {} {map}",
+                res.env_kind.as_str(),
+                res.map,
+                cfg.train.env.as_str()
+            ))
+        } else if res.noise.or(if cfg.train.noise.is_none() { noise } else { None }) != noise {
+            Err(format!("their noise {:?} is not the run's {noise:?}", res.noise))
+        } else if res.obstacles != cfg.train.obstacles && !finite {
+            Err(format!("they have {} obstacles, the run {}", res.obstacles, cfg.train.obstacles))
+        } else if t.horizon != cfg.train.horizon || t.gamma != cfg.train.gamma {
+            Err(format!(
+                "they are for T = {}, γ = {}; the run has T = {}, γ = {}",
+                t.horizon, t.gamma, cfg.train.horizon, cfg.train.gamma
+            ))
+        } else if res.action_rule != cfg.train.algo.action_rule().as_str() {
+            Err(format!(
+                "they check the action rule {:?}, the run's policy acts {}",
+                res.action_rule,
+                cfg.train.algo.action_rule().as_str()
+            ))
+        } else if !precision
+            || t.properties.len() != 2
+            || t.regions != (0..with_env!(&env, e => e.n_regions())).collect::<Vec<_>>()
+        {
+            Err(format!(
+                "they are a {} check of {} properties on {} regions, not the paper's final check ({} of both properties on every region)",
+                t.method.as_str(),
+                t.properties.len(),
+                t.regions.len(),
+                if finite { "exact" } else { "betting at ε = 0.01, κ = 0.05" }
+            ))
+        } else {
+            t.accepts(&res.regions)?;
+            let (lo, hi) = with_env!(&env, e => t.return_interval(e));
+            match res
+                .regions
+                .iter()
+                .filter_map(|r| r.ret.as_ref())
+                .find(|e| !(lo - 1e-6..=hi + 1e-6).contains(&e.value))
+            {
+                Some(e) => Err(format!("a return of {} lies outside the possible [{lo}, {hi}]", e.value)),
+                None => Ok(()),
+            }
+        }
+    };
+    // Results that do not fit are made again; results of older esrl, without the policy's
+    // hash, also when they are older than the policy file.
+    let stale = match esrl_report::results::read_results(&results) {
+        Err(_) if !results.exists() => true,
+        Err(e) => {
+            observer.note(&format!("note: {e}; checking the run again"));
+            true
+        }
+        Ok(res) => match fits(&res) {
+            Err(why) => {
+                observer.note(&format!(
+                    "note: {} cannot be this run's final check ({why}); checking the run again",
+                    results.display()
+                ));
+                true
+            }
+            Ok(()) if res.policy_hash.is_some() => false,
+            Ok(()) => {
+                let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+                matches!((modified(&results), modified(&policy_file)), (Some(checked), Some(policy)) if checked < policy)
+            }
+        },
+    };
+    if stale {
+        paper_final_check(dir, &check_dir, observer)?;
+    }
+    let res = esrl_report::results::read_results(&results).map_err(|e| anyhow!("{e}"))?;
+    if let Err(why) = fits(&res) {
+        bail!(
+            "{} cannot be this run's final check: {why}; check the run again (esrl check {})",
+            results.display(),
+            dir.display()
+        );
+    }
+    let how = if res.task.method == esrl_check::Method::Exact {
+        "exact (the policy-induced Markov chain solved, no sampling error)".to_string()
+    } else {
+        format!(
+            "{} at ε = {} (goal), {} (return), κ = {}",
+            res.task.method.as_str(),
+            res.task.eps_goal,
+            res.task.eps_return,
+            res.task.kappa
+        )
+    };
+    if !maps.contains_key(&map) {
+        maps.insert(map.clone(), map_info(&env, cfg.train.horizon, cfg.train.gamma, observer));
+    }
+    let info = &maps[&map];
+    let cells: Vec<(u16, u16)> = res.regions.iter().map(|r| r.cell).collect();
+    if cells != info.region_cells {
+        bail!(
+            "{} has {} regions that are not the {} regions of {map} in order; check the run again (esrl check {})",
+            results.display(),
+            cells.len(),
+            info.region_cells.len(),
+            dir.display()
+        );
+    }
+    let counts = esrl_report::stagefiles::read_intensity(dir)?;
+    let mut starts = Vec::with_capacity(info.region_cells.len());
+    let mut states = Vec::with_capacity(info.region_cells.len());
+    for &(r, c) in &info.region_cells {
+        let Some(&(started, used)) = counts.get(&(r, c)) else {
+            bail!("{}: region cell ({r}, {c}) of {map} is missing", dir.join("intensity.csv").display());
+        };
+        starts.push(started as f64);
+        states.push(used as f64);
+    }
+    let stages = match cfg.stages.kind {
+        esrl_stages::StageKind::None => Vec::new(),
+        _ => esrl_report::stagefiles::read_stage_summary(dir, &cfg.stages.stage_points())?
+            .into_iter()
+            .map(|r| (r.episode, r.mean_e, r.mean_e_selected))
+            .collect(),
+    };
+    let run = RunData {
+        variant: cfg.variant_name(),
+        map,
+        seed: cfg.train.seed,
+        goal: res.regions.iter().map(|r| r.goal.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
+        ret: res.regions.iter().map(|r| r.ret.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
+        starts,
+        states,
+        stages,
+    };
+    Ok((run, how))
+}
+
+/// The paper's final check of the run in `dir`, into `check_dir`: exact where the
+/// environment is finite, else betting at ε = 0.01 for both properties (κ = 0.05), on every
+/// region, on all cores, under the run directory's lock.
+fn paper_final_check(dir: &Path, check_dir: &Path, observer: &dyn Observer) -> Result<()> {
+    let subject = Subject::load(&dir.display().to_string(), None, None, false)?;
+    let finite = subject.env.kind().is_finite();
+    let m = MethodSettings {
+        method: if finite { MethodChoice::Auto } else { MethodChoice::Given(Method::Betting) },
+        eps: 0.01,
+        eps_return: (!finite).then_some(0.01),
+        kappa: 0.05,
+        max_steps: esrl_check::DEFAULT_MAX_STEPS,
+        max_states: esrl_check::DEFAULT_MAX_STATES,
+    };
+    let task = plan_task(&subject, &m, vec![Property::Goal, Property::Return], &Regions::All, false, 1)?;
+    let plan = CheckPlan {
+        subject,
+        task,
+        threads: resolve_threads(None)?,
+        max_states: m.max_states,
+        max_steps: m.max_steps,
+        lock: true,
+        out: check_dir.to_path_buf(),
+    };
+    execute(plan, &NotesOnly(observer)).with_context(|| format!("checking {} again", dir.display()))?;
+    Ok(())
+}
