@@ -4,9 +4,10 @@
 //! what a check is about ([`subject`]), the one check runner ([`check`]), training a run
 //! into its directory ([`train`]), what `reproduce` reads back from a run
 //! ([`reproduce`]), the model as a JSON-lines service ([`model_service`]),
-//! how long work learns that its user asked it to stop ([`interrupt`]) and how esrl starts
+//! the benchmarks ([`bench`]), how long work learns that its user asked it to stop ([`interrupt`]) and how esrl starts
 //! itself as a child process ([`process`]). It depends on no command-line or Python crate.
 
+pub mod bench;
 pub mod check;
 pub mod interrupt;
 pub mod model_service;
