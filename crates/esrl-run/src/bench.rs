@@ -455,12 +455,7 @@ pub fn train(
     ] {
         crate::runconfig::set_value(&mut table, k, v)?;
     }
-    crate::runconfig::apply_env_defaults(&mut table, "bench train")?;
-    for kv in sets {
-        let (key, value) = crate::runconfig::split_set(kv).context("bench train")?;
-        crate::runconfig::set_dotted(&mut table, key, value).with_context(|| format!("bench train --set {kv:?}"))?;
-    }
-    let cfg = crate::runconfig::to_config(table, "bench train")?.train;
+    let cfg = crate::runconfig::resolve(table, sets, "bench train").context("bench train")?.0.train;
     let (steps, dt) = with_env!(&env, e => time_training(e, &cfg));
     let on = with_env!(&env, e => e.name());
     let regime = match algo {

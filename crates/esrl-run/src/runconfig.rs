@@ -225,6 +225,60 @@ pub fn arithmetic_warning(dir: &Path, text: &str) -> Option<String> {
     })
 }
 
+/// The run configuration of `table` (a configuration file's table with the typed flags
+/// already set) after the `--set` values `sets`, with the environment's defaults where the
+/// user gave none and, without an explicit episode count, M = P + N·L of the stage schedule
+/// (the paper's 110,000 for Racetrack, 40,000 for MiniGrid), so every variant, baselines
+/// included, trains as long. `source` names the file (or "command line") in errors. Returns
+/// the configuration and its config.toml text.
+pub fn resolve(mut table: toml::Table, sets: &[String], source: &str) -> Result<(RunConfig, String)> {
+    for s in sets {
+        let (k, v) = split_set(s)?;
+        set_dotted(&mut table, k, v)?;
+    }
+    apply_env_defaults(&mut table, source)?;
+    if !table.contains_key("episodes") {
+        let probe = to_config_unchecked(table.clone(), source)?;
+        probe.stages.validate_schedule().map_err(|e| anyhow!("{source}: {e}"))?;
+        let m = i64::try_from(probe.stages.total_episodes()).expect("bounded by validate_schedule");
+        table.insert("episodes".into(), toml::Value::Integer(m));
+    }
+    let cfg = to_config(table, source)?;
+    let text = to_toml(&cfg)?;
+    Ok((cfg, text))
+}
+
+/// The dotted fields in which two configurations differ, the seed and checkpoint frequency
+/// aside (and settings an algorithm never reads).
+pub fn differing_fields(a: &RunConfig, b: &RunConfig) -> Vec<String> {
+    fn flat(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, v) in t {
+                    flat(&format!("{prefix}{k}."), v, out);
+                }
+            }
+            other => {
+                out.insert(prefix.trim_end_matches('.').to_string(), other.to_string());
+            }
+        }
+    }
+    let (mut fa, mut fb) = (Default::default(), Default::default());
+    // Settings an algorithm never reads do not make two runs differ.
+    let (a, b) = (
+        RunConfig { train: a.train.without_unused(), stages: a.stages.clone() },
+        RunConfig { train: b.train.without_unused(), stages: b.stages.clone() },
+    );
+    flat("", &toml::Value::try_from(&a).unwrap_or(toml::Value::Table(Default::default())), &mut fa);
+    flat("", &toml::Value::try_from(&b).unwrap_or(toml::Value::Table(Default::default())), &mut fb);
+    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
+    keys.into_iter()
+        .filter(|k| !matches!(k.as_str(), "seed" | "checkpoint_every" | "checkpoint_minutes"))
+        .filter(|k| fa.get(*k) != fb.get(*k))
+        .cloned()
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,7 +2,7 @@
 //! the paper's measures per variant (mean ± 95% interval over seeds, and the best seed).
 
 use crate::args::{MethodArgs, Regions};
-use crate::runconfig::read_run_config;
+use crate::runconfig::{differing_fields, read_run_config};
 use crate::subject::Subject;
 use crate::terminal::Terminal;
 use anyhow::{bail, Context, Result};
@@ -120,37 +120,6 @@ fn map_name(env: &AnyEnv) -> String {
         AnyEnv::Racetrack(e) => e.map_name().to_string(),
         AnyEnv::MiniGrid(e) => e.layout_name().to_string(),
     }
-}
-
-/// The dotted fields in which two configurations differ, the seed and checkpoint frequency
-/// aside.
-pub fn differing_fields(a: &RunConfig, b: &RunConfig) -> Vec<String> {
-    fn flat(prefix: &str, v: &toml::Value, out: &mut BTreeMap<String, String>) {
-        match v {
-            toml::Value::Table(t) => {
-                for (k, v) in t {
-                    flat(&format!("{prefix}{k}."), v, out);
-                }
-            }
-            other => {
-                out.insert(prefix.trim_end_matches('.').to_string(), other.to_string());
-            }
-        }
-    }
-    let (mut fa, mut fb) = (BTreeMap::new(), BTreeMap::new());
-    // Settings an algorithm never reads do not make two runs differ.
-    let (a, b) = (
-        RunConfig { train: a.train.without_unused(), stages: a.stages.clone() },
-        RunConfig { train: b.train.without_unused(), stages: b.stages.clone() },
-    );
-    flat("", &toml::Value::try_from(&a).unwrap_or(toml::Value::Table(Default::default())), &mut fa);
-    flat("", &toml::Value::try_from(&b).unwrap_or(toml::Value::Table(Default::default())), &mut fb);
-    let keys: std::collections::BTreeSet<&String> = fa.keys().chain(fb.keys()).collect();
-    keys.into_iter()
-        .filter(|k| !matches!(k.as_str(), "seed" | "checkpoint_every" | "checkpoint_minutes"))
-        .filter(|k| fa.get(*k) != fb.get(*k))
-        .cloned()
-        .collect()
 }
 
 /// Checks one run: exact, or statistical through the run's cache.

@@ -3,11 +3,9 @@
 //! progress bars on the terminal.
 
 use crate::args::EnvArgs;
-use crate::runconfig::{
-    apply_env_defaults, read_table, set_dotted, set_value, to_config, to_config_unchecked, to_toml,
-};
+use crate::runconfig::{read_table, resolve, set_value};
 use crate::terminal::Terminal;
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use esrl_check::Property;
 use esrl_learn::Algo;
@@ -121,27 +119,11 @@ impl TrainArgs {
                 set_value(&mut table, k, v)?;
             }
         }
-        for s in &self.set {
-            let (k, v) = crate::runconfig::split_set(s)?;
-            set_dotted(&mut table, k, v)?;
-        }
         let source = self.config.clone().unwrap_or_else(|| "command line".into());
-        // MiniGrid: the paper's MiniGrid settings where the user gave none.
-        apply_env_defaults(&mut table, &source)?;
-        // Without an explicit episode count, every variant, baselines included, trains for
-        // M = P + N·L of the stage schedule (the paper's 110,000 for Racetrack, 40,000 for
-        // MiniGrid with the default schedules), so variants stay comparable.
-        if !table.contains_key("episodes") {
-            let probe = to_config_unchecked(table.clone(), &source)?;
-            probe.stages.validate_schedule().map_err(|e| anyhow!("{source}: {e}"))?;
-            let m = i64::try_from(probe.stages.total_episodes()).expect("bounded by validate_schedule");
-            table.insert("episodes".into(), toml::Value::Integer(m));
-        }
-        let cfg = to_config(table, &source)?;
+        let (cfg, text) = resolve(table, &self.set, &source)?;
         if self.objective.is_some() && cfg.stages.kind == StageKind::None {
             bail!("--objective applies to evaluation stages; give --stages eid or --stages epr with it");
         }
-        let text = to_toml(&cfg)?;
         Ok((cfg, text))
     }
 

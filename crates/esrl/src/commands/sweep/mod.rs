@@ -342,7 +342,7 @@ pub fn run_status(dir: &SweepDir, name: &str, config: &RunConfig) -> std::result
         match read_run_config(&run_dir) {
             Ok((_, text)) if same_values(config, &text) => {}
             Ok((stored, _)) => {
-                let mut fields = crate::commands::compare::differing_fields(&stored, config);
+                let mut fields = crate::runconfig::differing_fields(&stored, config);
                 if stored.train.seed != config.train.seed {
                     fields.insert(0, "seed".into());
                 }
