@@ -2,7 +2,7 @@
 //! library calls that take typed values and report through an [`observe::Observer`] instead
 //! of printing. It holds the run configuration's resolution ([`runconfig`]), the loader of
 //! what a check is about ([`subject`]), the one check runner ([`check`]), training a run
-//! into its directory ([`train`]), what `reproduce` reads back from a run
+//! into its directory ([`train`]), sweeps and their local executor ([`sweep`]), what `reproduce` reads back from a run
 //! ([`reproduce`]), the model as a JSON-lines service ([`model_service`]),
 //! the benchmarks ([`bench`]), how long work learns that its user asked it to stop ([`interrupt`]) and how esrl starts
 //! itself as a child process ([`process`]). It depends on no command-line or Python crate.
@@ -16,4 +16,5 @@ pub mod process;
 pub mod reproduce;
 pub mod runconfig;
 pub mod subject;
+pub mod sweep;
 pub mod train;

@@ -8,6 +8,8 @@ pub trait Observer: Sync {
     fn start(&self, _what: &str, _total: u64) {}
     /// One more unit is done.
     fn advance(&self) {}
+    /// The work's total changed (units taken off that will not be done here).
+    fn total(&self, _total: u64) {}
     /// `done` units are done in all, with a short status (`""` for none).
     fn progress(&self, _done: u64, _status: &str) {}
     /// A line of progress detail (a stage's result): shown where progress is shown.

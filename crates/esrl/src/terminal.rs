@@ -50,6 +50,14 @@ impl Observer for Terminal {
         });
     }
 
+    fn total(&self, total: u64) {
+        self.with_bar(|b| {
+            if let Some(bar) = b {
+                bar.set_length(total);
+            }
+        });
+    }
+
     fn progress(&self, done: u64, status: &str) {
         self.with_bar(|b| {
             if let Some(bar) = b {

@@ -10,8 +10,8 @@ use clap::Args;
 use esrl_check::Property;
 use esrl_learn::Algo;
 use esrl_run::observe::Observer;
+use esrl_run::train::TrainOptions;
 pub use esrl_run::train::{execute_locked, TrainEnd, TrainPlan};
-use esrl_run::train::{load_env, TrainOptions};
 use esrl_stages::{RunConfig, StageKind};
 use std::path::PathBuf;
 
@@ -78,28 +78,6 @@ fn value_of<T: serde::Serialize>(v: T) -> Result<toml::Value> {
 }
 
 impl TrainArgs {
-    /// The arguments of a sweep's run: its settings as `--set` values, into `out` (resumed
-    /// when `resume`), quiet, with `threads` worker threads.
-    pub fn for_sweep(set: Vec<String>, out: PathBuf, resume: bool, threads: usize) -> TrainArgs {
-        TrainArgs {
-            config: None,
-            env: EnvArgs::default(),
-            algo: None,
-            episodes: None,
-            seed: None,
-            stages: None,
-            objective: None,
-            set: if resume { Vec::new() } else { set },
-            out: (!resume).then(|| out.clone()),
-            resume: resume.then_some(out),
-            force: false,
-            stop_after: None,
-            quiet: true,
-            no_check: false,
-            threads: Some(threads),
-        }
-    }
-
     /// The configuration: defaults ← environment defaults ← CONFIG ← flags ← --set.
     fn config(&self) -> Result<(RunConfig, String)> {
         let mut table = read_table(self.config.as_deref())?;
@@ -137,14 +115,6 @@ impl TrainArgs {
                 TrainPlan::fresh(cfg, text, self.out, self.force, options)
             }
         }
-    }
-
-    /// The configuration these arguments resolve to, validated, without touching any file
-    /// but the config file read (for a sweep's plan).
-    pub fn resolved_config(&self) -> Result<(RunConfig, String)> {
-        let (cfg, text) = self.config()?;
-        load_env(&cfg)?;
-        Ok((cfg, text))
     }
 }
 
