@@ -1,7 +1,8 @@
 //! What `esrl reproduce` reads back from a finished run for its report: the run checked
 //! against its own configuration, its final check at the paper's precision (made again
 //! through the check runner when it is missing or does not fit), its training intensity and
-//! stage evaluations, and the map's picture data and optimum.
+//! stage evaluations, and the map's picture data and optimum; the grid's sweep files
+//! ([`Grid`]) and the report over every finished run ([`report`]).
 
 use crate::check::{execute, plan_task, resolve_threads, CheckPlan, MethodChoice, MethodSettings, Regions};
 use crate::observe::{NotesOnly, Observer};
@@ -10,9 +11,10 @@ use crate::subject::{Subject, MAX_POLICY_BYTES};
 use anyhow::{anyhow, bail, Context, Result};
 use esrl_check::{Method, Property};
 use esrl_env::{with_env, AnyEnv, Environment};
-use esrl_report::reproduce::{MapInfo, RunData};
-use std::collections::BTreeMap;
-use std::path::Path;
+use esrl_report::paper::{variant_settings, Block, GRID};
+use esrl_report::reproduce::{write_report, MapInfo, ReportHeader, RunData};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Component, Path, PathBuf};
 
 /// What the report must say was changed or added after a result was seen.
 pub fn disclosures(runs: &[esrl_report::reproduce::RunData]) -> Vec<String> {
@@ -304,4 +306,338 @@ fn paper_final_check(dir: &Path, check_dir: &Path, observer: &dyn Observer) -> R
     };
     execute(plan, &NotesOnly(observer)).with_context(|| format!("checking {} again", dir.display()))?;
     Ok(())
+}
+
+/// One block of the grid as a sweep file.
+pub struct BlockSweep {
+    /// The block.
+    pub block: Block,
+    /// Its sweep file.
+    pub file: PathBuf,
+    /// The sweep file's text.
+    pub text: String,
+    /// The maps it runs.
+    pub maps: Vec<&'static str>,
+    /// The variants it runs.
+    pub variants: Vec<&'static str>,
+}
+
+fn family_of(variant: &str) -> &'static str {
+    match variant_settings(variant).map(|s| s.0) {
+        Some("dqn" | "dqnpr") => "dqn",
+        Some("ddqn") => "ddqn",
+        _ => "a2c",
+    }
+}
+
+/// `path` made absolute, `.` and `..` taken lexically, and its existing part's symbolic
+/// links resolved, so every spelling of one directory gives the same sweep files.
+pub fn resolve(path: &Path) -> Result<PathBuf> {
+    let abs = std::path::absolute(path).with_context(|| format!("cannot resolve {}", path.display()))?;
+    let mut lexical = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                lexical.pop();
+            }
+            other => lexical.push(other),
+        }
+    }
+    let mut existing = lexical;
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        let Some(name) = existing.file_name().map(|n| n.to_os_string()) else { break };
+        rest.push(name);
+        existing.pop();
+    }
+    let mut out = existing.canonicalize().unwrap_or(existing);
+    for name in rest.iter().rev() {
+        out.push(name);
+    }
+    Ok(out)
+}
+
+/// A sweep file's settings without its `out` (where the directory is now, not what its
+/// runs were trained with).
+fn settings_of(text: &str) -> Option<toml::Table> {
+    let mut t = text.parse::<toml::Table>().ok()?;
+    t.remove("out");
+    Some(t)
+}
+
+/// The part of the paper's grid to run, and where: what `esrl reproduce`'s flags select.
+#[derive(Clone, Debug)]
+pub struct Grid {
+    /// Seeds per variant.
+    pub seeds: u64,
+    /// Scale of every training budget (P and L; N stays), in (0, 1].
+    pub scale: f64,
+    /// Only these maps (empty: all).
+    pub only: Vec<String>,
+    /// Only these algorithm families, `dqn`, `ddqn`, `a2c` (empty: all).
+    pub families: Vec<String>,
+    /// Settings of every run, `KEY=VALUE`.
+    pub set: Vec<String>,
+    /// The output directory (sweeps, runs, report), absolute ([`resolve`]).
+    pub out: PathBuf,
+}
+
+impl Grid {
+    /// The blocks of the grid these flags select, written as sweep files.
+    pub fn sweeps(&self) -> Result<Vec<BlockSweep>> {
+        if !(self.scale > 0.0 && self.scale <= 1.0) {
+            bail!("--scale {}: give a fraction in (0, 1] of the paper's budgets", self.scale);
+        }
+        let known_maps: Vec<&str> = GRID.iter().flat_map(|b| b.maps.iter().copied()).collect();
+        for m in &self.only {
+            if !known_maps.contains(&m.as_str()) {
+                bail!("--only {m}: the paper's maps are maze, river-deadend, barto-big and zigzag (MiniGrid)");
+            }
+        }
+        for f in &self.families {
+            if !["dqn", "ddqn", "a2c"].contains(&f.as_str()) {
+                bail!("--families {f}: give dqn, ddqn or a2c");
+            }
+        }
+        // --set in a fixed order, each key once, so the sweep files do not depend on the
+        // order of the flags.
+        let mut sets: BTreeMap<String, String> = BTreeMap::new();
+        for kv in &self.set {
+            let (k, v) = crate::runconfig::split_set(kv)?;
+            if sets.insert(k.to_string(), v.to_string()).is_some() {
+                bail!("--set {k}: given twice; give each setting once");
+            }
+        }
+        let dir = self.out.join("sweeps");
+        let mut out = Vec::new();
+        for (k, block) in GRID.iter().enumerate() {
+            let maps: Vec<&str> = block
+                .maps
+                .iter()
+                .copied()
+                .filter(|m| self.only.is_empty() || self.only.iter().any(|o| o == m))
+                .collect();
+            let variants: Vec<&str> = block
+                .variants
+                .iter()
+                .copied()
+                .filter(|v| self.families.is_empty() || self.families.iter().any(|f| f == family_of(v)))
+                .collect();
+            if maps.is_empty() || variants.is_empty() {
+                continue;
+            }
+            let (p, l) =
+                ((10_000.0 * self.scale).round().max(1.0) as u64, (10_000.0 * self.scale).round().max(1.0) as u64);
+            let mut algos: Vec<&str> = Vec::new();
+            let mut stages: Vec<&str> = Vec::new();
+            for v in &variants {
+                let (a, s, _) = variant_settings(v).ok_or_else(|| anyhow!("unknown variant {v}"))?;
+                if !algos.contains(&a) {
+                    algos.push(a);
+                }
+                if !stages.contains(&s) {
+                    stages.push(s);
+                }
+            }
+            let list = |v: &[&str]| v.iter().map(|s| format!("{s:?}")).collect::<Vec<_>>().join(", ");
+            let name = format!("{}-{}", block.env, k);
+            let mut text = format!(
+                "# The paper's grid, block {k}: {} on {}. Written by esrl reproduce.\nname = {name:?}\nout = {:?}\n\n[fixed]\nenv = {:?}\n\"stages.pretrain\" = {p}\n\"stages.interval\" = {l}\n\n[axes]\nmap = [{}]\nalgo = [{}]\nstages = [{}]\nobjective = [\"goal\", \"return\"]\nseed = {{ from = 1, to = {} }}\n",
+                variants.join(", "),
+                maps.join(", "),
+                self.out.join("sweeps").join(&name).display().to_string(),
+                block.env,
+                list(&maps),
+                list(&algos),
+                list(&stages),
+                self.seeds
+            );
+            for (k, v) in &sets {
+                let (k, v) = (k.as_str(), v.as_str());
+                if [
+                    "env",
+                    "map",
+                    "algo",
+                    "seed",
+                    "stages.kind",
+                    "stages.objective",
+                    "stages.pretrain",
+                    "stages.interval",
+                ]
+                .contains(&k)
+                {
+                    bail!("--set {k}: the grid sets it (use --only, --families, --seeds, --scale)");
+                }
+                let value = crate::runconfig::parse_value(v);
+                text = text.replacen("\n[axes]", &format!("{k:?} = {value}\n\n[axes]"), 1);
+            }
+            // DQNPR is a baseline only (its replay is already prioritised; EID with it is not
+            // a variant of the paper).
+            if algos.contains(&"dqnpr") && stages.contains(&"eid") {
+                text.push_str("\n[[exclude]]\nalgo = \"dqnpr\"\nstages = \"eid\"\n");
+            }
+            let file = dir.join(format!("{name}.toml"));
+            out.push(BlockSweep { block: *block, file, text, maps, variants });
+        }
+        if out.is_empty() {
+            bail!("--only and --families select no part of the paper's grid");
+        }
+        // An output directory made with other flags keeps its sweep files: its runs were
+        // trained for them, and a report must not mix the two. Where it was (a moved or
+        // copied directory) does not matter.
+        for s in &out {
+            if let Some(old) = existing_sweep_file(&s.file)? {
+                if old.as_deref().and_then(settings_of).is_none()
+                    || old.as_deref().and_then(settings_of) != settings_of(&s.text)
+                {
+                    bail!(
+                        "{} was made with other flags (its sweep file {} differs: scale, seeds, --only, --families or --set); repeat the flags that made it, or choose another --out",
+                        self.out.display(),
+                        s.file.display()
+                    );
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Writes the sweep files that are new, then plans each (every run's configuration
+    /// validated, as `esrl sweep plan` does); a refused plan removes the files written here.
+    pub fn write_sweeps(&self, sweeps: &[BlockSweep]) -> Result<()> {
+        let mut written = Vec::new();
+        let result = (|| -> Result<()> {
+            for s in sweeps {
+                // sweeps() refused any existing file that is not this one's text, moved.
+                let old = existing_sweep_file(&s.file)?.flatten();
+                if old.is_none() {
+                    let dir = s.file.parent().expect("a sweep file's directory");
+                    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+                    esrl_report::write_atomic(&s.file, s.text.as_bytes())?;
+                    written.push(s.file.clone());
+                } else if old.as_deref() != Some(s.text.as_str()) {
+                    // The same settings in a directory that moved: point it at where it is.
+                    esrl_report::write_atomic(&s.file, s.text.as_bytes())?;
+                }
+            }
+            for s in sweeps {
+                crate::sweep::validate(&s.file)?;
+            }
+            Ok(())
+        })();
+        if result.is_err() {
+            for f in &written {
+                let _ = std::fs::remove_file(f);
+            }
+        }
+        result
+    }
+}
+
+/// An existing sweep file's text: None when there is none, Some(None) when its bytes are not
+/// UTF-8 text (so not a file esrl wrote); other read errors fail with the path.
+fn existing_sweep_file(path: &Path) -> Result<Option<Option<String>>> {
+    match std::fs::read(path) {
+        Ok(bytes) => Ok(Some(String::from_utf8(bytes).ok())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(anyhow!("cannot read {}: {e}", path.display())),
+    }
+}
+
+/// What `esrl reproduce` found under its directory: the report's runs, and what it could
+/// not use.
+pub struct Collected {
+    /// The report's markdown.
+    pub markdown: String,
+    /// The report's folder.
+    pub dir: PathBuf,
+    /// Runs in the report.
+    pub runs: usize,
+    /// Sweeps without runs yet.
+    pub missing: usize,
+    /// Runs not done (running, stopped or failed).
+    pub not_done: usize,
+    /// Finished runs left out, each with the reason.
+    pub skipped: Vec<String>,
+}
+
+/// Reads back every finished run of `sweeps` (checking again the final checks that do not
+/// fit), and writes the report into OUT/report; `command` is the command line it names.
+pub fn report(grid: &Grid, sweeps: &[BlockSweep], command: String, observer: &dyn Observer) -> Result<Collected> {
+    // Every finished run, checked at the paper's final precision: Racetrack exactly (the
+    // run's own final check is exact, both properties), MiniGrid sequentially at ε = 0.01.
+    // A run that cannot be read is left out of the report and named in it.
+    let mut runs = Vec::new();
+    let mut maps: BTreeMap<String, MapInfo> = BTreeMap::new();
+    let mut checking: BTreeMap<&str, BTreeSet<String>> = BTreeMap::new();
+    let mut skipped = Vec::new();
+    let mut not_done = 0;
+    let mut missing = 0;
+    let mut seen = BTreeSet::new();
+    for s in sweeps {
+        let sweep_dir =
+            esrl_sweep::state::SweepDir::new(&grid.out.join("sweeps").join(s.file.file_stem().unwrap_or_default()));
+        if !sweep_dir.root().join("runs").is_dir() {
+            missing += 1;
+            continue;
+        }
+        // The plan's runs only, each checked against the settings the plan gives it: a run
+        // directory whose config.toml was edited, swapped or emptied, or that links to
+        // another run, is not the run its name says.
+        for (name, cfg) in crate::sweep::planned_runs(&s.file)? {
+            let dir = sweep_dir.run_dir(&name);
+            if !dir.exists() {
+                continue;
+            }
+            match crate::sweep::run_status(&sweep_dir, &name, &cfg) {
+                Err(why) => {
+                    skipped.push(format!("{}: {why}", dir.display()));
+                    continue;
+                }
+                Ok(esrl_sweep::state::RunStatus::Done(_)) => {}
+                Ok(_) => {
+                    not_done += 1;
+                    continue;
+                }
+            }
+            match load_run(&dir, &mut maps, observer) {
+                Ok((run, how)) => {
+                    let key = (run.variant.clone(), run.map.clone(), run.seed);
+                    if !seen.insert(key) {
+                        skipped.push(format!(
+                            "{}: a second run of {} on {} with seed {}",
+                            dir.display(),
+                            run.variant,
+                            run.map,
+                            run.seed
+                        ));
+                        continue;
+                    }
+                    checking.entry(s.block.env).or_default().insert(how);
+                    runs.push(run);
+                }
+                Err(e) => skipped.push(format!("{}: {e:#}", dir.display())),
+            }
+        }
+    }
+    if runs.is_empty() {
+        bail!("no finished run under {} yet; run esrl reproduce without --report-only first", grid.out.display());
+    }
+    let header = ReportHeader {
+        command,
+        version: env!("CARGO_PKG_VERSION").into(),
+        checking: checking
+            .iter()
+            .map(|(env, how)| format!("{env}: {}", how.iter().cloned().collect::<Vec<_>>().join(", and ")))
+            .collect::<Vec<_>>()
+            .join("; "),
+        skipped: skipped.clone(),
+        seeds: grid.seeds as usize,
+        scale: grid.scale,
+        overrides: grid.set.clone(),
+        disclosures: disclosures(&runs),
+    };
+    let dir = grid.out.join("report");
+    let markdown = write_report(&header, &runs, &maps, &dir)?;
+    Ok(Collected { markdown, dir, runs: runs.len(), missing, not_done, skipped })
 }
