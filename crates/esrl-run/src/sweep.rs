@@ -2,20 +2,24 @@
 //! configuration validated exactly as `esrl train` validates it, every run named, so a bad
 //! value fails in the first second naming the sweep file's line), each run's state against
 //! the plan, one run of a sweep ([`run_one`], what every task executes) and the local
-//! executor ([`execute`]), which reports through an [`Observer`].
+//! executor ([`execute`]), which reports through an [`Observer`]; each run's state
+//! ([`status`]) and the sweep as Slurm job arrays ([`submit`]).
 
 use crate::interrupt::{self, Exit};
 use crate::observe::Observer;
 use crate::runconfig::{read_run_config, same_values};
 use crate::subject::MAX_POLICY_BYTES;
 use crate::train::{execute_locked, load_env, TrainEnd, TrainOptions, TrainPlan};
-use anyhow::{anyhow, bail, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use esrl_stages::RunConfig;
 use esrl_sweep::local::{self, Ended, Event, Task};
+use esrl_sweep::slurm::{self, JobScript};
 use esrl_sweep::state::{unix_now, Record, RunStatus, SweepDir};
 use esrl_sweep::{run_name, NamedRun, Plan, SweepFile};
 use std::collections::BTreeMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 /// A sweep resolved: every run's configuration validated and named.
 pub struct SweepPlan {
@@ -602,5 +606,221 @@ pub fn execute(target: &Target, jobs: Option<usize>, retry_failed: bool, observe
         bail!("{} runs are being trained by other processes; run the sweep again when they end", tally.elsewhere.len());
     }
     observer.note(&format!("compare them with: esrl sweep collect {}", target.file.display()));
+    Ok(())
+}
+
+/// One run's line in `esrl sweep status`: its index, state word and detail.
+pub struct StatusRow {
+    /// The run's index in the plan.
+    pub index: usize,
+    /// done, running, queued, held, failed, stopped, stale or waiting.
+    pub word: &'static str,
+    /// What goes with it (time taken, process, Slurm's state, the error and the log).
+    pub detail: String,
+}
+
+/// Each run's state (from the run directories, the sweep's records and Slurm's queue),
+/// whether any is still running or queued, and the process running the sweep, if any.
+pub fn status(p: &SweepPlan) -> (Vec<StatusRow>, bool, Option<String>) {
+    let slurm = slurm::queue_states(p.dir.root(), &p.plan.fingerprint);
+    let executor = p.dir.executor();
+    let rows: Vec<(usize, std::result::Result<RunStatus, String>, Option<&slurm::TaskState>)> =
+        (0..p.plan.runs.len()).map(|i| (i, p.status(i), slurm.get(&i))).collect();
+    let active = executor.is_some()
+        || rows.iter().any(|(_, s, q)| match s {
+            Ok(RunStatus::Running { .. }) => true,
+            Ok(RunStatus::Done(_)) | Err(_) => false,
+            Ok(_) => q.is_some_and(|q| q.is_active()),
+        });
+    let mut out = Vec::with_capacity(rows.len());
+    for (i, status, queued) in &rows {
+        let name = &p.plan.runs[*i].name;
+        let slurm_note = |q: Option<&slurm::TaskState>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
+        let (word, detail) = match (status, *queued) {
+            (Err(e), _) => ("stale", e.clone()),
+            (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
+            (Ok(RunStatus::Running { holder }), q) => {
+                ("running", format!("process {holder}{}", slurm_note(q.and(*queued))))
+            }
+            (Ok(RunStatus::Failed(Record::Failed { error, .. })), q) => (
+                "failed",
+                format!(
+                    "{}{}; log {}",
+                    error.lines().next().unwrap_or(""),
+                    slurm_note(q.and(*queued)),
+                    p.dir.log(name).display()
+                ),
+            ),
+            (_, Some(q)) if q.is_active() => ("queued", format!("slurm {q}")),
+            (_, Some(q)) if q.is_held() => (
+                "held",
+                format!("slurm {q}: release or resume it (scontrol release/resume), or cancel it and submit again"),
+            ),
+            (Ok(s), Some(q)) if !q.is_completed() => (
+                "failed",
+                format!(
+                    "slurm {q}{}; log {}/logs/slurm-*",
+                    if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" },
+                    p.dir.root().display()
+                ),
+            ),
+            (Ok(RunStatus::Stopped), _) => ("stopped", "resumes from its checkpoint".to_string()),
+            _ => ("waiting", String::new()),
+        };
+        out.push(StatusRow { index: *i, word, detail });
+    }
+    (out, active, executor)
+}
+
+/// `submit`'s settings: the Slurm resources of each task and what to do.
+#[derive(Clone, Debug)]
+pub struct SubmitSettings {
+    /// Slurm partition.
+    pub partition: Option<String>,
+    /// Time limit per task, in Slurm's notation.
+    pub time: String,
+    /// CPUs per task.
+    pub cpus_per_task: usize,
+    /// Most tasks at a time.
+    pub max_parallel: Option<usize>,
+    /// Seconds before the limit at which a task stops with a checkpoint (default: a tenth).
+    pub stop_before: Option<u64>,
+    /// Write the job scripts (to `out` as well) without submitting them.
+    pub dry_run: bool,
+    /// Submit the runs that failed before too.
+    pub retry_failed: bool,
+}
+
+/// The sweep as Slurm job arrays (`esrl sweep submit`): every run not done, not queued and
+/// not running becomes a task of a job script under the sweep's slurm/ folder, submitted with
+/// `sbatch` (or, with `dry_run`, written to `out`). Notes go to `observer`.
+pub fn submit(target: &Target, a: &SubmitSettings, out: &mut dyn Write, observer: &dyn Observer) -> Result<()> {
+    let time = slurm::parse_time(&a.time).map_err(|e| anyhow!(e))?;
+    let stop_before = a.stop_before.unwrap_or_else(|| slurm::default_stop_before(time));
+    if stop_before >= time {
+        bail!("--stop-before {stop_before}: must be shorter than --time {} ({time} s)", a.time);
+    }
+    if stop_before == 0 {
+        bail!("--stop-before 0 leaves a task no time to save its checkpoint before the limit; give at least 1 (default: a tenth of --time)");
+    }
+    if a.cpus_per_task == 0 {
+        bail!("--cpus-per-task 0: give at least 1");
+    }
+    if a.max_parallel == Some(0) {
+        bail!("--max-parallel 0: give at least 1 (or leave it out for no limit)");
+    }
+    if let Some(p) = &a.partition {
+        if p.is_empty() || !p.bytes().all(|b| b.is_ascii_alphanumeric() || b"-_,.".contains(&b)) {
+            bail!("--partition {p:?}: a partition name has letters, digits, '-', '_' and '.' only");
+        }
+    }
+    let p = target.plan()?;
+    p.refuse_stale()?;
+    let workdir = std::env::current_dir().context("cannot read the working directory")?;
+    // #SBATCH lines take no shell quoting, and Slurm expands % in file names.
+    for (what, path) in [
+        ("the working directory", workdir.clone()),
+        ("the sweep directory", p.dir.root().to_path_buf()),
+        ("the sweep file", target.file.clone()),
+    ] {
+        let text = path.display().to_string();
+        if text.chars().any(|c| c.is_whitespace() || c.is_control() || "'\"\\%$`".contains(c)) {
+            bail!("{what} {text:?} has a space, quote, %, $ or control character, which a Slurm job script cannot carry; submit from (and to) a path without them");
+        }
+    }
+    p.dir.create()?;
+    let active = slurm::queue_states(p.dir.root(), &p.plan.fingerprint);
+    let mut pending = Vec::new();
+    let mut skipped = (0, 0, 0);
+    for (i, r) in p.plan.runs.iter().enumerate() {
+        match p.dir.status(&r.name) {
+            RunStatus::Done(_) => skipped.0 += 1,
+            RunStatus::Failed(_) if !a.retry_failed => skipped.1 += 1,
+            RunStatus::Running { .. } => skipped.2 += 1,
+            _ if active.get(&i).is_some_and(|s| s.is_active() || s.is_held()) => skipped.2 += 1,
+            _ => pending.push(i),
+        }
+    }
+    observer.note(&format!(
+        "sweep {}: {} runs; {} done, {} failed before (--retry-failed submits them), {} running or queued; submitting {}",
+        p.file.name,
+        p.plan.runs.len(),
+        skipped.0,
+        skipped.1,
+        skipped.2,
+        pending.len()
+    ));
+    if pending.is_empty() {
+        return Ok(());
+    }
+    let abs = |path: &Path| -> Result<PathBuf> {
+        std::fs::canonicalize(path).with_context(|| format!("cannot resolve {}", path.display()))
+    };
+    let esrl = crate::process::self_command_words()?;
+    let slurm_dir = p.dir.root().join("slurm");
+    std::fs::create_dir_all(&slurm_dir).with_context(|| format!("cannot create {}", slurm_dir.display()))?;
+    let chunk = slurm::MAX_ARRAY_INDEX + 1;
+    let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for &i in &pending {
+        groups.entry(i / chunk * chunk).or_default().push(i);
+    }
+    // With a limit on parallel tasks, the arrays run one after another so the limit holds
+    // for the whole sweep.
+    let mut previous: Option<String> = None;
+    for (offset, indices) in groups {
+        let script = JobScript {
+            name: format!("esrl-{}", p.file.name),
+            esrl: esrl.clone(),
+            sweep_file: abs(&target.file)?,
+            out: abs(p.dir.root())?,
+            workdir: workdir.clone(),
+            fingerprint: p.plan.fingerprint.clone(),
+            n_runs: p.plan.runs.len(),
+            indices: indices.iter().map(|i| i - offset).collect(),
+            offset,
+            partition: a.partition.clone(),
+            time,
+            cpus_per_task: a.cpus_per_task,
+            max_parallel: a.max_parallel,
+            after: if a.max_parallel.is_some() { previous.clone() } else { None },
+            stop_before,
+            version: env!("CARGO_PKG_VERSION").into(),
+        };
+        let n = std::fs::read_dir(&slurm_dir).map(|d| d.count()).unwrap_or(0);
+        let path = slurm_dir.join(format!("job-{n:03}-{offset}.sbatch"));
+        esrl_report::write_atomic(&path, script.text().as_bytes())?;
+        if a.dry_run {
+            writeln!(out, "# {}\n{}", path.display(), script.text())?;
+            continue;
+        }
+        let sbatch = Command::new("sbatch").arg("--parsable").arg(&path).output().map_err(|e| {
+            anyhow!(
+                "cannot run sbatch ({e}): is this a Slurm login node? the job script is {}; submit it with: sbatch {}",
+                path.display(),
+                path.display()
+            )
+        })?;
+        if !sbatch.status.success() {
+            bail!("sbatch refused {}: {}", path.display(), String::from_utf8_lossy(&sbatch.stderr).trim());
+        }
+        let job = String::from_utf8_lossy(&sbatch.stdout).trim().split(';').next().unwrap_or("").to_string();
+        if job.is_empty() || !job.bytes().all(|b| b.is_ascii_digit()) {
+            bail!("sbatch printed {:?}, not a job id", String::from_utf8_lossy(&sbatch.stdout));
+        }
+        previous = Some(job.clone());
+        slurm::record_job(
+            p.dir.root(),
+            &slurm::SubmittedJob { job: job.clone(), offset, plan: p.plan.fingerprint.clone() },
+        )?;
+        observer.note(&format!(
+            "submitted job {job}: {} tasks (array {}), script {}",
+            indices.len(),
+            slurm::array_spec(&script.indices),
+            path.display()
+        ));
+    }
+    if !a.dry_run {
+        observer.note(&format!("follow it with: esrl sweep status {}", target.file.display()));
+    }
     Ok(())
 }

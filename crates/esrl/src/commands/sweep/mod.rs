@@ -10,16 +10,14 @@
 use crate::args::MethodArgs;
 use crate::commands::compare::CompareArgs;
 use crate::interrupt::Exit;
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use esrl_run::sweep::{human, SweepPlan, Target};
 pub use esrl_run::sweep::{planned_runs, policy_reads_back, resolve_jobs, run_status, validate};
 use esrl_stages::{RunConfig, StageKind};
-use esrl_sweep::slurm::{self, JobScript};
-use esrl_sweep::state::{Record, RunStatus};
+use esrl_sweep::state::RunStatus;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 mod plan;
 mod run;

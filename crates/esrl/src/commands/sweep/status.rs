@@ -7,16 +7,7 @@ pub(super) fn status_cmd(a: StatusArgs) -> Result<()> {
     let p = a.target.plan()?;
     let started = std::time::Instant::now();
     loop {
-        let slurm = slurm::queue_states(p.dir.root(), &p.plan.fingerprint);
-        let executor = p.dir.executor();
-        let rows: Vec<(usize, std::result::Result<RunStatus, String>, Option<&slurm::TaskState>)> =
-            (0..p.plan.runs.len()).map(|i| (i, p.status(i), slurm.get(&i))).collect();
-        let active = executor.is_some()
-            || rows.iter().any(|(_, s, q)| match s {
-                Ok(RunStatus::Running { .. }) => true,
-                Ok(RunStatus::Done(_)) | Err(_) => false,
-                Ok(_) => q.is_some_and(|q| q.is_active()),
-            });
+        let (rows, active, executor) = esrl_run::sweep::status(&p);
         let timed_out = a.timeout.is_some_and(|t| started.elapsed().as_secs_f64() >= t as f64);
         if a.wait && active && !timed_out {
             std::thread::sleep(std::time::Duration::from_millis(500));
@@ -24,48 +15,12 @@ pub(super) fn status_cmd(a: StatusArgs) -> Result<()> {
         }
         let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
         let width = p.plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(4);
-        let mut lines = Vec::new();
-        for (i, status, queued) in &rows {
-            let name = &p.plan.runs[*i].name;
-            let slurm_note = |q: Option<&slurm::TaskState>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
-            let (word, detail) = match (status, *queued) {
-                (Err(e), _) => ("stale", e.clone()),
-                (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
-                (Ok(RunStatus::Running { holder }), q) => {
-                    ("running", format!("process {holder}{}", slurm_note(q.and(*queued))))
-                }
-                (Ok(RunStatus::Failed(Record::Failed { error, .. })), q) => (
-                    "failed",
-                    format!(
-                        "{}{}; log {}",
-                        error.lines().next().unwrap_or(""),
-                        slurm_note(q.and(*queued)),
-                        p.dir.log(name).display()
-                    ),
-                ),
-                (_, Some(q)) if q.is_active() => ("queued", format!("slurm {q}")),
-                (_, Some(q)) if q.is_held() => (
-                    "held",
-                    format!("slurm {q}: release or resume it (scontrol release/resume), or cancel it and submit again"),
-                ),
-                (Ok(s), Some(q)) if !q.is_completed() => (
-                    "failed",
-                    format!(
-                        "slurm {q}{}; log {}/logs/slurm-*",
-                        if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" },
-                        p.dir.root().display()
-                    ),
-                ),
-                (Ok(RunStatus::Stopped), _) => ("stopped", "resumes from its checkpoint".to_string()),
-                _ => ("waiting", String::new()),
-            };
-            *counts.entry(word).or_default() += 1;
-            if a.all || word != "done" {
-                lines.push(format!("{i:>5}  {name:<width$}  {word:<8}  {detail}"));
+        for row in &rows {
+            *counts.entry(row.word).or_default() += 1;
+            if a.all || row.word != "done" {
+                let (i, name, word) = (row.index, &p.plan.runs[row.index].name, row.word);
+                println!("{i:>5}  {name:<width$}  {word:<8}  {}", row.detail);
             }
-        }
-        for l in &lines {
-            println!("{l}");
         }
         let summary: Vec<String> = ["done", "running", "queued", "held", "failed", "stopped", "stale", "waiting"]
             .iter()
