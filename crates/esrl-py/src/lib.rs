@@ -687,6 +687,71 @@ fn results_dict<'py>(
     Ok(d)
 }
 
+/// The policy argument of [`check`] as `kind` says ("path", "bytes" or "callable"), with
+/// the hash of the bytes it was read from.
+fn policy_arg(
+    policy: Bound<'_, PyAny>,
+    kind: &str,
+    greedy: Option<bool>,
+    n_in: usize,
+    n_act: usize,
+) -> PyResult<(PolicyArg, Option<String>)> {
+    Ok(match kind {
+        "path" => {
+            let path: std::path::PathBuf = policy.extract()?;
+            let bytes = read_policy_file(&path)?;
+            let policy =
+                policy_from_bytes(&bytes, greedy).map_err(|e| value_err(format!("{}: {e}", path.display())))?;
+            (PolicyArg::Net(policy), Some(esrl_report::results::policy_hash(&bytes)))
+        }
+        "bytes" => {
+            let bytes: Vec<u8> = policy.extract()?;
+            (PolicyArg::Net(policy_from_bytes(&bytes, greedy)?), Some(esrl_report::results::policy_hash(&bytes)))
+        }
+        "callable" => {
+            if !policy.is_callable() {
+                return Err(value_err("policy is not callable"));
+            }
+            let controller = PyController {
+                f: policy.unbind(),
+                n_in,
+                n_act,
+                failed: std::sync::atomic::AtomicBool::new(false),
+                error: Mutex::new(None),
+            };
+            (PolicyArg::Callable(controller), None)
+        }
+        other => return Err(value_err(format!("policy kind {other:?}"))),
+    })
+}
+
+/// The properties named `goal` and `return`.
+fn parse_properties(properties: &[String]) -> PyResult<Vec<Property>> {
+    properties
+        .iter()
+        .map(|p| match p.as_str() {
+            "goal" => Ok(Property::Goal),
+            "return" => Ok(Property::Return),
+            other => Err(value_err(format!("property {other:?}: goal, return or both"))),
+        })
+        .collect()
+}
+
+/// Worker threads of a check: one for a Python callable (it holds the GIL while it runs:
+/// more threads would only wait), else as given (at least 1, at most 8 per core) or all cores.
+fn check_threads(policy: &PolicyArg, threads: Option<usize>) -> PyResult<usize> {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    match (policy, threads) {
+        (PolicyArg::Callable(_), _) => Ok(1),
+        (_, Some(0)) => Err(value_err("threads must be at least 1")),
+        (_, Some(n)) if n > 8 * cores.max(8) => {
+            Err(value_err(format!("threads = {n}: at most 8 per core on this machine")))
+        }
+        (_, Some(n)) => Ok(n),
+        (_, None) => Ok(cores),
+    }
+}
+
 /// The policy argument of [`check`]: a file path, safetensors bytes, or a callable.
 enum PolicyArg {
     Net(Policy),
@@ -728,43 +793,8 @@ fn check<'py>(
         c.horizon,
         c.env.task_defaults().gamma
     ));
-    let mut policy_hash = None;
-    let policy = match kind {
-        "path" => {
-            let path: std::path::PathBuf = policy.extract()?;
-            let bytes = read_policy_file(&path)?;
-            policy_hash = Some(esrl_report::results::policy_hash(&bytes));
-            PolicyArg::Net(
-                policy_from_bytes(&bytes, greedy).map_err(|e| value_err(format!("{}: {e}", path.display())))?,
-            )
-        }
-        "bytes" => {
-            let bytes: Vec<u8> = policy.extract()?;
-            policy_hash = Some(esrl_report::results::policy_hash(&bytes));
-            PolicyArg::Net(policy_from_bytes(&bytes, greedy)?)
-        }
-        "callable" => {
-            if !policy.is_callable() {
-                return Err(value_err("policy is not callable"));
-            }
-            PolicyArg::Callable(PyController {
-                f: policy.unbind(),
-                n_in,
-                n_act,
-                failed: std::sync::atomic::AtomicBool::new(false),
-                error: Mutex::new(None),
-            })
-        }
-        other => return Err(value_err(format!("policy kind {other:?}"))),
-    };
-    let properties: Vec<Property> = properties
-        .iter()
-        .map(|p| match p.as_str() {
-            "goal" => Ok(Property::Goal),
-            "return" => Ok(Property::Return),
-            other => Err(value_err(format!("property {other:?}: goal, return or both"))),
-        })
-        .collect::<PyResult<_>>()?;
+    let (policy, policy_hash) = policy_arg(policy, kind, greedy, n_in, n_act)?;
+    let properties = parse_properties(&properties)?;
     let method = parse_method(method, finite)?;
     let regions = regions.unwrap_or_else(|| (0..n_regions).collect());
     if regions.is_empty() {
@@ -795,16 +825,7 @@ fn check<'py>(
         PolicyArg::Net(p) => p,
         PolicyArg::Callable(c) => c,
     };
-    let threads = match (&policy, threads) {
-        // A Python callable holds the GIL while it runs: more threads would only wait.
-        (PolicyArg::Callable(_), _) => 1,
-        (_, Some(0)) => return Err(value_err("threads must be at least 1")),
-        (_, Some(n)) if n > 8 * std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).max(8) => {
-            return Err(value_err(format!("threads = {n}: at most 8 per core on this machine")))
-        }
-        (_, Some(n)) => n,
-        (_, None) => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-    };
+    let threads = check_threads(&policy, threads)?;
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let result: Result<Vec<RegionResult>, String> = interruptible(py, &stop, || {
         if task.method == Method::Exact {
