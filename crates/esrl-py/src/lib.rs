@@ -826,24 +826,7 @@ fn check<'py>(
         PolicyArg::Callable(c) => c,
     };
     let threads = check_threads(&policy, threads)?;
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let result: Result<Vec<RegionResult>, String> = interruptible(py, &stop, || {
-        if task.method == Method::Exact {
-            match &env.core {
-                AnyCore::Rt(c) => esrl_check::check_exact_within(&*c.env, controller, &task, max_states, max_steps)
-                    .map(|r| r.0)
-                    .map_err(|e| e.to_string()),
-                AnyCore::Mg(_) => Err(esrl_check::TaskError::NotFinite.to_string()),
-            }
-        } else {
-            with_core!(&env.core, c => {
-                task.check_work(&*c.env, max_steps).map_err(|e| e.to_string())?;
-                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
-                pool.install(|| esrl_check::check_statistical_until(&*c.env, controller, &task, &|| {}, &stop))
-                    .map_err(|e| e.to_string())
-            })
-        }
-    })?;
+    let result = run_task(py, env, controller, &task, threads, max_states, max_steps)?;
     if let PolicyArg::Callable(c) = &policy {
         if let Some(e) = c.error.lock().unwrap_or_else(|e| e.into_inner()).take() {
             return Err(e);
@@ -853,7 +836,6 @@ fn check<'py>(
     let guarantees = with_core!(&env.core, c => task.guarantees(&*c.env));
     let dict = results_dict(py, &results, &guarantees)?;
     if let Some(out) = out {
-        // The files `esrl check` writes: results.json, results.csv, heat maps (PNG, SVG).
         let about = About {
             policy: label.unwrap_or_else(|| kind.to_string()),
             policy_hash,
@@ -867,12 +849,56 @@ fn check<'py>(
             },
         };
         let outcome = Outcome { chain: None, seconds: started.elapsed().as_secs_f64(), threads, optimum: None };
-        let file = with_core!(&env.core, c => results_file(&*c.env, about, task.clone(), results, outcome));
-        std::fs::create_dir_all(&out).map_err(|e| value_err(format!("cannot create {}: {e}", out.display())))?;
-        with_core!(&env.core, c => esrl_report::results::write_results(&*c.env, &file, &out))
-            .map_err(|e| PyRuntimeError::new_err(format!("cannot write results into {}: {e}", out.display())))?;
+        write_check(env, about, task, results, outcome, &out)?;
     }
     Ok(dict)
+}
+
+/// Runs `task` for `controller` on `env`'s environment (exact or statistical on `threads`
+/// threads) beside Python's main thread, which a Ctrl-C reaches: a KeyboardInterrupt stops it
+/// and is raised; the check's own failure is the inner error.
+fn run_task(
+    py: Python<'_>,
+    env: &Env,
+    controller: &dyn Controller,
+    task: &CheckTask,
+    threads: usize,
+    max_states: usize,
+    max_steps: f64,
+) -> PyResult<Result<Vec<RegionResult>, String>> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    interruptible(py, &stop, || {
+        if task.method == Method::Exact {
+            match &env.core {
+                AnyCore::Rt(c) => esrl_check::check_exact_within(&*c.env, controller, task, max_states, max_steps)
+                    .map(|r| r.0)
+                    .map_err(|e| e.to_string()),
+                AnyCore::Mg(_) => Err(esrl_check::TaskError::NotFinite.to_string()),
+            }
+        } else {
+            with_core!(&env.core, c => {
+                task.check_work(&*c.env, max_steps).map_err(|e| e.to_string())?;
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?;
+                pool.install(|| esrl_check::check_statistical_until(&*c.env, controller, task, &|| {}, &stop))
+                    .map_err(|e| e.to_string())
+            })
+        }
+    })
+}
+
+/// The files `esrl check` writes (results.json, results.csv, heat maps) into `out`.
+fn write_check(
+    env: &Env,
+    about: About,
+    task: CheckTask,
+    results: Vec<RegionResult>,
+    outcome: Outcome,
+    out: &std::path::Path,
+) -> PyResult<()> {
+    let file = with_core!(&env.core, c => results_file(&*c.env, about, task, results, outcome));
+    std::fs::create_dir_all(out).map_err(|e| value_err(format!("cannot create {}: {e}", out.display())))?;
+    with_core!(&env.core, c => esrl_report::results::write_results(&*c.env, &file, out))
+        .map_err(|e| PyRuntimeError::new_err(format!("cannot write results into {}: {e}", out.display())))
 }
 
 /// A policy file's bytes (a regular file within the command line's size limit).
