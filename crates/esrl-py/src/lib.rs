@@ -725,6 +725,22 @@ fn policy_arg(
     })
 }
 
+/// Refuses an empty region list and work limits that are not positive.
+fn check_limits(regions: &[usize], max_steps: f64, max_states: usize) -> PyResult<()> {
+    if regions.is_empty() {
+        return Err(value_err("regions is empty: give 'all', 'selected' or at least one region index"));
+    }
+    if !(max_steps > 0.0 && max_steps.is_finite()) {
+        return Err(value_err(format!(
+            "max_steps = {max_steps}: give a positive number of simulated steps (default 1e11)"
+        )));
+    }
+    if max_states == 0 {
+        return Err(value_err("max_states must be at least 1 (default 5,000,000)"));
+    }
+    Ok(())
+}
+
 /// The properties named `goal` and `return`.
 fn parse_properties(properties: &[String]) -> PyResult<Vec<Property>> {
     properties
@@ -797,17 +813,7 @@ fn check<'py>(
     let properties = parse_properties(&properties)?;
     let method = parse_method(method, finite)?;
     let regions = regions.unwrap_or_else(|| (0..n_regions).collect());
-    if regions.is_empty() {
-        return Err(value_err("regions is empty: give 'all', 'selected' or at least one region index"));
-    }
-    if !(max_steps > 0.0 && max_steps.is_finite()) {
-        return Err(value_err(format!(
-            "max_steps = {max_steps}: give a positive number of simulated steps (default 1e11)"
-        )));
-    }
-    if max_states == 0 {
-        return Err(value_err("max_states must be at least 1 (default 5,000,000)"));
-    }
+    check_limits(&regions, max_steps, max_states)?;
     let task = CheckTask {
         properties,
         regions,
