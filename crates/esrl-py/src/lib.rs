@@ -645,16 +645,15 @@ fn policy_from_bytes(bytes: &[u8], greedy: Option<bool>) -> PyResult<Policy> {
 }
 
 fn parse_method(method: &str, finite: bool) -> PyResult<Method> {
-    let choice = if method == "auto" {
-        MethodChoice::Auto
-    } else {
-        MethodChoice::Given(serde_json::from_value(serde_json::Value::String(method.to_string())).map_err(|_| {
-            value_err(format!(
-                "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, betting, wilson or chow-robbins"
-            ))
-        })?)
-    };
-    choice.resolve(finite).map_err(value_err)
+    if method == "auto" {
+        return MethodChoice::Auto.resolve(finite).map_err(value_err);
+    }
+    // Exact on an infinite environment is refused when the check runs (TaskError::NotFinite).
+    serde_json::from_value(serde_json::Value::String(method.to_string())).map_err(|_| {
+        value_err(format!(
+            "method {method:?}: give auto, exact, okamoto, clopper-pearson, bernstein, betting, wilson or chow-robbins"
+        ))
+    })
 }
 
 /// The per-region results as a dict of equal-length lists (pandas.DataFrame takes it).

@@ -455,7 +455,7 @@ pub fn train(
     ] {
         crate::runconfig::set_value(&mut table, k, v)?;
     }
-    let cfg = crate::runconfig::resolve(table, sets, "bench train").context("bench train")?.0.train;
+    let cfg = crate::runconfig::resolve(table, sets, "bench train")?.0.train;
     let (steps, dt) = with_env!(&env, e => time_training(e, &cfg));
     let on = with_env!(&env, e => e.name());
     let regime = match algo {

@@ -15,7 +15,7 @@ use esrl_check::{
 use esrl_env::{with_env, with_finite_env, EnvKind, Environment, FiniteEnvironment};
 use esrl_report::results::{write_results, OptimumBeside, ResultsFile};
 use esrl_report::write_atomic;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
@@ -384,6 +384,12 @@ pub fn check_finished_run(subject: Subject, threads: usize, out: &str, observer:
         out: dir.join(out),
     };
     match execute(plan, observer) {
+        Ok(file) => {
+            for line in summary_lines(&file, &dir.join(out)) {
+                observer.note(&line);
+            }
+            Ok(())
+        }
         Err(e)
             if matches!(
                 e.downcast_ref::<TaskError>(),
@@ -400,8 +406,60 @@ pub fn check_finished_run(subject: Subject, threads: usize, out: &str, observer:
             write_atomic(&dir.join(out).join("skipped.txt"), note.as_bytes())?;
             Ok(())
         }
-        other => other.map(|_| ()),
+        Err(e) => Err(e),
     }
+}
+
+/// What a check says of its results for people: the subject, the chain, each property's
+/// means, the share of the optimum, the guarantees and where the files are.
+pub fn summary_lines(f: &ResultsFile, out: &Path) -> Vec<String> {
+    let mut lines = Vec::new();
+    let noise = f.noise.map(|n| format!(" (noise {n})")).unwrap_or_default();
+    lines.push(format!(
+        "{} on {}{noise}, {} regions, method {}",
+        f.policy,
+        f.env,
+        f.regions.len(),
+        f.task.method.as_str()
+    ));
+    if let Some(c) = &f.chain {
+        lines.push(format!("induced chain: {} states, {} transitions", c.states, c.transitions));
+    }
+    for (name, s) in [("goal probability", &f.goal_summary), ("discounted return", &f.return_summary)] {
+        if let Some(s) = s {
+            let sel = if s.selected > 0 {
+                format!(", selected ({}) mean {:.4}", s.selected, s.mean_selected)
+            } else {
+                String::new()
+            };
+            let runs = if s.runs > 0 { format!(", {} runs", s.runs) } else { String::new() };
+            lines.push(format!("{name}: mean {:.4}, variance {:.4}{sel}{runs}", s.mean, s.variance));
+        }
+    }
+    if let Some(o) = &f.optimum {
+        let mut share = |name: &str, policy: &Option<esrl_check::Summary>, best: &Option<esrl_check::Summary>| {
+            if let (Some(p), Some(b)) = (policy, best) {
+                if b.mean.is_nan() || b.mean <= 0.0 {
+                    lines.push(format!("{name}: optimum mean {:.4} (no share: the optimum is not positive)", b.mean));
+                    return;
+                }
+                lines.push(format!(
+                    "{name}: optimum mean {:.4} (policy reaches {:.1} %), selected {:.4} ({:.1} %); regret maps regret-*.png",
+                    b.mean,
+                    100.0 * p.mean / b.mean,
+                    b.mean_selected,
+                    100.0 * p.mean_selected / b.mean_selected
+                ));
+            }
+        };
+        share("goal probability", &f.goal_summary, &o.goal_summary);
+        share("discounted return", &f.return_summary, &o.return_summary);
+    }
+    for (p, g) in &f.guarantees {
+        lines.push(format!("guarantee ({}): {g}", p.as_str()));
+    }
+    lines.push(format!("{:.2} s; results in {}", f.seconds, out.display()));
+    lines
 }
 
 /// Most states of the MDP solved for the optimum beside a check's results.

@@ -85,7 +85,7 @@ pub fn optimal(env: &Racetrack, map: String, noise: Option<f64>, s: &OptimalSett
         guarantees: vec![(Property::Goal, exact.into()), (Property::Return, exact.into())],
         goal_summary: summarize(&regions, Property::Goal),
         return_summary: summarize(&regions, Property::Return),
-        chain: Some(size.clone()),
+        chain: Some(size),
         seconds: started.elapsed().as_secs_f64(),
         threads: 1,
         regions,

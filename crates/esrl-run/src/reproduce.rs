@@ -304,7 +304,20 @@ fn paper_final_check(dir: &Path, check_dir: &Path, observer: &dyn Observer) -> R
         lock: true,
         out: check_dir.to_path_buf(),
     };
-    execute(plan, &NotesOnly(observer)).with_context(|| format!("checking {} again", dir.display()))?;
+    // Failures read as those of the command that makes this check (they go into the report).
+    let command = match finite {
+        true => format!("esrl check {} --property both --quiet", dir.display()),
+        false => format!(
+            "esrl check {} --property both --quiet --method betting --eps 0.01 --eps-return 0.01 --out {}",
+            dir.display(),
+            check_dir.display()
+        ),
+    };
+    let out = plan.out.clone();
+    let file = execute(plan, &NotesOnly(observer)).map_err(|e| anyhow!("{command}: error: {e:#}"))?;
+    for line in crate::check::summary_lines(&file, &out) {
+        observer.note(&line);
+    }
     Ok(())
 }
 

@@ -7,9 +7,9 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use esrl_check::{CheckTask, Property};
 use esrl_env::{with_env, AnyEnv, Environment};
-use esrl_report::results::{read_results, write_heatmaps, ResultsFile};
+use esrl_report::results::{read_results, write_heatmaps};
 use esrl_report::write_atomic;
-use esrl_run::check::{execute, plan_task, CheckPlan};
+use esrl_run::check::{execute, plan_task, summary_lines, CheckPlan};
 use std::path::{Path, PathBuf};
 
 /// Arguments of `esrl check`.
@@ -119,50 +119,10 @@ pub fn run(a: CheckArgs) -> Result<()> {
     let plan = a.plan()?;
     let out = plan.out.clone();
     let file = execute(plan, &Terminal::new(a.quiet, "regions"))?;
-    print_summary(&file, &out);
+    for line in summary_lines(&file, &out) {
+        eprintln!("{line}");
+    }
     Ok(())
-}
-
-fn print_summary(f: &ResultsFile, out: &Path) {
-    let noise = f.noise.map(|n| format!(" (noise {n})")).unwrap_or_default();
-    eprintln!("{} on {}{noise}, {} regions, method {}", f.policy, f.env, f.regions.len(), f.task.method.as_str());
-    if let Some(c) = &f.chain {
-        eprintln!("induced chain: {} states, {} transitions", c.states, c.transitions);
-    }
-    for (name, s) in [("goal probability", &f.goal_summary), ("discounted return", &f.return_summary)] {
-        if let Some(s) = s {
-            let sel = if s.selected > 0 {
-                format!(", selected ({}) mean {:.4}", s.selected, s.mean_selected)
-            } else {
-                String::new()
-            };
-            let runs = if s.runs > 0 { format!(", {} runs", s.runs) } else { String::new() };
-            eprintln!("{name}: mean {:.4}, variance {:.4}{sel}{runs}", s.mean, s.variance);
-        }
-    }
-    if let Some(o) = &f.optimum {
-        let share = |name: &str, policy: &Option<esrl_check::Summary>, best: &Option<esrl_check::Summary>| {
-            if let (Some(p), Some(b)) = (policy, best) {
-                if b.mean.is_nan() || b.mean <= 0.0 {
-                    eprintln!("{name}: optimum mean {:.4} (no share: the optimum is not positive)", b.mean);
-                    return;
-                }
-                eprintln!(
-                    "{name}: optimum mean {:.4} (policy reaches {:.1} %), selected {:.4} ({:.1} %); regret maps regret-*.png",
-                    b.mean,
-                    100.0 * p.mean / b.mean,
-                    b.mean_selected,
-                    100.0 * p.mean_selected / b.mean_selected
-                );
-            }
-        };
-        share("goal probability", &f.goal_summary, &o.goal_summary);
-        share("discounted return", &f.return_summary, &o.return_summary);
-    }
-    for (p, g) in &f.guarantees {
-        eprintln!("guarantee ({}): {g}", p.as_str());
-    }
-    eprintln!("{:.2} s; results in {}", f.seconds, out.display());
 }
 
 /// `esrl plot ...`.
