@@ -480,6 +480,9 @@ fn a_done_run_whose_policy_was_deleted_is_trained_to_its_files_again() {
     let best = std::fs::read(run.join("policy-best.safetensors")).unwrap();
     for (name, bytes) in [("policy.safetensors", &policy), ("policy-best.safetensors", &best)] {
         std::fs::write(run.join(name), &bytes[..bytes.len() / 2]).unwrap();
+        // Status says what sweep run will do: the run is not done.
+        let (_, status) = esrl(&["sweep", "status", s(&file), "--out", s(&out)]);
+        assert!(status.contains("1 stopped") && status.contains("does not read back"), "{name}: {status}");
         let (code, text) = esrl(&["sweep", "run", s(&file), "--out", s(&out), "--quiet"]);
         assert!(code == 0 && text.contains("1 of 1 runs done"), "{name}: {text}");
         assert_eq!(&std::fs::read(run.join(name)).unwrap(), bytes, "{name}");
