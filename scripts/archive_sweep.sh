@@ -8,23 +8,36 @@
 # replay shares; the summary). Checkpoints are left out. Unpacked at the same path, the sweep
 # continues where it stopped: finished runs stay done, the others train from the start.
 #
-#   scripts/archive_sweep.sh SWEEP_DIR OUT.tar.xz
+#
+# Archives are written once and never rewritten (a rewritten archive counts again against a
+# submission's size): runs already packed in EARLIER archives are left out, so the archive of
+# a later stop holds only the runs finished since; restore them all, oldest first.
+#
+#   scripts/archive_sweep.sh SWEEP_DIR OUT.tar.xz [EARLIER.tar.xz ...]
 #   tar -xJf OUT.tar.xz -C /        # restores SWEEP_DIR (absolute paths are kept)
 set -euo pipefail
-if [ $# -ne 2 ]; then
-  echo "usage: $0 SWEEP_DIR OUT.tar.xz" >&2
+if [ $# -lt 2 ]; then
+  echo "usage: $0 SWEEP_DIR OUT.tar.xz [EARLIER.tar.xz ...]" >&2
   exit 2
 fi
 dir=$(cd "$1" && pwd)
 out=$2
+shift 2
+# The runs (by their state record) that earlier archives already hold.
+packed=$(mktemp)
+for earlier in "$@"; do
+  [ -f "$earlier" ] || { echo "$0: no archive $earlier" >&2; exit 1; }
+  tar -tJf "$earlier" | grep '/\.sweep/state/.*\.json$' >> "$packed" || true
+done
 [ -d "$dir/.sweep/state" ] || { echo "$0: $dir is not a sweep directory (no .sweep/state)" >&2; exit 1; }
 list=$(mktemp)
 audits=$(mktemp)
 stage=$(mktemp -d)
-trap 'rm -rf "$list" "$audits" "$stage"' EXIT
+trap 'rm -rf "$list" "$audits" "$stage" "$packed"' EXIT
 n=0
 for record in "$dir"/.sweep/state/*.json; do
   grep -q '"state": "done"' "$record" || continue
+  grep -qxF "${record#/}" "$packed" && continue
   name=$(basename "$record" .json)
   run="$dir/runs/$name"
   [ -f "$run/config.toml" ] || continue
@@ -50,7 +63,7 @@ for record in "$dir"/.sweep/state/*.json; do
   if [ -d "$run/stages" ]; then echo "${run#/}/stages" >> "$list"; fi
   n=$((n + 1))
 done
-[ "$n" -gt 0 ] || { echo "$0: no finished run in $dir" >&2; exit 1; }
+[ "$n" -gt 0 ] || { echo "$0: no finished run in $dir that is not in an earlier archive" >&2; exit 1; }
 # The sweep file beside its directory, as `esrl reproduce` lays them out (sweeps/NAME.toml).
 [ -f "$dir.toml" ] && echo "${dir#/}.toml" >> "$list"
 tar -cf "$out.tar.partial" -C / -T "$list"
