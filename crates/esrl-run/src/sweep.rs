@@ -639,10 +639,9 @@ pub fn status(p: &SweepPlan) -> (Vec<StatusRow>, bool, Option<String>) {
         let (word, detail) = match (status, *queued) {
             (Err(e), _) => ("stale", e.clone()),
             // As `execute` sees it: a done run whose policy does not read back trains again.
-            (Ok(RunStatus::Done(_)), _) if !policy_reads_back(&p.dir.run_dir(name)) => (
-                "stopped",
-                "its policy does not read back; esrl sweep run trains it to its files again".to_string(),
-            ),
+            (Ok(RunStatus::Done(_)), _) if !policy_reads_back(&p.dir.run_dir(name)) => {
+                ("stopped", "its policy does not read back; esrl sweep run trains it to its files again".to_string())
+            }
             (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
             (Ok(RunStatus::Running { holder }), q) => {
                 ("running", format!("process {holder}{}", slurm_note(q.and(*queued))))
