@@ -133,6 +133,9 @@ pub const FINAL_FILES: [&str; 3] = ["config.toml", "intensity.csv", "policy.safe
 /// enumerate); a finished run holds one of them.
 pub const FINAL_CHECK: [&str; 2] = ["check/results.json", "check/skipped.txt"];
 
+/// The run's TensorBoard event file (training scalars, stage measures, the final check).
+pub const EVENTS_FILE: &str = "events.out.tfevents.esrl";
+
 /// The first file a finished run would hold and `dir` lacks, if there is one.
 pub fn missing_final_file(dir: &Path) -> Option<&'static str> {
     FINAL_FILES
@@ -143,8 +146,8 @@ pub fn missing_final_file(dir: &Path) -> Option<&'static str> {
 
 /// Whether `name` (a direct child of a run directory) is one of the files esrl writes there.
 fn is_run_file(name: &str) -> bool {
-    const FILES: [&str; 5] =
-        ["config.toml", "metrics.csv", "checkpoint.bin", "policy.safetensors", "policy-best.safetensors"];
+    const FILES: [&str; 6] =
+        ["config.toml", "metrics.csv", "checkpoint.bin", "policy.safetensors", "policy-best.safetensors", EVENTS_FILE];
     const DIRS: [&str; 4] = ["checkpoints", "stages", "check", "compare-cache"];
     FILES.contains(&name)
         || DIRS.contains(&name)

@@ -19,5 +19,6 @@ pub mod reproduce;
 pub mod results;
 pub mod stagefiles;
 pub mod svg;
+pub mod tensorboard;
 
 pub use esrl_io::{rundir, write_atomic};

@@ -14,6 +14,7 @@ use esrl_check::Method;
 use esrl_env::{with_env, with_finite_env, AnyEnv, Environment};
 use esrl_learn::{EpisodeEnd, Trainer, BEST_WINDOW};
 use esrl_nn::Policy;
+use esrl_report::tensorboard::{EventWriter, EVENTS_FILE};
 use esrl_report::write_atomic;
 use esrl_stages::{Evaluator, RunConfig, StageKind};
 use std::collections::BTreeMap;
@@ -189,8 +190,108 @@ pub fn execute_locked(
             let subject = Subject::of_run(&cfg, env, policy, &dir);
             check_finished_run(subject, threads, "check", &notes)?;
         }
+        board_final_checks(&dir, cfg.train.episodes)?;
     }
     Ok(end)
+}
+
+/// The final checks' measures into the run's event file, at the last episode (those of an
+/// earlier completion are replaced): from `check/results.json` and `check-best/results.json`.
+fn board_final_checks(dir: &Path, episodes: u64) -> Result<()> {
+    let mut scalars: Vec<(String, f64)> = Vec::new();
+    for (sub, prefix) in [("check", "check/final"), (BEST_CHECK_DIR, "check/best")] {
+        let path = dir.join(sub).join("results.json");
+        if !path.is_file() {
+            continue;
+        }
+        let f = esrl_report::results::read_results(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        for (name, s) in [("goal", &f.goal_summary), ("return", &f.return_summary)] {
+            let Some(s) = s else { continue };
+            scalars.push((format!("{prefix}_{name}_mean"), s.mean));
+            scalars.push((format!("{prefix}_{name}_mean_selected"), s.mean_selected));
+            scalars.push((format!("{prefix}_{name}_variance"), s.variance));
+        }
+    }
+    let path = dir.join(EVENTS_FILE);
+    let mut board = EventWriter::resume(&path, episodes).with_context(|| format!("cannot write {}", path.display()))?;
+    let refs: Vec<(&str, f64)> = scalars.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+    board
+        .scalars(episodes, &refs)
+        .and_then(|_| board.flush())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Episodes in each window of training scalars written to the event file.
+pub const BOARD_WINDOW: u64 = 100;
+
+/// The training window that ends now, into the event file: the mean return, discounted
+/// return, goal share and loss of the last [`BOARD_WINDOW`] episodes, ε at the window's end
+/// and the steps per second of wall time (stages included). From the trainer's records, so a
+/// resumed run writes what an uninterrupted one would.
+fn board_window<E: Environment>(t: &Trainer<E>, board: &mut EventWriter) -> std::io::Result<()> {
+    let n = t.records.len();
+    let w = (BOARD_WINDOW as usize).min(n);
+    if w == 0 {
+        return Ok(());
+    }
+    let window = &t.records[n - w..];
+    let mean = |f: &dyn Fn(&esrl_learn::trainer::EpisodeRecord) -> f64| window.iter().map(f).sum::<f64>() / w as f64;
+    let losses: Vec<f64> = window.iter().map(|r| r.stats.mean_loss).filter(|l| l.is_finite()).collect();
+    let loss = if losses.is_empty() { f64::NAN } else { losses.iter().sum::<f64>() / losses.len() as f64 };
+    let steps: u64 = window.iter().map(|r| u64::from(r.stats.steps)).sum();
+    let before = if n > w { t.records[n - w - 1].elapsed } else { 0.0 };
+    let seconds = window[w - 1].elapsed - before;
+    let last = &window[w - 1];
+    board.scalars(
+        t.episode,
+        &[
+            ("train/return", mean(&|r| r.stats.ret)),
+            ("train/discounted_return", mean(&|r| r.stats.disc_ret)),
+            ("train/goal_share", mean(&|r| f64::from(u8::from(r.stats.end == EpisodeEnd::Goal)))),
+            ("train/epsilon", last.epsilon),
+            ("train/loss", loss),
+            ("train/steps_per_second", if seconds > 0.0 { steps as f64 / seconds } else { f64::NAN }),
+        ],
+    )
+}
+
+/// A stage's measures into the event file, at the episode it came after: mean E over the
+/// map and the selected regions, its seconds, and the new distribution's normalised entropy
+/// and share of the selected regions (EID: start regions; EPR: replay mass).
+fn board_stage<E: Environment>(
+    env: &E,
+    kind: StageKind,
+    o: &esrl_stages::StageOutcome,
+    board: &mut EventWriter,
+) -> std::io::Result<()> {
+    let selected = env.selected();
+    let mean = |v: &[f64], sel: bool| {
+        let xs: Vec<f64> = v.iter().zip(selected).filter(|(_, &s)| s || !sel).map(|(x, _)| *x).collect();
+        if xs.is_empty() {
+            f64::NAN
+        } else {
+            xs.iter().sum::<f64>() / xs.len() as f64
+        }
+    };
+    let d = &o.distribution;
+    let entropy = -d.iter().filter(|&&p| p > 0.0).map(|&p| p * p.ln()).sum::<f64>();
+    let normalised = if d.len() > 1 { entropy / (d.len() as f64).ln() } else { f64::NAN };
+    let share: f64 = d.iter().zip(selected).filter(|(_, &s)| s).map(|(p, _)| *p).sum();
+    let (entropy_tag, share_tag) = match kind {
+        StageKind::Eid => ("stage/start_entropy", "stage/start_share_selected"),
+        StageKind::Epr => ("stage/replay_entropy", "stage/replay_share_selected"),
+        StageKind::None => return Ok(()),
+    };
+    board.scalars(
+        o.episode,
+        &[
+            ("stage/mean_E", mean(&o.values, false)),
+            ("stage/mean_E_selected", mean(&o.values, true)),
+            ("stage/seconds", o.seconds),
+            (entropy_tag, normalised),
+            (share_tag, share),
+        ],
+    )
 }
 
 /// The run's directory as training starts: a resumed trainer, or a fresh one in a fresh (or
@@ -253,6 +354,13 @@ fn train<E: Environment, V: Evaluator<E>>(
         ));
         return Ok((TrainEnd::Complete, Some(final_policies(&trainer))));
     }
+    // The event file: a fresh run's new, a resumed run's cut back to its checkpoint.
+    let events = dir.join(EVENTS_FILE);
+    let board =
+        if trainer.episode == 0 { EventWriter::create(&events) } else { EventWriter::resume(&events, trainer.episode) }
+            .with_context(|| format!("cannot write {}", events.display()))?;
+    let board = std::cell::RefCell::new(board);
+    let board_error = |e: std::io::Error| format!("cannot write {}: {e}", events.display());
     observer.start(&format!("{} {}", cfg.variant_name(), env.name()), episodes);
     observer.progress(trainer.episode, "");
     let mut recent = std::collections::VecDeque::with_capacity(100);
@@ -283,10 +391,18 @@ fn train<E: Environment, V: Evaluator<E>>(
                 let eps = if rec.epsilon.is_nan() { String::new() } else { format!("ε {:.3}  ", rec.epsilon) };
                 observer.progress(t.episode, &format!("{eps}goal {:.0}% (last 100)", 100.0 * success));
             }
-            if t.episode % every == 0 && t.episode < episodes {
+            if t.episode % BOARD_WINDOW == 0 || t.episode == episodes {
+                // Flushed at once: TensorBoard shows a run as it trains, and every event up
+                // to a checkpoint's episode is in the file before the checkpoint lands.
+                let mut b = board.borrow_mut();
+                board_window(t, &mut b).and_then(|_| b.flush()).map_err(board_error)?;
+            }
+            let checkpoint_now = t.episode % every == 0 && t.episode < episodes;
+            let state_due = every_time.is_some_and(|d| last_checkpoint.elapsed() >= d) && t.episode < episodes;
+            if checkpoint_now {
                 save(t, cfg, dir, text, false).map_err(|e| format!("{e:#}"))?;
                 last_checkpoint = std::time::Instant::now();
-            } else if every_time.is_some_and(|d| last_checkpoint.elapsed() >= d) && t.episode < episodes {
+            } else if state_due {
                 // Time-based: the trainer state only; the policy snapshots in checkpoints/
                 // stay at fixed episode counts, so the run's files do not depend on timing.
                 save_state(t, dir, text).map_err(|e| format!("{e:#}"))?;
@@ -321,10 +437,13 @@ fn train<E: Environment, V: Evaluator<E>>(
                 outcome.index, cfg.stages.count, outcome.episode, mean, outcome.seconds
             ));
             esrl_report::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))?;
+            let mut b = board.borrow_mut();
+            board_stage(t.env(), cfg.stages.kind, outcome, &mut b).and_then(|_| b.flush()).map_err(board_error)?;
             replay_shares(t, cfg, dir, outcome.index).map_err(|e| format!("{e:#}"))
         },
     );
     result?;
+    board.into_inner().flush().with_context(|| format!("cannot write {}", events.display()))?;
     let complete = trainer.episode >= episodes;
     if complete {
         end = TrainEnd::Complete;

@@ -3,6 +3,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 fn esrl(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(args).output().unwrap();
     (out.status.success(), String::from_utf8_lossy(&out.stderr).into_owned())
@@ -154,4 +156,84 @@ fn every_instruction_set_trains_the_same_bits_and_a_bad_request_is_refused() {
     let out = Command::new(env!("CARGO_BIN_EXE_esrl")).args(["maps"]).env("ESRL_ISA", "sse9").output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("ESRL_ISA=sse9") && err.contains("avx512, avx2 or plain"), "{err}");
+}
+
+#[test]
+fn the_event_file_reads_back_in_tensorboard_and_a_resumed_run_continues_its_stream() {
+    // Without TensorBoard: the file exists and a resumed run's stream has no step twice
+    // (read with esrl's own reader); with it (CI), TensorBoard's reader checks every value
+    // against metrics.csv, the stage files and the final check.
+    let (a, b) = (dir("board-full"), dir("board-part"));
+    let args = |d: &Path| -> Vec<String> {
+        [
+            "train",
+            "--map",
+            "tiny",
+            "--stages",
+            "eid",
+            "--episodes",
+            "250",
+            "--set",
+            "stages.pretrain=100",
+            "--set",
+            "stages.interval=50",
+            "--set",
+            "stages.count=3",
+            "--set",
+            "checkpoint_every=60",
+            "--out",
+            s(d),
+            "--quiet",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let strs = |v: &[String]| v.iter().map(String::clone).collect::<Vec<_>>();
+    let full = args(&a);
+    let (ok, err) = esrl(&full.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(ok, "{err}");
+    // A kill after the checkpoint at 120 and 50 episodes later: stopped at 120, the
+    // checkpoint kept, trained on to 170 (its events and the stage at 150 written), then the
+    // checkpoint of 120 put back as a kill at 170 would leave it. The resume cuts the stream
+    // back to episode 120 and writes 130-250 again.
+    let run_to = |stop: &str| {
+        let mut part = strs(&args(&b));
+        if !b.exists() {
+            part.extend(["--stop-after".into(), stop.into()]);
+        } else {
+            part = ["train", "--resume", s(&b), "--stop-after", stop, "--quiet"].map(String::from).to_vec();
+        }
+        let (ok, err) = esrl(&part.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(ok, "{err}");
+    };
+    run_to("120");
+    let at_120 = std::fs::read(b.join("checkpoint.bin")).unwrap();
+    run_to("170");
+    let before = esrl_report::tensorboard::read_events(&b.join(esrl_report::tensorboard::EVENTS_FILE)).unwrap();
+    assert!(before.iter().any(|e| e.step == 150), "the stage at 150 was written before the kill");
+    std::fs::write(b.join("checkpoint.bin"), at_120).unwrap();
+    let (ok, err) = esrl(&["train", "--resume", s(&b), "--quiet"]);
+    assert!(ok, "{err}");
+    for d in [&a, &b] {
+        let events = esrl_report::tensorboard::read_events(&d.join(esrl_report::tensorboard::EVENTS_FILE)).unwrap();
+        let mut seen = std::collections::BTreeSet::new();
+        for e in &events[1..] {
+            for (tag, _) in &e.scalars {
+                assert!(seen.insert((tag.clone(), e.step)), "{}: {tag} twice at {}", d.display(), e.step);
+            }
+        }
+        let returns = seen.iter().filter(|(t, _)| t == "train/return").count();
+        assert_eq!(returns, 3, "windows end at 100, 200 and 250");
+        assert!(
+            seen.contains(&("stage/mean_E".to_string(), 150)) && seen.contains(&("check/final_goal_mean".into(), 250))
+        );
+    }
+    if !common::python_has("tensorboard") {
+        return;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/tensorboard_check.py");
+    let out = Command::new("python3").args([s(&script), s(&a), s(&b)]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(text.contains("the same steps and values"), "{text}");
 }
