@@ -183,10 +183,44 @@ pub struct Tested {
     pub holm_report: f64,
     /// Tested comparisons in this family.
     pub family: usize,
-    /// supports, contradicts, inconclusive, undefined, or missing (the family's Holm).
-    pub verdict: &'static str,
+    /// The verdict with the family's Holm.
+    pub verdict: Verdict,
     /// The same with the report-wide Holm.
-    pub verdict_report: &'static str,
+    pub verdict_report: Verdict,
+}
+
+/// What a comparison's test says of its claim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Adjusted p < 0.05 with the claimed sign.
+    Supports,
+    /// Adjusted p < 0.05 with the other sign.
+    Contradicts,
+    /// Adjusted p ≥ 0.05.
+    Inconclusive,
+    /// The comparison has no answer (values not finite, too few seeds).
+    Undefined,
+    /// The runs it needs were not found.
+    Missing,
+}
+
+impl Verdict {
+    /// The word the report prints.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Supports => "supports",
+            Verdict::Contradicts => "contradicts",
+            Verdict::Inconclusive => "inconclusive",
+            Verdict::Undefined => "undefined",
+            Verdict::Missing => "missing",
+        }
+    }
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl Tested {
@@ -226,15 +260,15 @@ impl Tested {
 
 /// The verdict of a two-sided test: *supports* at adjusted p < 0.05 with the claimed sign,
 /// *contradicts* at adjusted p < 0.05 with the other sign, else *inconclusive*.
-pub fn verdict(defined: bool, adjusted_p: f64, agrees: bool) -> &'static str {
+pub fn verdict(defined: bool, adjusted_p: f64, agrees: bool) -> Verdict {
     if !defined {
-        "undefined"
+        Verdict::Undefined
     } else if adjusted_p < 0.05 && agrees {
-        "supports"
+        Verdict::Supports
     } else if adjusted_p < 0.05 {
-        "contradicts"
+        Verdict::Contradicts
     } else {
-        "inconclusive"
+        Verdict::Inconclusive
     }
 }
 
@@ -362,8 +396,8 @@ pub fn test_family(
                 holm_welch: hwe[i],
                 holm_report: f64::NAN,
                 family: present.len(),
-                verdict: "missing",
-                verdict_report: "missing",
+                verdict: Verdict::Missing,
+                verdict_report: Verdict::Missing,
             };
             if t.stats.is_some() {
                 t.verdict = verdict(t.defined(), ht[i], t.agrees());
@@ -423,14 +457,14 @@ pub fn test_report(runs: &[RunData], maps: &BTreeMap<String, MapInfo>) -> Report
 /// A figure's verdict from its comparisons; when some were not run (or undefined), how many
 /// of the figure's comparisons it rests on.
 pub fn figure_verdict(tests: &[Tested]) -> String {
-    let n = |v: &str| tests.iter().filter(|t| t.verdict == v).count();
-    let (sup, con) = (n("supports"), n("contradicts"));
-    let tested = tests.len() - n("missing") - n("undefined");
+    let n = |v: Verdict| tests.iter().filter(|t| t.verdict == v).count();
+    let (sup, con) = (n(Verdict::Supports), n(Verdict::Contradicts));
+    let tested = tests.len() - n(Verdict::Missing) - n(Verdict::Undefined);
     if tests.is_empty() {
         return "not tested (no difference claimed)".into();
     }
     if tested == 0 {
-        return if n("undefined") > 0 { "undefined".into() } else { "not run".into() };
+        return if n(Verdict::Undefined) > 0 { "undefined".into() } else { "not run".into() };
     }
     let word = if sup > 0 && con > 0 {
         "mixed"
@@ -1315,9 +1349,9 @@ mod tests {
             tests: TESTS,
         };
         let t = test_figure(&f, &runs, &maps);
-        assert_eq!(t[0].verdict, "supports");
-        assert_eq!(t[1].verdict, "contradicts");
-        assert_eq!(t[2].verdict, "missing");
+        assert_eq!(t[0].verdict, Verdict::Supports);
+        assert_eq!(t[1].verdict, Verdict::Contradicts);
+        assert_eq!(t[2].verdict, Verdict::Missing);
         assert_eq!(t[2].pairs, 0);
         assert_eq!(figure_verdict(&t), "mixed (2 of 3 comparisons tested)");
         // Holm over the two tested comparisons: the smaller p-value doubled, the larger at
@@ -1341,7 +1375,7 @@ mod tests {
             r.ret[2] = f64::NAN;
         }
         let t = test_figure(&f, &broken, &maps);
-        assert_eq!(t[0].verdict, "undefined");
+        assert_eq!(t[0].verdict, Verdict::Undefined);
         assert!(t[0].holm_t.is_nan());
         assert_eq!(figure_verdict(&t), "contradicted (1 of 3 comparisons tested)");
         // A figure that claims no difference is not tested.
@@ -1371,7 +1405,7 @@ mod tests {
             runs.push(run("DQN", seed as u64, [0.0; 4]));
             runs.push(run("EID^R_DQN", seed as u64, [d; 4]));
         }
-        for (dir, want) in [(Direction::Higher, "supports"), (Direction::Lower, "contradicts")] {
+        for (dir, want) in [(Direction::Higher, Verdict::Supports), (Direction::Lower, Verdict::Contradicts)] {
             let t =
                 test_family(1, &[claim("EID^R_DQN", "DQN", Measure::ReturnMean, dir, Kind::Paired)], &runs, &maps());
             assert!((t[0].p() - 0.013236).abs() < 1e-6 && t[0].verdict == want, "{:?}", t[0].verdict);
@@ -1390,8 +1424,8 @@ mod tests {
             &maps(),
         );
         assert!((t[0].p() - 0.084242).abs() < 1e-6, "{}", t[0].p());
-        assert_eq!(t[0].verdict, "inconclusive");
-        assert_eq!(verdict(true, 0.01, false), "contradicts");
+        assert_eq!(t[0].verdict, Verdict::Inconclusive);
+        assert_eq!(verdict(true, 0.01, false), Verdict::Contradicts);
     }
 
     #[test]
@@ -1411,11 +1445,11 @@ mod tests {
         let did = [claim("EID^R_DQN", "DQN", Measure::ReturnSelectedMinusMap, Direction::Higher, Kind::Paired)];
         let t = test_family(1, &did, &where_, &maps());
         let s = t[0].stats.as_ref().unwrap();
-        assert!((s.mean - 3.0).abs() < 1e-12 && (s.t_p - 0.013236).abs() < 1e-6 && t[0].verdict == "supports");
+        assert!((s.mean - 3.0).abs() < 1e-12 && (s.t_p - 0.013236).abs() < 1e-6 && t[0].verdict == Verdict::Supports);
         let t = test_family(1, &did, &alike, &maps());
-        assert_eq!((t[0].p(), t[0].verdict), (1.0, "inconclusive"));
+        assert_eq!((t[0].p(), t[0].verdict), (1.0, Verdict::Inconclusive));
         let sel = [claim("EID^R_DQN", "DQN", Measure::ReturnMeanSelected, Direction::Higher, Kind::Paired)];
-        assert_eq!(test_family(1, &sel, &alike, &maps())[0].verdict, "supports");
+        assert_eq!(test_family(1, &sel, &alike, &maps())[0].verdict, Verdict::Supports);
     }
 
     #[test]
@@ -1454,16 +1488,16 @@ mod tests {
             [0.95, 0.96, 0.97, 0.98].into_iter().enumerate().map(|(i, v)| score_run(i as u64, v)).collect();
         let at = [claim("DQN", "", Measure::OptimumScore, Direction::Higher, Kind::AtLeast(0.9))];
         let t = test_family(1, &at, &runs, &maps());
-        assert!((t[0].p() - 0.0020855).abs() < 1e-6 && t[0].verdict == "supports", "{}", t[0].p());
+        assert!((t[0].p() - 0.0020855).abs() < 1e-6 && t[0].verdict == Verdict::Supports, "{}", t[0].p());
         let most = [claim("DQN", "", Measure::OptimumScore, Direction::Higher, Kind::MostSeeds(0.9))];
         let t = test_family(1, &most, &runs, &maps());
         assert_eq!(t[0].binomial, Some((4, 4, 0.125)));
-        assert_eq!(t[0].verdict, "inconclusive", "4 seeds cannot pass a binomial test at 0.05");
+        assert_eq!(t[0].verdict, Verdict::Inconclusive, "4 seeds cannot pass a binomial test at 0.05");
         // Scores 0.80, 0.85, 0.82, 0.84 against 0.9: p = 0.0072689, contradicts.
         let runs: Vec<RunData> =
             [0.80, 0.85, 0.82, 0.84].into_iter().enumerate().map(|(i, v)| score_run(i as u64, v)).collect();
         let t = test_family(1, &at, &runs, &maps());
-        assert!((t[0].p() - 0.0072689).abs() < 1e-6 && t[0].verdict == "contradicts", "{}", t[0].p());
+        assert!((t[0].p() - 0.0072689).abs() < 1e-6 && t[0].verdict == Verdict::Contradicts, "{}", t[0].p());
     }
 
     #[test]
