@@ -37,32 +37,22 @@ impl BarChart {
         let text_w = (self.title.chars().count() as f64 * 16.0).max(self.note.chars().count() as f64 * 8.0) + 24.0;
         let width = (left + self.bars.len() as f64 * (bar_w + gap) + gap).max(480.0).max(text_w);
         let height = top + plot_h + 90.0;
-        let mut lo = self.bars.iter().map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value))).fold(0.0, f64::min);
-        let mut hi = self.bars.iter().map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value))).fold(0.0, f64::max);
-        if hi - lo < 1e-12 {
-            hi += 1.0;
-            lo -= 0.0;
-        }
-        let pad = 0.05 * (hi - lo);
-        let (lo, hi) = (if lo < 0.0 { lo - pad } else { lo }, hi + pad);
+        let lo = self.bars.iter().map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value))).fold(0.0, f64::min);
+        let hi = self.bars.iter().map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value))).fold(0.0, f64::max);
+        // The axis from 0 (or below, for negative bars) to the tick above the highest value.
+        let ticks = crate::axis::nice_ticks(lo, hi, 6);
+        let (lo, hi) = (ticks.lo, ticks.hi);
         let y_of = |v: f64| top + plot_h * (hi - v) / (hi - lo);
         let mut p = vec![
             Prim::Text { x: 12.0, y: 12.0, size: 16.0, anchor: "start", text: self.title.clone() },
             Prim::Text { x: 12.0, y: 32.0, size: 8.0, anchor: "start", text: self.ylabel.clone() },
         ];
-        // Axis with 5 ticks.
-        for k in 0..=4 {
-            let v = lo + (hi - lo) * k as f64 / 4.0;
+        for &v in &ticks.values {
             let y = y_of(v);
-            p.push(Prim::Rect {
-                x: left - 4.0,
-                y,
-                w: width - left - 10.0,
-                h: 1.0,
-                fill: color::Rgb(225, 225, 225),
-                tip: None,
-            });
-            let t = if (hi - lo).abs() >= 20.0 { format!("{v:.0}") } else { format!("{v:.3}") };
+            // Grid lines in light grey; the zero line in ink.
+            let fill = if v == 0.0 { color::INK } else { color::Rgb(225, 225, 225) };
+            p.push(Prim::Rect { x: left - 4.0, y, w: width - left - 10.0, h: 1.0, fill, tip: None });
+            let t = crate::axis::tick_label(v, ticks.step);
             p.push(Prim::Text { x: left - 8.0, y: y - 4.0, size: 8.0, anchor: "end", text: t });
         }
         let zero = y_of(0.0f64.clamp(lo, hi));

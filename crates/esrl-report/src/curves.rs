@@ -46,8 +46,8 @@ impl CurveChart {
             y0 = if y0.is_finite() { y0 - 0.5 } else { 0.0 };
             y1 = y0 + 1.0;
         }
-        let pad = 0.05 * (y1 - y0);
-        let (y0, y1) = (y0 - pad, y1 + pad);
+        let (xt, yt) = (crate::axis::nice_ticks(x0, x1, 6), crate::axis::nice_ticks(y0, y1, 6));
+        let (x0, x1, y0, y1) = (xt.lo, xt.hi, yt.lo, yt.hi);
         let xp = |x: f64| left + 20.0 + (w - 40.0) * (x - x0) / (x1 - x0);
         let yp = |y: f64| top + h * (y1 - y) / (y1 - y0);
         let mut p = vec![
@@ -55,10 +55,11 @@ impl CurveChart {
             Prim::Text { x: 12.0, y: 32.0, size: 8.0, anchor: "start", text: self.ylabel.clone() },
             Prim::Text { x: left + w / 2.0, y: top + h + 30.0, size: 8.0, anchor: "middle", text: self.xlabel.clone() },
         ];
-        for k in 0..=4 {
-            let v = y0 + (y1 - y0) * k as f64 / 4.0;
-            p.push(Prim::Rect { x: left, y: yp(v), w, h: 1.0, fill: color::Rgb(225, 225, 225), tip: None });
-            p.push(Prim::Text { x: left - 6.0, y: yp(v) - 4.0, size: 8.0, anchor: "end", text: format!("{v:.3}") });
+        for &v in &yt.values {
+            let fill = if v == 0.0 { color::INK } else { color::Rgb(225, 225, 225) };
+            p.push(Prim::Rect { x: left, y: yp(v), w, h: 1.0, fill, tip: None });
+            let text = crate::axis::tick_label(v, yt.step);
+            p.push(Prim::Text { x: left - 6.0, y: yp(v) - 4.0, size: 8.0, anchor: "end", text });
         }
         let n = self.series.len().max(1) as f64;
         for (i, s) in self.series.iter().enumerate() {
@@ -92,8 +93,10 @@ impl CurveChart {
                 text: s.label.clone(),
             });
         }
-        for x in [x0, x1] {
-            p.push(Prim::Text { x: xp(x), y: top + h + 10.0, size: 8.0, anchor: "middle", text: format!("{x:.0}") });
+        for &x in &xt.values {
+            let text = crate::axis::tick_label(x, xt.step);
+            p.push(Prim::Rect { x: xp(x), y: top + h, w: 1.0, h: 4.0, fill: color::INK, tip: None });
+            p.push(Prim::Text { x: xp(x), y: top + h + 10.0, size: 8.0, anchor: "middle", text });
         }
         (width, height, p)
     }

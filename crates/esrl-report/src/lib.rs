@@ -5,6 +5,7 @@
 //! ([`svg::Svg`]). Output files are written atomically ([`write_atomic`]): to a temporary file
 //! beside the target, then renamed, so no reader ever sees half a file.
 
+pub mod axis;
 pub mod barchart;
 pub mod cache;
 pub mod canvas;

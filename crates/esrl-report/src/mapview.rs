@@ -231,26 +231,22 @@ fn color_bar(hv: &HeatValues, g: &Geometry, p: &mut Vec<Prim>) {
         p.push(Prim::Rect { x: bx, y, w: 18.0, h: (bh / steps as f64).ceil(), fill, tip: None });
     }
     p.push(Prim::Outline { x: bx, y: grid_y, w: 18.0, h: bh, color: color::INK, width: 1.0 });
-    let fmt = |v: f64| {
-        if v == 0.0 {
-            "0".to_string()
-        } else if v.abs() >= 100.0 {
-            format!("{v:.0}")
-        } else if v.abs() >= 0.01 {
-            format!("{v:.2}")
-        } else {
-            format!("{v:.1e}")
+    // Labels at the 1-2-5 ticks inside the scale (the scale itself is the data's).
+    let ticks = crate::axis::nice_ticks(hv.lo, hv.hi, 7);
+    let span = hv.hi - hv.lo;
+    for &v in &ticks.values {
+        if span <= 0.0 || v < hv.lo - 1e-9 * span.abs() || v > hv.hi + 1e-9 * span.abs() {
+            continue;
         }
-    };
-    p.push(Prim::Text { x: bx + 24.0, y: grid_y, size: 8.0, anchor: "start", text: fmt(hv.hi) });
-    p.push(Prim::Text {
-        x: bx + 24.0,
-        y: grid_y + bh / 2.0 - 4.0,
-        size: 8.0,
-        anchor: "start",
-        text: fmt((hv.lo + hv.hi) / 2.0),
-    });
-    p.push(Prim::Text { x: bx + 24.0, y: grid_y + bh - 8.0, size: 8.0, anchor: "start", text: fmt(hv.lo) });
+        let y = grid_y + bh * (hv.hi - v) / span;
+        p.push(Prim::Rect { x: bx + 18.0, y, w: 4.0, h: 1.0, fill: color::INK, tip: None });
+        let text = crate::axis::tick_label(v, ticks.step);
+        p.push(Prim::Text { x: bx + 24.0, y: y - 4.0, size: 8.0, anchor: "start", text });
+    }
+    if span <= 0.0 {
+        let text = crate::axis::tick_label(hv.lo, ticks.step);
+        p.push(Prim::Text { x: bx + 24.0, y: grid_y + bh / 2.0 - 4.0, size: 8.0, anchor: "start", text });
+    }
     for (i, word) in hv.label.split_whitespace().enumerate() {
         p.push(Prim::Text {
             x: bx,
