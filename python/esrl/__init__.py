@@ -91,7 +91,8 @@ def train(
     threads: Optional[int] = None,
 ) -> str:
     """Trains a policy exactly as ``esrl train`` does and returns the run directory (its
-    ``policy.safetensors``, ``metrics.csv``, ``check/`` ...). ``set`` holds further settings,
+    ``policy.safetensors``, ``metrics.csv``, ``check/``, the TensorBoard event file
+    ``events.out.tfevents.esrl`` ...). ``set`` holds further settings,
     e.g. ``{"dqn.lr": 1e-3}``. Raises ``ValueError`` with the command line's message when a
     setting is refused or training fails. Ctrl-C stops training at the next episode with a
     checkpoint (resume with ``esrl.cli(["train", "--resume", run])``) and raises the
