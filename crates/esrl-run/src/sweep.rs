@@ -294,13 +294,21 @@ pub fn run_one(
     let name = &run.name;
     let dir = p.dir.run_dir(name);
     let stale = |e: String| anyhow!("{e}; remove that directory to train the run afresh, or restore the sweep file");
-    if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
-        if policy_reads_back(&dir) {
-            observer.note(&format!("run {name} is done already"));
-            return Ok(());
+    // Done with a policy that reads back: nothing to do (a damaged policy trains again).
+    let finished = || -> Result<bool> {
+        if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
+            if policy_reads_back(&dir) {
+                observer.note(&format!("run {name} is done already"));
+                return Ok(true);
+            }
+            observer.note(&format!(
+                "run {name}: its policy.safetensors does not read back; resuming the run writes it again"
+            ));
         }
-        observer
-            .note(&format!("run {name}: its policy.safetensors does not read back; resuming the run writes it again"));
+        Ok(false)
+    };
+    if finished()? {
+        return Ok(());
     }
     p.dir.create()?;
     // The run's lock, held from the decision how to start it to the end of training.
@@ -315,13 +323,8 @@ pub fn run_one(
         other => other?,
     };
     // Decided under the lock: done (by a process that finished meanwhile), or how to start.
-    if let RunStatus::Done(_) = run_status(&p.dir, name, &p.config).map_err(stale)? {
-        if policy_reads_back(&dir) {
-            observer.note(&format!("run {name} is done already"));
-            return Ok(());
-        }
-        observer
-            .note(&format!("run {name}: its policy.safetensors does not read back; resuming the run writes it again"));
+    if finished()? {
+        return Ok(());
     }
     let resume = dir.join("config.toml").exists();
     p.dir.clear_record(name)?;
