@@ -234,6 +234,7 @@ pub fn read_events(path: &Path) -> std::io::Result<Vec<Event>> {
 pub struct EventWriter {
     path: PathBuf,
     out: BufWriter<File>,
+    afresh: bool,
 }
 
 fn now() -> f64 {
@@ -244,7 +245,7 @@ impl EventWriter {
     /// A new event file at `path` (replacing any), with its file-version event.
     pub fn create(path: &Path) -> std::io::Result<Self> {
         let file = File::create(path)?;
-        let mut w = EventWriter { path: path.to_path_buf(), out: BufWriter::new(file) };
+        let mut w = EventWriter { path: path.to_path_buf(), out: BufWriter::new(file), afresh: true };
         w.out.write_all(&record(&event(now(), 0, Some("brain.Event:2"), &[])))?;
         w.flush()?;
         Ok(w)
@@ -272,7 +273,7 @@ impl EventWriter {
         let mut file = OpenOptions::new().write(true).open(path)?;
         file.set_len(cut as u64)?;
         file.seek(SeekFrom::End(0))?;
-        Ok(EventWriter { path: path.to_path_buf(), out: BufWriter::new(file) })
+        Ok(EventWriter { path: path.to_path_buf(), out: BufWriter::new(file), afresh: false })
     }
 
     /// Appends one event of `scalars` at `step` (non-finite values are left out).
@@ -282,6 +283,12 @@ impl EventWriter {
             return Ok(());
         }
         self.out.write_all(&record(&event(now(), step, None, &finite)))
+    }
+
+    /// Whether the file was started anew (by [`EventWriter::create`], or by a resume that
+    /// found no readable stream): the caller may write the earlier steps again.
+    pub fn afresh(&self) -> bool {
+        self.afresh
     }
 
     /// Writes what is buffered to the file.

@@ -225,16 +225,15 @@ fn board_final_checks(dir: &Path, episodes: u64) -> Result<()> {
 pub const BOARD_WINDOW: u64 = 100;
 
 /// The training window that ends now, into the event file: the mean return, discounted
-/// return, goal share and loss of the last [`BOARD_WINDOW`] episodes, ε at the window's end
+/// return, goal share and loss of the [`BOARD_WINDOW`] episodes before episode `n`, ε at the window's end
 /// and the steps per second of wall time (stages included). From the trainer's records, so a
 /// resumed run writes what an uninterrupted one would.
-fn board_window<E: Environment>(t: &Trainer<E>, board: &mut EventWriter) -> std::io::Result<()> {
-    let n = t.records.len();
+fn board_window<E: Environment>(t: &Trainer<E>, n: usize, board: &mut EventWriter) -> std::io::Result<()> {
     let w = (BOARD_WINDOW as usize).min(n);
     if w == 0 {
         return Ok(());
     }
-    let window = &t.records[n - w..];
+    let window = &t.records[n - w..n];
     let mean = |f: &dyn Fn(&esrl_learn::trainer::EpisodeRecord) -> f64| window.iter().map(f).sum::<f64>() / w as f64;
     let losses: Vec<f64> = window.iter().map(|r| r.stats.mean_loss).filter(|l| l.is_finite()).collect();
     let loss = if losses.is_empty() { f64::NAN } else { losses.iter().sum::<f64>() / losses.len() as f64 };
@@ -243,7 +242,7 @@ fn board_window<E: Environment>(t: &Trainer<E>, board: &mut EventWriter) -> std:
     let seconds = window[w - 1].elapsed - before;
     let last = &window[w - 1];
     board.scalars(
-        t.episode,
+        n as u64,
         &[
             ("train/return", mean(&|r| r.stats.ret)),
             ("train/discounted_return", mean(&|r| r.stats.disc_ret)),
@@ -359,6 +358,16 @@ fn train<E: Environment, V: Evaluator<E>>(
     let board =
         if trainer.episode == 0 { EventWriter::create(&events) } else { EventWriter::resume(&events, trainer.episode) }
             .with_context(|| format!("cannot write {}", events.display()))?;
+    let mut board = board;
+    if trainer.episode > 0 && board.afresh() {
+        // A resumed run whose stream is missing or unreadable (a run of an older esrl, a
+        // damaged file): its training windows so far, from the trainer's records.
+        for end in (BOARD_WINDOW..=trainer.episode).step_by(BOARD_WINDOW as usize) {
+            board_window(&trainer, end as usize, &mut board)
+                .with_context(|| format!("cannot write {}", events.display()))?;
+        }
+        board.flush().with_context(|| format!("cannot write {}", events.display()))?;
+    }
     let board = std::cell::RefCell::new(board);
     let board_error = |e: std::io::Error| format!("cannot write {}: {e}", events.display());
     observer.start(&format!("{} {}", cfg.variant_name(), env.name()), episodes);
@@ -395,7 +404,7 @@ fn train<E: Environment, V: Evaluator<E>>(
                 // Flushed at once: TensorBoard shows a run as it trains, and every event up
                 // to a checkpoint's episode is in the file before the checkpoint lands.
                 let mut b = board.borrow_mut();
-                board_window(t, &mut b).and_then(|_| b.flush()).map_err(board_error)?;
+                board_window(t, t.records.len(), &mut b).and_then(|_| b.flush()).map_err(board_error)?;
             }
             let checkpoint_now = t.episode % every == 0 && t.episode < episodes;
             let state_due = every_time.is_some_and(|d| last_checkpoint.elapsed() >= d) && t.episode < episodes;

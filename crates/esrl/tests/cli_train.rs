@@ -236,4 +236,29 @@ fn the_event_file_reads_back_in_tensorboard_and_a_resumed_run_continues_its_stre
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
     assert!(text.contains("the same steps and values"), "{text}");
+    // A damaged event file: the resumed run starts it again, its earlier training windows
+    // written from the trainer's records (stopped at 120, the window of 100 among them;
+    // without stages, whose earlier events are not made again).
+    let c = dir("board-damaged");
+    let (ok, err) = esrl(&[
+        "train",
+        "--map",
+        "tiny",
+        "--episodes",
+        "250",
+        "--set",
+        "checkpoint_every=60",
+        "--stop-after",
+        "120",
+        "--out",
+        s(&c),
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+    std::fs::write(c.join(esrl_report::tensorboard::EVENTS_FILE), b"not an event file, but long enough").unwrap();
+    let (ok, err) = esrl(&["train", "--resume", s(&c), "--quiet"]);
+    assert!(ok, "{err}");
+    let out = Command::new("python3").args([s(&script), s(&c)]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
 }
