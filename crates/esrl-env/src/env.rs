@@ -127,6 +127,9 @@ pub struct TaskDefaults {
     pub horizon: usize,
     /// Discount factor γ.
     pub gamma: f64,
+    /// The half-width a statistical check of the return aims at unless told otherwise, on
+    /// the scale of this environment's returns.
+    pub eps_return: f64,
 }
 
 /// A benchmark: stateless dynamics, observations, and initial states grouped into regions.

@@ -14,7 +14,7 @@ pub mod grid;
 pub mod minigrid;
 pub mod racetrack;
 
-pub use any::{AnyEnv, EnvError, EnvKind};
+pub use any::{AnyEnv, EnvError, EnvKind, EnvSpec};
 pub use env::{
     fingerprint, Environment, FiniteEnvironment, Outcome, RewardStructure, StateCodec, Status, TaskDefaults, Transition,
 };

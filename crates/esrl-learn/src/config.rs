@@ -2,7 +2,7 @@
 //! paper's default (Appendix A), serialisable as TOML, validated with messages that name the
 //! field. Evaluation stages have their own settings in `esrl-stages`, which composes both.
 
-use esrl_env::EnvKind;
+use esrl_env::{EnvKind, EnvSpec};
 use esrl_nn::ActionRule;
 use serde::{Deserialize, Serialize};
 
@@ -254,16 +254,17 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
+        let spec = EnvSpec::default();
         TrainConfig {
-            env: EnvKind::Racetrack,
-            map: EnvKind::Racetrack.default_map().into(),
-            noise: None,
-            obstacles: esrl_env::minigrid::DEFAULT_OBSTACLES,
+            env: spec.kind,
+            map: spec.map,
+            noise: spec.noise,
+            obstacles: spec.obstacles,
             algo: Algo::Dqn,
             episodes: 110_000,
             seed: 1,
-            horizon: EnvKind::Racetrack.task_defaults().horizon,
-            gamma: EnvKind::Racetrack.task_defaults().gamma,
+            horizon: spec.kind.task_defaults().horizon,
+            gamma: spec.kind.task_defaults().gamma,
             hidden: vec![64, 64],
             checkpoint_every: 10_000,
             checkpoint_minutes: 5.0,
@@ -286,6 +287,11 @@ pub struct ConfigError {
 }
 
 impl TrainConfig {
+    /// The environment these settings name.
+    pub fn env_spec(&self) -> EnvSpec {
+        EnvSpec { kind: self.env, map: self.map.clone(), noise: self.noise, obstacles: self.obstacles }
+    }
+
     /// Applies the algorithm's implied settings (prioritised replay for DQNPR, dueling head
     /// for DDQN).
     pub fn apply_algo(&mut self) {

@@ -10,7 +10,9 @@
 //! crosses into Python: pyo3 turns one into `PanicException`, and none is expected.
 
 use esrl_check::{CheckTask, Controller, Method, Property, RegionResult};
-use esrl_env::{AnyEnv, EnvKind, Environment, FiniteEnvironment, MiniGrid, Purpose, Racetrack, Rng, RtState, Status};
+use esrl_env::{
+    AnyEnv, EnvKind, EnvSpec, Environment, FiniteEnvironment, MiniGrid, Purpose, Racetrack, Rng, RtState, Status,
+};
 use esrl_nn::{ActionRule, Policy, Workspace};
 use esrl_run::check::{results_file, About, MethodChoice, Outcome};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
@@ -27,6 +29,16 @@ fn value_err(e: impl std::fmt::Display) -> PyErr {
 enum AnyCore {
     Rt(Core<Racetrack>),
     Mg(Core<MiniGrid>),
+}
+
+impl AnyCore {
+    /// The environment's kind.
+    fn kind(&self) -> EnvKind {
+        match self {
+            AnyCore::Rt(_) => EnvKind::Racetrack,
+            AnyCore::Mg(_) => EnvKind::Minigrid,
+        }
+    }
 }
 
 /// Runs `$body` with `$c` bound to the concrete core.
@@ -55,11 +67,7 @@ struct Core<E: Environment> {
 }
 
 fn load(kind: &str, map: Option<&str>, noise: Option<f64>, obstacles: Option<usize>) -> PyResult<AnyEnv> {
-    let kind = match kind {
-        "racetrack" => EnvKind::Racetrack,
-        "minigrid" => EnvKind::Minigrid,
-        other => return Err(value_err(format!("environment {other:?}: give \"racetrack\" or \"minigrid\""))),
-    };
+    let kind = kind.parse::<EnvKind>().map_err(|e| value_err(format!("environment {kind:?}: {e}")))?;
     if kind == EnvKind::Racetrack && obstacles.is_some() {
         return Err(value_err("obstacles apply to MiniGrid; Racetrack has none"));
     }
@@ -67,7 +75,10 @@ fn load(kind: &str, map: Option<&str>, noise: Option<f64>, obstacles: Option<usi
     if !map.is_empty() && (map.ends_with(".track") || map.contains('/')) && !std::path::Path::new(map).exists() {
         return Err(PyFileNotFoundError::new_err(format!("map file {map} does not exist")));
     }
-    AnyEnv::load(kind, map, noise, obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES)).map_err(value_err)
+    let default = EnvSpec::of(kind);
+    EnvSpec { map: map.into(), noise, obstacles: obstacles.unwrap_or(default.obstacles), ..default }
+        .load()
+        .map_err(value_err)
 }
 
 /// Seeds from the clock when the user gives none (Gymnasium's "seeded from entropy").
@@ -202,9 +213,13 @@ impl Env {
             AnyEnv::Racetrack(e) => AnyCore::Rt(Core::new(std::sync::Arc::new(e), horizon, entropy())?),
             AnyEnv::MiniGrid(e) => AnyCore::Mg(Core::new(std::sync::Arc::new(e), horizon, entropy())?),
         };
-        let map =
-            map.map(str::to_string).unwrap_or_else(|| if kind == "minigrid" { "zigzag".into() } else { "maze".into() });
-        Ok(Env { core, map, noise, obstacles: obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES) })
+        let default = EnvSpec::of(core.kind());
+        Ok(Env {
+            core,
+            map: map.map_or(default.map, str::to_string),
+            noise,
+            obstacles: obstacles.unwrap_or(default.obstacles),
+        })
     }
 
     /// The environment's name (e.g. `racetrack:maze`).
@@ -216,10 +231,7 @@ impl Env {
     /// `racetrack` or `minigrid`.
     #[getter]
     fn kind(&self) -> &'static str {
-        match self.core {
-            AnyCore::Rt(_) => "racetrack",
-            AnyCore::Mg(_) => "minigrid",
-        }
+        self.core.kind().as_str()
     }
 
     /// Observation length.
@@ -800,10 +812,11 @@ fn check<'py>(
     label: Option<String>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let started = std::time::Instant::now();
-    let (n_in, n_act, finite, n_regions, horizon, gamma) = with_core!(&env.core, c => (
+    let env_kind = env.core.kind();
+    let finite = env_kind.is_finite();
+    let (n_in, n_act, n_regions, horizon, gamma) = with_core!(&env.core, c => (
         c.env.obs_len(),
         c.env.n_actions(),
-        matches!(env.core, AnyCore::Rt(_)),
         c.env.n_regions(),
         c.horizon,
         c.env.task_defaults().gamma
@@ -818,7 +831,7 @@ fn check<'py>(
         regions,
         method,
         eps_goal: eps,
-        eps_return: eps_return.unwrap_or(if finite { 1.0 } else { 0.01 }),
+        eps_return: eps_return.unwrap_or(env_kind.task_defaults().eps_return),
         kappa,
         simultaneous,
         seed,
@@ -844,7 +857,7 @@ fn check<'py>(
         let about = About {
             policy: label.unwrap_or_else(|| kind.to_string()),
             policy_hash,
-            env_kind: if matches!(env.core, AnyCore::Rt(_)) { EnvKind::Racetrack } else { EnvKind::Minigrid },
+            env_kind,
             map: env.map.clone(),
             noise: env.noise,
             obstacles: env.obstacles,

@@ -28,33 +28,6 @@ pub const GRID: [Block; 5] = [
     Block { env: "minigrid", maps: &["zigzag"], variants: DDQN_FAMILY },
 ];
 
-/// A variant's settings: (algo, stages, objective) as `esrl train` takes them.
-pub fn variant_settings(name: &str) -> Option<(&'static str, &'static str, Option<&'static str>)> {
-    let algo = |s: &str| match s {
-        "DQN" => Some("dqn"),
-        "DQNPR" => Some("dqnpr"),
-        "DDQN" => Some("ddqn"),
-        "A2C" => Some("a2c"),
-        _ => None,
-    };
-    if let Some(a) = algo(name) {
-        return Some((a, "none", None));
-    }
-    let (stage, rest) = name.split_once('^')?;
-    let (obj, base) = rest.split_once('_')?;
-    let stages = match stage {
-        "EID" => "eid",
-        "EPR" => "epr",
-        _ => return None,
-    };
-    let objective = match obj {
-        "R" => "return",
-        "G" => "goal",
-        _ => return None,
-    };
-    Some((algo(base)?, stages, Some(objective)))
-}
-
 /// The measure a claim is about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Measure {
@@ -608,7 +581,7 @@ mod tests {
         for (number, tests) in FIGURES.iter().map(|f| (f.number, f.tests)).chain(added).chain(text) {
             for t in tests {
                 for v in [t.variant, t.baseline].into_iter().filter(|v| !v.is_empty()) {
-                    assert!(variant_settings(v).is_some(), "Fig. {number}: {v}");
+                    assert!(v.parse::<esrl_stages::Variant>().is_ok(), "Fig. {number}: {v}");
                     assert!(
                         GRID.iter().any(|b| b.maps.contains(&t.map) && b.variants.contains(&v)),
                         "Fig. {number}: {v} on {} is not in the grid",
@@ -619,8 +592,5 @@ mod tests {
         }
         assert_eq!(FIGURES.iter().map(|f| f.number).collect::<Vec<_>>(), (5..=21).collect::<Vec<_>>());
         assert!(ADDED.iter().all(|a| FIGURES.iter().any(|f| f.number == a.figure)));
-        assert_eq!(variant_settings("EPR^G_DDQN"), Some(("ddqn", "epr", Some("goal"))));
-        assert_eq!(variant_settings("DQNPR"), Some(("dqnpr", "none", None)));
-        assert_eq!(variant_settings("EID^X_DQN"), None);
     }
 }

@@ -128,13 +128,10 @@ impl MethodSettings {
         }
     }
 
-    /// The return half-width for `kind`: as given, or 1 on Racetrack (the paper's), 0.01 on
-    /// MiniGrid, whose returns lie in [−1, 1].
+    /// The return half-width for `kind`: as given, or the kind's own
+    /// ([`esrl_env::TaskDefaults::eps_return`]).
     pub fn eps_return(&self, kind: EnvKind) -> f64 {
-        self.eps_return.unwrap_or(match kind {
-            EnvKind::Racetrack => 1.0,
-            EnvKind::Minigrid => 0.01,
-        })
+        self.eps_return.unwrap_or(kind.task_defaults().eps_return)
     }
 
     /// Checks the work bounds and the goal precision themselves.

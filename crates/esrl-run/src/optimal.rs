@@ -5,7 +5,7 @@
 
 use anyhow::{bail, Context, Result};
 use esrl_check::{summarize, CheckTask, Property, TaskError};
-use esrl_env::{Environment, Racetrack};
+use esrl_env::{with_finite_env, AnyEnv, FiniteEnvironment};
 use esrl_report::results::{write_results, ResultsFile};
 use esrl_report::write_atomic;
 use std::path::Path;
@@ -54,9 +54,25 @@ pub struct Optimum {
 }
 
 /// Computes the optimum of every region of `env` (`map` and `noise` as the user named them)
-/// and writes results.json, results.csv and heat maps, and with `drn` the MDP, into `out`.
-pub fn optimal(env: &Racetrack, map: String, noise: Option<f64>, s: &OptimalSettings, out: &Path) -> Result<Optimum> {
+/// and writes results.json, results.csv and heat maps, and with `drn` the MDP, into `out`;
+/// refused where the environment is not finite.
+pub fn optimal(env: &AnyEnv, map: String, noise: Option<f64>, s: &OptimalSettings, out: &Path) -> Result<Optimum> {
     s.validate()?;
+    with_finite_env!(env, e => optimal_of(e, env, map, noise, s, out), _ => bail!(
+        "esrl optimal needs a finite environment: the state space of {} is far too large to enumerate",
+        env.describe().0
+    ))
+}
+
+/// [`optimal`] on the finite environment `env` (`any` is the same, by kind).
+fn optimal_of<E: FiniteEnvironment>(
+    env: &E,
+    any: &AnyEnv,
+    map: String,
+    noise: Option<f64>,
+    s: &OptimalSettings,
+    out: &Path,
+) -> Result<Optimum> {
     let started = std::time::Instant::now();
     let task =
         CheckTask::exact(vec![Property::Goal, Property::Return], (0..env.n_regions()).collect(), s.horizon, s.gamma);
@@ -77,7 +93,7 @@ pub fn optimal(env: &Racetrack, map: String, noise: Option<f64>, s: &OptimalSett
         policy: "optimal (value iteration on the MDP)".into(),
         policy_hash: None,
         env: env.name(),
-        env_kind: esrl_env::EnvKind::Racetrack,
+        env_kind: any.kind(),
         map,
         noise,
         obstacles: 0,
@@ -96,10 +112,10 @@ pub fn optimal(env: &Racetrack, map: String, noise: Option<f64>, s: &OptimalSett
     write_results(env, &file, out)?;
     if s.drn {
         let header = format!(
-            "Exported by esrl {}: the MDP of {} (noise {}) over the states reachable within T = {}.\nCheck e.g. Pmax=? [F<={} \"goal\"] per start state (label start_<x>_<y>).",
+            "Exported by esrl {}: the MDP of {} ({}) over the states reachable within T = {}.\nCheck e.g. Pmax=? [F<={} \"goal\"] per start state (label start_<x>_<y>).",
             env!("CARGO_PKG_VERSION"),
             env.name(),
-            env.noise(),
+            any.describe().1,
             s.horizon,
             s.horizon
         );

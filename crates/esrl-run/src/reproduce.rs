@@ -11,8 +11,10 @@ use crate::subject::{Subject, MAX_POLICY_BYTES};
 use anyhow::{anyhow, bail, Context, Result};
 use esrl_check::{Method, Property};
 use esrl_env::{with_env, AnyEnv, Environment};
-use esrl_report::paper::{variant_settings, Block, GRID};
+use esrl_learn::Algo;
+use esrl_report::paper::{Block, GRID};
 use esrl_report::reproduce::{write_report, MapInfo, ReportHeader, RunData};
+use esrl_stages::{Family, StageKind, Variant};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Component, Path, PathBuf};
 
@@ -127,15 +129,13 @@ pub fn load_run(
             );
         }
     }
-    let env = AnyEnv::load(cfg.train.env, &cfg.train.map, cfg.train.noise, cfg.train.obstacles)?;
-    let map = Path::new(&cfg.train.map).file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+    let spec = cfg.train.env_spec();
+    let env = spec.load()?;
+    let map = spec.map_stem();
     // What this run's final check must be: of this policy, on the run's environment, T, γ and
     // action rule, at the paper's final precision, every region; values any check can give.
     let fits = |res: &esrl_report::results::ResultsFile| -> std::result::Result<(), String> {
-        let noise = match &env {
-            AnyEnv::Racetrack(e) => Some(e.noise()),
-            AnyEnv::MiniGrid(_) => None,
-        };
+        let noise = env.noise();
         let t = &res.task;
         let precision = if finite {
             t.method == esrl_check::Method::Exact
@@ -335,12 +335,9 @@ pub struct BlockSweep {
     pub variants: Vec<&'static str>,
 }
 
-fn family_of(variant: &str) -> &'static str {
-    match variant_settings(variant).map(|s| s.0) {
-        Some("dqn" | "dqnpr") => "dqn",
-        Some("ddqn") => "ddqn",
-        _ => "a2c",
-    }
+/// The family of one of the grid's variant names (all parse: a test of `paper` says so).
+fn family_of(variant: &str) -> Family {
+    variant.parse::<Variant>().map_or(Family::A2c, |v| v.family())
 }
 
 /// `path` made absolute, `.` and `..` taken lexically, and its existing part's symbolic
@@ -388,8 +385,8 @@ pub struct Grid {
     pub scale: f64,
     /// Only these maps (empty: all).
     pub only: Vec<String>,
-    /// Only these algorithm families, `dqn`, `ddqn`, `a2c` (empty: all).
-    pub families: Vec<String>,
+    /// Only these algorithm families (empty: all).
+    pub families: Vec<Family>,
     /// Settings of every run, `KEY=VALUE`.
     pub set: Vec<String>,
     /// The output directory (sweeps, runs, report), absolute ([`resolve`]).
@@ -406,11 +403,6 @@ impl Grid {
         for m in &self.only {
             if !known_maps.contains(&m.as_str()) {
                 bail!("--only {m}: the paper's maps are maze, river-deadend, barto-big and zigzag (MiniGrid)");
-            }
-        }
-        for f in &self.families {
-            if !["dqn", "ddqn", "a2c"].contains(&f.as_str()) {
-                bail!("--families {f}: give dqn, ddqn or a2c");
             }
         }
         // --set in a fixed order, each key once, so the sweep files do not depend on the
@@ -435,7 +427,7 @@ impl Grid {
                 .variants
                 .iter()
                 .copied()
-                .filter(|v| self.families.is_empty() || self.families.iter().any(|f| f == family_of(v)))
+                .filter(|v| self.families.is_empty() || self.families.contains(&family_of(v)))
                 .collect();
             if maps.is_empty() || variants.is_empty() {
                 continue;
@@ -445,7 +437,8 @@ impl Grid {
             let mut algos: Vec<&str> = Vec::new();
             let mut stages: Vec<&str> = Vec::new();
             for v in &variants {
-                let (a, s, _) = variant_settings(v).ok_or_else(|| anyhow!("unknown variant {v}"))?;
+                let v = v.parse::<Variant>().map_err(|e| anyhow!(e))?;
+                let (a, s) = (v.algo.as_str(), v.stages.as_str());
                 if !algos.contains(&a) {
                     algos.push(a);
                 }
@@ -487,7 +480,7 @@ impl Grid {
             }
             // DQNPR is a baseline only (its replay is already prioritised; EID with it is not
             // a variant of the paper).
-            if algos.contains(&"dqnpr") && stages.contains(&"eid") {
+            if algos.contains(&Algo::Dqnpr.as_str()) && stages.contains(&StageKind::Eid.as_str()) {
                 text.push_str("\n[[exclude]]\nalgo = \"dqnpr\"\nstages = \"eid\"\n");
             }
             let file = dir.join(format!("{name}.toml"));

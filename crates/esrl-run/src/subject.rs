@@ -4,7 +4,7 @@
 
 use crate::runconfig::read_run_config;
 use anyhow::{anyhow, bail, Context, Result};
-use esrl_env::{with_env, AnyEnv, EnvKind};
+use esrl_env::{with_env, AnyEnv, EnvSpec};
 use esrl_learn::MAX_HORIZON;
 use esrl_nn::{ActionRule, Policy};
 use esrl_stages::RunConfig;
@@ -43,10 +43,7 @@ pub struct Subject {
 impl Subject {
     /// A run's final policy, in memory, with the run's own environment and settings.
     pub fn of_run(cfg: &RunConfig, env: AnyEnv, policy: Policy, dir: &Path) -> Subject {
-        let noise = match &env {
-            AnyEnv::Racetrack(e) => Some(e.noise()),
-            AnyEnv::MiniGrid(_) => None,
-        };
+        let noise = env.noise();
         Subject {
             policy,
             policy_file: dir.join("policy.safetensors"),
@@ -97,7 +94,14 @@ impl Subject {
             _ => ActionRule::Greedy,
         };
         // What the policy says of itself: `env = racetrack:maze` or `minigrid:zigzag:6`.
-        let named = meta.get("env").map(|e| parse_env_name(e, &file)).transpose()?;
+        let named = meta
+            .get("env")
+            .map(|e| {
+                e.parse::<EnvSpec>().map_err(|err| anyhow!("policy file {file}: metadata field `env` = `{e}`: {err}"))
+            })
+            .transpose()?;
+        // Whether that name gives the map (`racetrack` alone leaves it to the field `map`).
+        let named_map = meta.get("env").is_some_and(|e| e.split(':').nth(1).is_some_and(|m| !m.is_empty()));
         let meta_noise =
             meta_value(&meta, &file, "noise", None, |n: &f64| (0.0..=1.0).contains(n), "a probability in [0, 1]")?;
         let (kind, run_map, run_noise, obstacles, horizon, gamma) = match &run_dir {
@@ -108,8 +112,8 @@ impl Subject {
                 (t.env, Some(t.map), t.noise, t.obstacles, t.horizon, t.gamma)
             }
             None => {
-                let (kind, map, obstacles) =
-                    named.clone().unwrap_or((EnvKind::Racetrack, None, esrl_env::minigrid::DEFAULT_OBSTACLES));
+                let spec = named.clone().unwrap_or_default();
+                let (kind, map, obstacles) = (spec.kind, named_map.then_some(spec.map), spec.obstacles);
                 let task = kind.task_defaults();
                 let obstacles = meta_value(&meta, &file, "obstacles", Some(obstacles), |_| true, "a whole number")?;
                 let horizon = meta_value(
@@ -132,13 +136,13 @@ impl Subject {
                     kind,
                     map,
                     meta_noise,
-                    obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES),
+                    obstacles.unwrap_or(spec.obstacles),
                     horizon.unwrap_or(task.horizon),
                     gamma.unwrap_or(task.gamma),
                 )
             }
         };
-        let meta_map = meta.get("map").cloned().or_else(|| named.and_then(|n| n.1));
+        let meta_map = meta.get("map").cloned().or_else(|| named.filter(|_| named_map).map(|n| n.map));
         let map = map
             .map(str::to_string)
             .or(run_map)
@@ -152,8 +156,9 @@ impl Subject {
         } else {
             "the policy file's metadata"
         };
-        let env =
-            AnyEnv::load(kind, &map, noise, obstacles).with_context(|| format!("the map `{map}` named by {from}"))?;
+        let env = EnvSpec { kind, map: map.clone(), noise, obstacles }
+            .load()
+            .with_context(|| format!("the map `{map}` named by {from}"))?;
         if let (Some(d), None) = (&run_dir, map_flag) {
             check_trained_environment(d, &env, &map, meta.get("map"))?;
         }
@@ -162,10 +167,7 @@ impl Subject {
                 bail!("policy file {file}: metadata field `n_actions` = `{n}` but the network has {} outputs; fix or remove it", net.n_out());
             }
         }
-        let noise = match &env {
-            AnyEnv::Racetrack(e) => Some(e.noise()),
-            AnyEnv::MiniGrid(_) => None,
-        };
+        let noise = env.noise();
         Ok(Subject {
             policy: Policy { net, rule },
             policy_file: path,
@@ -200,20 +202,6 @@ fn check_trained_environment(dir: &Path, env: &AnyEnv, map: &str, meta_map: Opti
         );
     }
     Ok(())
-}
-
-/// Splits an environment name written by esrl (`racetrack:maze`, `minigrid:zigzag:6`) into
-/// kind, map and obstacle count.
-fn parse_env_name(name: &str, file: &str) -> Result<(EnvKind, Option<String>, usize)> {
-    let mut parts = name.split(':');
-    let kind = parts
-        .next()
-        .unwrap_or("")
-        .parse::<EnvKind>()
-        .map_err(|e| anyhow::anyhow!("policy file {file}: metadata field `env` = `{name}`: {e}"))?;
-    let map = parts.next().map(str::to_string);
-    let obstacles = parts.next().and_then(|v| v.parse().ok()).unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES);
-    Ok((kind, map, obstacles))
 }
 
 /// A metadata field of a policy file parsed and checked (`default` when absent): a value that

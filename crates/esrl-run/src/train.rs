@@ -81,7 +81,7 @@ fn writable_run_dir(dir: &Path) -> Result<()> {
 /// the first episode, not at the first stage.
 pub fn load_env(cfg: &RunConfig) -> Result<AnyEnv> {
     let t = &cfg.train;
-    let env = AnyEnv::load(t.env, &t.map, t.noise, t.obstacles)?;
+    let env = t.env_spec().load()?;
     if !cfg.stages.stage_points().is_empty() {
         with_env!(&env, e => esrl_stages::stage_task(e, &cfg.stages, t.seed, t.horizon, t.gamma, 1)
             .check_work(e, esrl_check::DEFAULT_MAX_STEPS)

@@ -21,6 +21,17 @@ pub enum StageKind {
     Epr,
 }
 
+impl StageKind {
+    /// The name in files and on the command line: `none`, `eid` or `epr`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StageKind::None => "none",
+            StageKind::Eid => "eid",
+            StageKind::Epr => "epr",
+        }
+    }
+}
+
 /// Which interval the return objective R is normalised over: E(r_min) = 0, E(r_max) = 1,
 /// linear between, clamped to [0, 1] (the paper's §3.1; see docs/decisions.md#return-normalisation).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -193,23 +204,23 @@ pub fn env_defaults(env: EnvKind) -> &'static [(&'static str, &'static str)] {
 }
 
 impl RunConfig {
+    /// The variant it trains.
+    pub fn variant(&self) -> crate::Variant {
+        crate::Variant {
+            algo: self.train.algo,
+            stages: self.stages.kind,
+            objective: (self.stages.kind != StageKind::None).then_some(self.stages.objective),
+        }
+    }
+
     /// The paper's name of this variant: DQN, EID^G_DQN, EPR^R_DDQN, ...
     pub fn variant_name(&self) -> String {
-        let base = self.train.algo.paper_name();
-        let obj = match self.stages.objective {
-            Property::Goal => "G",
-            Property::Return => "R",
-        };
-        match self.stages.kind {
-            StageKind::None => base.to_string(),
-            StageKind::Eid => format!("EID^{obj}_{base}"),
-            StageKind::Epr => format!("EPR^{obj}_{base}"),
-        }
+        self.variant().to_string()
     }
 
     /// A file-name-safe form of [`RunConfig::variant_name`]: dqn, eid-g-dqn, ...
     pub fn variant_slug(&self) -> String {
-        self.variant_name().to_lowercase().replace(['^', '_'], "-")
+        self.variant().slug()
     }
 
     /// Applies the algorithm's implied settings (see [`TrainConfig::apply_algo`]).

@@ -11,6 +11,7 @@
 //! point, before any checkpoint of that episode, so resumed runs never repeat or skip one.
 
 pub mod config;
+pub mod variant;
 
 pub use config::{env_defaults, ReturnRange, RunConfig, StageKind, StagesConfig};
 use esrl_check::{check_exact, check_statistical, CheckTask, Property, RegionResult, TaskError};
@@ -18,6 +19,7 @@ use esrl_env::{Environment, FiniteEnvironment, Purpose, Rng};
 use esrl_learn::{EpisodeRecord, Trainer};
 use esrl_nn::Policy;
 use std::ops::ControlFlow;
+pub use variant::{Family, Variant};
 
 /// Why a stage cannot run.
 #[derive(Debug, thiserror::Error)]

@@ -4,7 +4,7 @@
 use anyhow::Result;
 use clap::{Args, ValueEnum};
 use esrl_check::{Method, Property, DEFAULT_MAX_STATES, DEFAULT_MAX_STEPS};
-use esrl_env::{AnyEnv, EnvKind};
+use esrl_env::{AnyEnv, EnvKind, EnvSpec};
 pub use esrl_run::check::{resolve_threads, Regions};
 use esrl_run::check::{MethodChoice, MethodSettings};
 
@@ -27,15 +27,20 @@ pub struct EnvArgs {
 }
 
 impl EnvArgs {
-    /// The environment these flags name.
+    /// The environment these flags name, the kind's defaults where a flag is not given.
+    pub fn spec(&self) -> EnvSpec {
+        let default = EnvSpec::of(self.env.unwrap_or_default());
+        EnvSpec {
+            map: self.map.clone().unwrap_or(default.map),
+            noise: self.noise.or(default.noise),
+            obstacles: self.obstacles.unwrap_or(default.obstacles),
+            ..default
+        }
+    }
+
+    /// The environment these flags name, built.
     pub fn load(&self) -> Result<AnyEnv> {
-        let kind = self.env.unwrap_or(EnvKind::Racetrack);
-        Ok(AnyEnv::load(
-            kind,
-            self.map.as_deref().unwrap_or(""),
-            self.noise,
-            self.obstacles.unwrap_or(esrl_env::minigrid::DEFAULT_OBSTACLES),
-        )?)
+        Ok(self.spec().load()?)
     }
 }
 

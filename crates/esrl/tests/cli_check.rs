@@ -292,7 +292,7 @@ fn the_optimum_bounds_every_policy_and_grows_with_the_step_limit() {
         assert!((got - want).abs() <= tol, "{got} vs {want}");
     }
     let (ok, err) = esrl(&["optimal", "--env", "minigrid", "--out", s(&dir("opt-mg"))]);
-    assert!(!ok && err.contains("finite environment"), "{err}");
+    assert!(!ok && err.contains("finite environment") && err.contains("MiniGrid zigzag"), "{err}");
     // The optimum beside a check keeps within the check's state limit: here it is skipped,
     // with a note, and the check itself goes on.
     let small = dir("opt-small");

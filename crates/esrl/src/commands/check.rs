@@ -6,7 +6,7 @@ use crate::terminal::Terminal;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use esrl_check::{CheckTask, Property};
-use esrl_env::{with_env, AnyEnv, Environment};
+use esrl_env::{with_env, with_finite_env, EnvSpec, Environment, FiniteEnvironment};
 use esrl_report::results::{read_results, write_heatmaps};
 use esrl_report::write_atomic;
 use esrl_run::check::{execute, plan_task, summary_lines, CheckPlan};
@@ -131,7 +131,7 @@ pub fn plot(c: PlotCommand) -> Result<()> {
         PlotCommand::Heatmap(a) => {
             let f = read_results(&a.results)?;
             let noise = if f.env_kind.is_finite() { f.noise } else { None };
-            let env = AnyEnv::load(f.env_kind, &f.map, noise, f.obstacles)?;
+            let env = EnvSpec { kind: f.env_kind, map: f.map.clone(), noise, obstacles: f.obstacles }.load()?;
             let out = a.out.clone().unwrap_or_else(|| a.results.parent().unwrap_or(Path::new(".")).to_path_buf());
             std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
             with_env!(&env, e => {
@@ -149,9 +149,14 @@ pub fn plot(c: PlotCommand) -> Result<()> {
 /// `esrl export-chain`.
 pub fn export(a: ExportArgs) -> Result<()> {
     let subject = Subject::load(&a.policy, a.map.as_deref(), a.noise, a.greedy)?;
-    let AnyEnv::Racetrack(env) = &subject.env else {
-        bail!("export-chain needs a finite environment (Racetrack); MiniGrid's state space is too large to enumerate");
-    };
+    with_finite_env!(&subject.env, env => export_on(env, &subject, &a), _ => bail!(
+        "export-chain needs a finite environment: the state space of {} is too large to enumerate",
+        subject.env.describe().0
+    ))
+}
+
+/// [`export`] on the subject's finite environment `env`.
+fn export_on<E: FiniteEnvironment>(env: &E, subject: &Subject, a: &ExportArgs) -> Result<()> {
     let task = CheckTask::exact(vec![Property::Goal], (0..env.n_regions()).collect(), subject.horizon, subject.gamma);
     task.validate(env, &subject.policy)?;
     if a.max_states == 0 {
@@ -166,11 +171,11 @@ pub fn export(a: ExportArgs) -> Result<()> {
         })?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let header = format!(
-        "Exported by esrl {} from {} on {} (noise {}); T = {}.\nCheck e.g. P=? [F<={} \"goal\"] per initial state.",
+        "Exported by esrl {} from {} on {} ({}); T = {}.\nCheck e.g. P=? [F<={} \"goal\"] per initial state.",
         env!("CARGO_PKG_VERSION"),
         subject.policy_file.display(),
         env.name(),
-        env.noise(),
+        subject.env.describe().1,
         subject.horizon,
         subject.horizon
     );

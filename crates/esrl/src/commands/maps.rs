@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::BUILTIN_MAPS;
-use esrl_env::{with_env, AnyEnv, EnvKind, Environment, Racetrack};
+use esrl_env::{with_env, AnyEnv, EnvKind, EnvSpec, Environment, Racetrack};
 use esrl_report::mapview::{map_text, MapPicture};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -82,14 +82,11 @@ pub fn run(c: MapCommand) -> Result<()> {
 
 /// Loads a map or layout, with an optional selected-region overlay file.
 fn load_with_overlay(kind: EnvKind, map: &str, overlay: Option<&str>) -> Result<AnyEnv> {
-    let mut env = AnyEnv::load(kind, map, None, esrl_env::minigrid::DEFAULT_OBSTACLES)?;
+    let mut env = EnvSpec { map: map.into(), ..EnvSpec::of(kind) }.load()?;
     if let Some(path) = overlay {
         let text = esrl_env::files::read_text_limited(Path::new(path), esrl_env::files::MAX_MAP_BYTES, "overlay file")
             .with_context(|| format!("cannot read selected-region overlay {path}"))?;
-        match &mut env {
-            AnyEnv::Racetrack(t) => t.set_selected_overlay(path, &text)?,
-            AnyEnv::MiniGrid(g) => g.set_selected_overlay(path, &text)?,
-        }
+        env.set_selected_overlay(path, &text)?;
     }
     Ok(env)
 }
@@ -100,12 +97,7 @@ const MAX_SVG_CELLS: usize = 1 << 20;
 fn show(a: ShowArgs) -> Result<()> {
     let map = a.map.clone().unwrap_or_else(|| a.env.default_map().to_string());
     let env = load_with_overlay(a.env, &map, a.overlay.as_deref())?;
-    let (name, detail) = match &env {
-        AnyEnv::Racetrack(t) => (format!("Racetrack {}", t.map_name()), format!("noise {}", t.noise())),
-        AnyEnv::MiniGrid(g) => {
-            (format!("MiniGrid {}", g.layout_name()), format!("{} moving obstacles", g.n_obstacles()))
-        }
-    };
+    let (name, detail) = env.describe();
     with_env!(&env, e => show_on(e, &a, &name, &detail))
 }
 

@@ -4,7 +4,6 @@
 use crate::args::EnvArgs;
 use anyhow::{bail, Result};
 use clap::Args;
-use esrl_env::{AnyEnv, Environment};
 use esrl_run::optimal::{optimal, OptimalSettings};
 use std::path::PathBuf;
 
@@ -47,21 +46,12 @@ pub fn run(a: OptimalArgs) -> Result<()> {
         bail!("--obstacles applies to MiniGrid, which has no computable optimum; esrl optimal needs a Racetrack map");
     }
     let env = a.env.load()?;
-    let AnyEnv::Racetrack(e) = &env else {
-        bail!(
-            "esrl optimal needs a finite environment (Racetrack): MiniGrid's state space is far too large to enumerate"
-        );
-    };
-    let out = a.out.clone().unwrap_or_else(|| {
-        let stem = std::path::Path::new(&e.map_name()).file_stem().map(|s| s.to_string_lossy().into_owned());
-        PathBuf::from(format!("optimal-{}", stem.unwrap_or_default()))
-    });
-    let map = a.env.map.clone().unwrap_or_else(|| env.kind().default_map().into());
-    let done = optimal(e, map, a.env.noise, &settings, &out)?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("optimal-{}", a.env.spec().map_stem())));
+    let done = optimal(&env, a.env.spec().map, a.env.noise, &settings, &out)?;
     eprintln!(
-        "optimum on {} (noise {}), {} regions: MDP of {} states ({} expanded), {} transitions, T = {}, γ = {}",
-        e.name(),
-        e.noise(),
+        "optimum on {} ({}), {} regions: MDP of {} states ({} expanded), {} transitions, T = {}, γ = {}",
+        done.file.env,
+        env.describe().1,
         done.file.regions.len(),
         done.states,
         done.expanded,

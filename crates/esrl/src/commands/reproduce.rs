@@ -27,7 +27,7 @@ pub struct ReproduceArgs {
     /// Only these algorithm families (dqn: DQN, DQNPR and their stage variants; ddqn; a2c),
     /// comma-separated [default: all].
     #[arg(long, value_delimiter = ',')]
-    families: Vec<String>,
+    families: Vec<esrl_stages::Family>,
     /// Runs at a time on this machine [default: one per core].
     #[arg(long, short)]
     jobs: Option<usize>,
