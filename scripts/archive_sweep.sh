@@ -4,14 +4,18 @@
 # final and best-window policies and their checks, training intensity, the sweep's state
 # records), and what an audit needs besides: every run's per-episode record
 # (metrics-audit.csv: metrics.csv's start cell, steps, return and outcome, compressed with the
-# rest) and its stages/ folder (per stage: E per region, the new distribution, EPR's
-# replay shares; the summary). Checkpoints are left out. Unpacked at the same path, the sweep
+# rest), its stages/ folder (per stage: E per region, the new distribution, EPR's replay
+# shares; the summary) and, for a baseline, the evaluations of its policy snapshots that
+# `esrl reproduce` made for the learning curves (baseline-curve.csv). Checkpoints are left out. Unpacked at the same path, the sweep
 # continues where it stopped: finished runs stay done, the others train from the start.
 #
 #
 # Archives are written once and never rewritten (a rewritten archive counts again against a
 # submission's size): runs already packed in EARLIER archives are left out, so the archive of
-# a later stop holds only the runs finished since; restore them all, oldest first.
+# a later stop holds only the runs finished since; restore them all, oldest first. A run counts
+# as packed when an earlier archive holds a run of the same name in a sweep of the same name
+# (`.../SWEEP/.sweep/state/RUN.json`), wherever that sweep lay: a reproduce directory that
+# copied in runs of another (with their records) leaves them to that one's archives.
 #
 #   scripts/archive_sweep.sh SWEEP_DIR OUT.tar.xz [EARLIER.tar.xz ...]
 #   tar -xJf OUT.tar.xz -C /        # restores SWEEP_DIR (absolute paths are kept)
@@ -37,8 +41,8 @@ trap 'rm -rf "$list" "$audits" "$stage" "$packed"' EXIT
 n=0
 for record in "$dir"/.sweep/state/*.json; do
   grep -q '"state": "done"' "$record" || continue
-  grep -qxF "${record#/}" "$packed" && continue
   name=$(basename "$record" .json)
+  grep -qE "(^|/)$(basename "$dir")/\.sweep/state/$name\.json\$" "$packed" && continue
   run="$dir/runs/$name"
   [ -f "$run/config.toml" ] || continue
   echo "${record#/}" >> "$list"
@@ -52,7 +56,7 @@ for record in "$dir"/.sweep/state/*.json; do
     cut -d, -f2-5,7 "$run/metrics.csv" > "$stage$run/metrics-audit.csv"
     echo "${run#/}/metrics-audit.csv" >> "$audits"
   fi
-  for f in config.toml policy.safetensors policy-best.safetensors intensity.csv; do
+  for f in config.toml policy.safetensors policy-best.safetensors intensity.csv baseline-curve.csv; do
     [ -f "$run/$f" ] && echo "${run#/}/$f" >> "$list"
   done
   # Every check of the run (check/, check-best/, check-paper/, and checks made for a study,

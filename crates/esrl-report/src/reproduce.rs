@@ -41,6 +41,26 @@ pub struct RunData {
     pub states: Vec<f64>,
     /// Per stage: (episode, mean E, mean E over the selected regions).
     pub stages: Vec<(u64, f64, f64)>,
+    /// A baseline's (a run without stages) policy snapshots evaluated at its variants' stage
+    /// points, for both objectives; empty for a run with stages.
+    pub baseline_curve: Vec<CurvePoint>,
+}
+
+/// A baseline's policy snapshot evaluated: mean E over all regions and over the selected
+/// ones, for the goal objective (the goal probability) and the return objective (the
+/// normalised return), as a stage evaluates its variant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CurvePoint {
+    /// The snapshot's episode.
+    pub episode: u64,
+    /// Mean E for the goal objective.
+    pub goal: f64,
+    /// The same over the selected regions.
+    pub goal_selected: f64,
+    /// Mean E for the return objective.
+    pub ret: f64,
+    /// The same over the selected regions.
+    pub ret_selected: f64,
 }
 
 /// A map's picture data.
@@ -879,8 +899,9 @@ fn quartiles(mut v: Vec<f64>) -> (f64, f64, f64) {
 }
 
 /// Learning curves: per map and variant with stages, the median and interquartile range of
-/// each stage's mean E over seeds: one chart per map and objective (PNG, SVG), and the
-/// numbers behind it.
+/// each stage's mean E over seeds, and beside them every baseline of the map evaluated at the
+/// same episodes (its snapshots, for the chart's objective): one chart per map and objective
+/// (PNG, SVG), and the numbers behind it.
 fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
     let mut groups: BTreeMap<(String, String), Vec<&RunData>> = BTreeMap::new();
     for r in runs.iter().filter(|r| !r.stages.is_empty()) {
@@ -902,6 +923,36 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
             .entry((map.clone(), obj))
             .or_default()
             .push(crate::curves::Series { label: format!("{variant} ({} seeds)", rs.len()), points });
+    }
+    // The baselines of each map, on each objective's scale.
+    let mut baselines: BTreeMap<(String, String), Vec<&RunData>> = BTreeMap::new();
+    for r in runs.iter().filter(|r| r.stages.is_empty() && !r.baseline_curve.is_empty()) {
+        baselines.entry((r.map.clone(), r.variant.clone())).or_default().push(r);
+    }
+    let baseline_points = |rs: &[&RunData], obj: char, selected: bool| -> Vec<(f64, f64, f64, f64)> {
+        let n = rs.iter().map(|r| r.baseline_curve.len()).min().unwrap_or(0);
+        (0..n)
+            .map(|s| {
+                let value = |p: &CurvePoint| match (obj, selected) {
+                    ('G', false) => p.goal,
+                    ('G', true) => p.goal_selected,
+                    (_, false) => p.ret,
+                    (_, true) => p.ret_selected,
+                };
+                let (m, q1, q3) = quartiles(rs.iter().map(|r| value(&r.baseline_curve[s])).collect());
+                (rs[0].baseline_curve[s].episode as f64, m, q1, q3)
+            })
+            .collect()
+    };
+    for ((map, obj), series) in charts.iter_mut() {
+        for ((bmap, variant), rs) in &baselines {
+            if bmap == map {
+                series.push(crate::curves::Series {
+                    label: format!("{variant} ({} seeds, snapshots)", rs.len()),
+                    points: baseline_points(rs, *obj, false),
+                });
+            }
+        }
     }
     for ((map, obj), series) in charts {
         let stem = format!("curves-{}-{}", slug(&map), obj.to_ascii_lowercase());
@@ -927,6 +978,30 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
                 format!("{m:.3} [{q1:.3}, {q3:.3}]")
             };
             let _ = writeln!(md, "| {} | {} | {} | {} |", s + 1, rs[0].stages[s].0, q(&|x| x.1), q(&|x| x.2));
+        }
+    }
+    for ((map, variant), rs) in &baselines {
+        let _ = writeln!(
+            md,
+            "\n**{variant} on {map}** ({} seeds, no stages): its policy snapshots at the same episodes, mean E for each objective, median [IQR]\n",
+            rs.len()
+        );
+        md.push_str("| episode | mean E, goal | mean E, goal, selected | mean E, return | mean E, return, selected |\n|---|---|---|---|---|\n");
+        let cols: Vec<Vec<(f64, f64, f64, f64)>> = [('G', false), ('G', true), ('R', false), ('R', true)]
+            .iter()
+            .map(|&(o, sel)| baseline_points(rs, o, sel))
+            .collect();
+        for s in 0..cols[0].len() {
+            let cell = |c: &Vec<(f64, f64, f64, f64)>| format!("{:.3} [{:.3}, {:.3}]", c[s].1, c[s].2, c[s].3);
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} |",
+                cols[0][s].0,
+                cell(&cols[0]),
+                cell(&cols[1]),
+                cell(&cols[2]),
+                cell(&cols[3])
+            );
         }
     }
     Ok(md)
@@ -1099,7 +1174,7 @@ measure compared (the largest; for the variance the smallest), so each row may p
         md.push_str("\n## The optimum\n\nWhat every variant reaches of the best any policy can do (value iteration on the full MDP, `esrl optimal`, for the same T and γ), and where it falls short: the regret per region.\n");
         md.push_str(&optimum);
     }
-    md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
+    md.push_str("\n## Learning curves\n\nThe evaluation of every stage (mean E over all regions and over the selected ones), per variant: median and interquartile range over seeds. Beside them, each baseline of the map (a run without stages) at the same episodes: the policy snapshot its training wrote there, checked as a stage checks its variant (the stages' method, ε and κ, each run's return clamped to the normalisation interval), so a variant and its baseline are one estimator on one scale. Up to the first stage a variant and its base algorithm train the same episodes, so their first points evaluate the same policy. A curve still rising at the last stage means the budget was too short for the variant to settle.\n");
     md.push_str(&learning_curves(runs, out)?);
     write_atomic(&out.join("report.md"), md.as_bytes())?;
     write_atomic(&out.join("report.html"), to_html(&md, out).as_bytes())?;
@@ -1276,6 +1351,7 @@ mod tests {
             starts: vec![1.0, 1.0, 1.0, 1.0],
             states: vec![1.0, 1.0, 2.0, 4.0],
             stages: vec![],
+            baseline_curve: Vec::new(),
         }
     }
 

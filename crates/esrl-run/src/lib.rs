@@ -4,12 +4,13 @@
 //! what a check is about ([`subject`]), the one check runner ([`check`]), the exact optimum
 //! ([`optimal`]), training a run
 //! into its directory ([`train`]), sweeps and their local executor ([`sweep`]), what `reproduce` reads back from a run
-//! ([`reproduce`]), the model as a JSON-lines service ([`model_service`]),
+//! ([`reproduce`]) and a baseline's learning curve from its policy snapshots ([`curve`]), the model as a JSON-lines service ([`model_service`]),
 //! the benchmarks ([`bench`]), how long work learns that its user asked it to stop ([`interrupt`]) and how esrl starts
 //! itself as a child process ([`process`]). It depends on no command-line or Python crate.
 
 pub mod bench;
 pub mod check;
+pub mod curve;
 pub mod interrupt;
 pub mod model_service;
 pub mod observe;

@@ -275,6 +275,11 @@ pub fn load_run(
         ret: res.regions.iter().map(|r| r.ret.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
         starts,
         states,
+        baseline_curve: if stages.is_empty() {
+            crate::curve::baseline_curve(dir, &cfg, &env, observer)?
+        } else {
+            Vec::new()
+        },
         stages,
     };
     Ok((run, how))

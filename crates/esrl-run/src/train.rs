@@ -373,6 +373,7 @@ fn train<E: Environment, V: Evaluator<E>>(
     observer.start(&format!("{} {}", cfg.variant_name(), env.name()), episodes);
     observer.progress(trainer.episode, "");
     let mut recent = std::collections::VecDeque::with_capacity(100);
+    let curve_points = crate::curve::curve_points(cfg);
     let every = if cfg.train.checkpoint_every == 0 { u64::MAX } else { cfg.train.checkpoint_every };
     let every_time = (cfg.train.checkpoint_minutes > 0.0)
         .then(|| std::time::Duration::from_secs_f64(cfg.train.checkpoint_minutes * 60.0));
@@ -416,6 +417,11 @@ fn train<E: Environment, V: Evaluator<E>>(
                 // stay at fixed episode counts, so the run's files do not depend on timing.
                 save_state(t, dir, text).map_err(|e| format!("{e:#}"))?;
                 last_checkpoint = std::time::Instant::now();
+            }
+            if !checkpoint_now && t.episode < episodes && curve_points.contains(&t.episode) {
+                // At every stage point a snapshot, with stages or without: a baseline's
+                // learning curve is read from them (`crate::curve`).
+                write_snapshot(t, cfg, dir).map_err(|e| format!("{e:#}"))?;
             }
             if p.progress_lines && last_progress.is_none_or(|l| l.elapsed().as_secs_f64() >= 0.5) {
                 // The executor reads these; when it is gone, stop as if interrupted.
@@ -551,10 +557,7 @@ pub fn policy_metadata<E: Environment>(env: &E, cfg: &RunConfig, rule: &str, epi
 /// `last`, the final policy.safetensors before the state that marks the run complete.
 fn save<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str, last: bool) -> Result<()> {
     check_finite(t)?;
-    let policy = t.policy();
-    let meta = policy_metadata(t.env(), cfg, policy.rule.as_str(), t.episode);
-    let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
-    write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
+    let bytes = write_snapshot(t, cfg, dir)?;
     if last {
         // The best network by the training window, beside the final one (written first: the
         // final policy marks a finished run's files as in place).
@@ -567,6 +570,16 @@ fn save<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, text: &str,
         write_atomic(&dir.join("policy.safetensors"), &bytes)?;
     }
     save_state(t, dir, text)
+}
+
+/// Writes the policy snapshot of the current episode (`checkpoints/policy-EPISODE.safetensors`)
+/// and returns its bytes.
+fn write_snapshot<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path) -> Result<Vec<u8>> {
+    let policy = t.policy();
+    let meta = policy_metadata(t.env(), cfg, policy.rule.as_str(), t.episode);
+    let bytes = esrl_nn::to_safetensors(&policy.net, &meta);
+    write_atomic(&dir.join("checkpoints").join(format!("policy-{:07}.safetensors", t.episode)), &bytes)?;
+    Ok(bytes)
 }
 
 /// Refuses to save a diverged network (it would replace the last good checkpoint).

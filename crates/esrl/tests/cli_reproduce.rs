@@ -64,6 +64,20 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     assert!(rows.len() >= 10, "{report}");
     assert!(rows.iter().all(|r| verdicts.iter().any(|v| r.trim_end().ends_with(&format!("{v} |")))), "{rows:?}");
     assert!(report.contains("## Learning curves") && report.contains("EID^R_DQN on maze"));
+    // A baseline's curve: its snapshots at the stage points (P = 50 and P + L = 100 here),
+    // checked as a stage checks. Up to P a variant trains what its base algorithm trains, so
+    // DQN's first point and EID^G_DQN's first stage evaluate one policy: two estimates of one
+    // mean E (606 regions, 21 runs each at ε = 0.3) that must agree closely.
+    let runs = out.join("sweeps/racetrack-0/runs");
+    let curve = std::fs::read_to_string(runs.join("maze-dqn-seed1/baseline-curve.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = curve.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.iter().map(|r| r[0]).collect::<Vec<_>>(), ["50", "100"], "{curve}");
+    let stage = std::fs::read_to_string(runs.join("maze-eid-g-dqn-seed1/stages/summary.csv")).unwrap();
+    let first: Vec<&str> = stage.lines().nth(1).unwrap().split(',').collect();
+    let (baseline, staged): (f64, f64) = (rows[0][3].parse().unwrap(), first[3].parse().unwrap());
+    assert_eq!(first[1], "50");
+    assert!((baseline - staged).abs() < 0.05, "DQN's snapshot {baseline} against EID^G's stage {staged}");
+    assert!(report.contains("**DQN on maze** (2 seeds, no stages)"), "{report}");
     // What the rule says and what came after the first results: a two-sided test whose
     // verdict checks the sign, Holm per figure and over the report, Welch beside it, the
     // DQNPR disclosure, the claims of the text with the optimum on Maze.

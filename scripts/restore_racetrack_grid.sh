@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Restores the Racetrack grid of docs/results.md (issue 24) from docs/results/ on a fresh
+# machine, so that `esrl reproduce --seeds 8 --only maze,river-deadend,barto-big --jobs 1
+# --out /work/runs/repro-racetrack` continues it and `--report-only` rewrites its report.
+#
+# The grid's directory holds runs that other directories trained first: the Maze DQN-family
+# re-run (repro-dqn-maze-*.tar.xz, with its baselines' curves in repro-dqn-maze-curves.tar.xz)
+# and the first DDQN runs (repro-ddqn-a2c-racetrack-1.tar.xz). Those archives restore their
+# own directories; this script copies their finished runs into the grid's with their sweep
+# records (a run is done for a sweep only with its record in .sweep/state), then unpacks the
+# grid's own archives (repro-racetrack-*.tar.xz, the runs trained in the grid's directory;
+# scripts/archive_sweep.sh left the copied runs out of them), oldest first.
+#
+#   scripts/restore_racetrack_grid.sh [RESULTS_DIR]    # default: docs/results
+set -euo pipefail
+results=${1:-docs/results}
+out=/work/runs/repro-racetrack
+unpack() { for a in "$@"; do [ -f "$a" ] && tar -xJf "$a" -C /; done; return 0; }
+unpack "$results"/repro-dqn-maze-[0-9]*.tar.xz "$results"/repro-dqn-maze-curves.tar.xz
+unpack "$results"/repro-ddqn-a2c-racetrack-1.tar.xz
+# Copies the done runs of sweep directory $1 into $2, each with its record.
+copy_done() {
+  local from=$1 to=$2
+  mkdir -p "$to/runs" "$to/.sweep/state"
+  for record in "$from"/.sweep/state/*.json; do
+    grep -q '"state": "done"' "$record" || continue
+    local name
+    name=$(basename "$record" .json)
+    [ -e "$to/runs/$name" ] && continue
+    cp -a "$from/runs/$name" "$to/runs/" && cp -a "$record" "$to/.sweep/state/"
+  done
+}
+copy_done /work/runs/repro-dqn-maze/sweeps/racetrack-0 "$out/sweeps/racetrack-0"
+copy_done /work/runs/repro-ddqn-a2c/sweeps/racetrack-1 "$out/sweeps/racetrack-1"
+# shellcheck disable=SC2012 # archive names are ours: repro-racetrack-N.tar.xz
+for a in $(ls "$results"/repro-racetrack-[0-9]*.tar.xz 2>/dev/null | sort -V); do
+  tar -xJf "$a" -C /
+done
+echo "restored $out: $(ls "$out"/sweeps/*/.sweep/state/*.json 2>/dev/null | wc -l) run records"
