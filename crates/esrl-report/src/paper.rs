@@ -581,7 +581,6 @@ mod tests {
         for (number, tests) in FIGURES.iter().map(|f| (f.number, f.tests)).chain(added).chain(text) {
             for t in tests {
                 for v in [t.variant, t.baseline].into_iter().filter(|v| !v.is_empty()) {
-                    assert!(v.parse::<esrl_stages::Variant>().is_ok(), "Fig. {number}: {v}");
                     assert!(
                         GRID.iter().any(|b| b.maps.contains(&t.map) && b.variants.contains(&v)),
                         "Fig. {number}: {v} on {} is not in the grid",

@@ -1,11 +1,11 @@
-//! Files of evaluation stages and training intensity in a run directory.
+//! Files of evaluation stages and training intensity in a run directory, written from
+//! values ([`StageHeader`], [`StageRecord`], [`Intensity`]): this crate knows neither the
+//! learners nor the stage loop.
 
 use crate::mapview::{HeatValues, MapPicture};
 use crate::write_atomic;
-use esrl_check::Property;
+use esrl_check::{Method, Property, RegionResult};
 use esrl_env::{Cell, Environment};
-use esrl_stages::StageOutcome;
-use esrl_stages::{RunConfig, StageKind};
 use std::fmt::Write as _;
 use std::io::Result;
 use std::path::Path;
@@ -16,20 +16,56 @@ fn create_dir(dir: &Path) -> Result<()> {
         .map_err(|e| std::io::Error::new(e.kind(), format!("cannot create {}: {e}", dir.display())))
 }
 
+/// What a run's stage files say of it and of its stages: values from its configuration.
+#[derive(Clone, Debug)]
+pub struct StageHeader {
+    /// The paper's name of the variant (EID^G_DQN, ...).
+    pub variant: String,
+    /// What a stage reweights: `start` (EID), `replay` (EPR) or `none`.
+    pub distribution_kind: &'static str,
+    /// The stages' objective.
+    pub objective: Property,
+    /// Their checking method.
+    pub method: Method,
+    /// Their ε (in units of E).
+    pub eps: f64,
+    /// Their κ.
+    pub kappa: f64,
+    /// The return normalisation's name (`rewards` or `bounds`).
+    pub return_range: &'static str,
+    /// Whether each run's return is clamped to the normalisation interval.
+    pub clamp_each_run: bool,
+    /// The normalisation interval [r_min, r_max].
+    pub return_interval: (f64, f64),
+}
+
+/// One stage's outcome, as its files record it.
+#[derive(Clone, Copy, Debug)]
+pub struct StageRecord<'a> {
+    /// Stage number, from 1.
+    pub index: usize,
+    /// Episodes trained when it ran.
+    pub episode: u64,
+    /// Its wall time.
+    pub seconds: f64,
+    /// The check's result per region.
+    pub results: &'a [RegionResult],
+    /// E per region.
+    pub values: &'a [f64],
+    /// The new start or replay distribution (empty without one).
+    pub distribution: &'a [f64],
+}
+
 /// Writes `stages/stage-NN/`: the stage's E per region (JSON, CSV, heat map), the new start or
 /// replay distribution, and `stage.json` with its episode count and wall time.
-pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &StageOutcome) -> Result<()> {
+pub fn write_stage<E: Environment>(env: &E, h: &StageHeader, dir: &Path, o: &StageRecord) -> Result<()> {
     let sdir = dir.join("stages").join(format!("stage-{:02}", o.index));
     create_dir(&sdir)?;
     let selected = env.selected();
     let sel: Vec<f64> = o.values.iter().zip(selected).filter(|(_, &s)| s).map(|(v, _)| *v).collect();
     let mean = o.values.iter().sum::<f64>() / o.values.len().max(1) as f64;
     let mean_sel = if sel.is_empty() { f64::NAN } else { sel.iter().sum::<f64>() / sel.len() as f64 };
-    let dist_kind = match cfg.stages.kind {
-        StageKind::Eid => "start",
-        StageKind::Epr => "replay",
-        StageKind::None => "none",
-    };
+    let dist_kind = h.distribution_kind;
     let mut csv = format!("region,row,col,selected,E,estimate,lo,hi,runs,{dist_kind}_probability\n");
     for (k, r) in o.results.iter().enumerate() {
         let e = r.goal.as_ref().or(r.ret.as_ref());
@@ -51,17 +87,17 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &Sta
     }
     write_atomic(&sdir.join("evaluation.csv"), csv.as_bytes())?;
     let json = serde_json::json!({
-        "variant": cfg.variant_name(),
+        "variant": h.variant,
         "stage": o.index,
         "episode": o.episode,
         "seconds": o.seconds,
-        "objective": cfg.stages.objective.as_str(),
-        "method": cfg.stages.method.as_str(),
-        "eps": cfg.stages.eps,
-        "return_range": cfg.stages.return_range.as_str(),
-        "clamp_each_run": cfg.stages.clamp_each_run,
-        "return_interval": cfg.stages.return_range.interval(env.rewards(), cfg.train.gamma, cfg.train.horizon),
-        "kappa": cfg.stages.kappa,
+        "objective": h.objective.as_str(),
+        "method": h.method.as_str(),
+        "eps": h.eps,
+        "return_range": h.return_range,
+        "clamp_each_run": h.clamp_each_run,
+        "return_interval": h.return_interval,
+        "kappa": h.kappa,
         "mean_E": mean,
         "mean_E_selected": if mean_sel.is_nan() { serde_json::Value::Null } else { mean_sel.into() },
         "E": o.values,
@@ -73,7 +109,7 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &Sta
         &sdir.join("stage.json"),
         serde_json::to_string_pretty(&json).map_err(std::io::Error::other)?.as_bytes(),
     )?;
-    let label = match cfg.stages.objective {
+    let label = match h.objective {
         Property::Goal => "E = goal probability",
         Property::Return => "E = normalised return",
     };
@@ -81,10 +117,10 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &Sta
         layout: env.layout(),
         region_cells: env.region_cells(),
         selected: Some(selected),
-        heat: Some(HeatValues { values: o.values.clone(), lo: 0.0, hi: 1.0, label: label.into(), diverging: false }),
+        heat: Some(HeatValues { values: o.values.to_vec(), lo: 0.0, hi: 1.0, label: label.into(), diverging: false }),
         title: vec![
-            format!("{} on {}: stage {} after {} episodes", cfg.variant_name(), env.name(), o.index, o.episode),
-            format!("method {}  eps {}  kappa {}", cfg.stages.method.as_str(), cfg.stages.eps, cfg.stages.kappa),
+            format!("{} on {}: stage {} after {} episodes", h.variant, env.name(), o.index, o.episode),
+            format!("method {}  eps {}  kappa {}", h.method.as_str(), h.eps, h.kappa),
         ],
     };
     write_atomic(&sdir.join("evaluation.png"), &pic.to_png())?;
@@ -93,13 +129,13 @@ pub fn write_stage<E: Environment>(env: &E, cfg: &RunConfig, dir: &Path, o: &Sta
         let max = o.distribution.iter().copied().fold(0.0, f64::max);
         let pic = MapPicture {
             heat: Some(HeatValues {
-                values: o.distribution.clone(),
+                values: o.distribution.to_vec(),
                 lo: 0.0,
                 hi: max,
                 label: format!("{dist_kind} probability"),
                 diverging: false,
             }),
-            title: vec![format!("{}: {} distribution after stage {}", cfg.variant_name(), dist_kind, o.index)],
+            title: vec![format!("{}: {} distribution after stage {}", h.variant, dist_kind, o.index)],
             ..pic
         };
         write_atomic(&sdir.join("distribution.png"), &pic.to_png())?;
@@ -151,7 +187,7 @@ pub struct Intensity<'a> {
 
 /// Writes training intensity: per cell, episodes started there and states on it used for
 /// learning (CSV and two heat maps).
-pub fn write_intensity<E: Environment>(env: &E, t: &Intensity, cfg: &RunConfig, dir: &Path) -> Result<()> {
+pub fn write_intensity<E: Environment>(env: &E, t: &Intensity, variant: &str, dir: &Path) -> Result<()> {
     let layout = env.layout();
     let mut starts = vec![0u64; layout.cells.len()];
     for (k, &(r, c)) in env.region_cells().iter().enumerate() {
@@ -173,7 +209,7 @@ pub fn write_intensity<E: Environment>(env: &E, t: &Intensity, cfg: &RunConfig, 
         let _ = writeln!(csv, "{},{},{kind},{},{}", i / layout.width, i % layout.width, starts[i], used[i]);
     }
     write_atomic(&dir.join("intensity.csv"), csv.as_bytes())?;
-    let name = cfg.variant_name();
+    let name = variant;
     for (stem, per_cell, label) in [
         ("intensity-starts", &starts, "episodes started"),
         ("intensity-used", &used.to_vec(), "states used for learning"),
@@ -326,7 +362,7 @@ fn read_replay_counters(path: &Path, n: usize) -> Result<(Vec<u64>, Vec<f64>)> {
 /// `replay-shares-measured.*`, one colour scale).
 pub fn write_replay_shares<E: Environment>(
     env: &E,
-    cfg: &RunConfig,
+    variant: &str,
     dir: &Path,
     stage: usize,
     now: &(Vec<u64>, Vec<f64>),
@@ -369,7 +405,7 @@ pub fn write_replay_shares<E: Environment>(
             }),
             title: vec![format!(
                 "{}: replay share per start region, {what}, stage {stage} to {} ({} draws)",
-                cfg.variant_name(),
+                variant,
                 if dir.join("stages").join(format!("stage-{:02}", stage + 1)).exists() { "next stage" } else { "end" },
                 dt
             )],

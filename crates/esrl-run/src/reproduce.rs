@@ -652,3 +652,26 @@ pub fn report(grid: &Grid, sweeps: &[BlockSweep], command: String, observer: &dy
     let markdown = write_report(&header, &runs, &maps, &dir)?;
     Ok(Collected { markdown, dir, runs: runs.len(), missing, not_done, skipped })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use esrl_report::paper::{ADDED, FIGURES, TEXT_CLAIMS};
+
+    #[test]
+    fn every_variant_the_grid_and_the_claims_name_is_a_variant_that_prints_back() {
+        let grid = GRID.iter().flat_map(|b| b.variants.iter().copied());
+        let claims = FIGURES
+            .iter()
+            .flat_map(|f| f.tests)
+            .chain(ADDED.iter().flat_map(|a| a.tests))
+            .chain(TEXT_CLAIMS.iter().flat_map(|t| t.tests))
+            .flat_map(|c| [c.variant, c.baseline]);
+        for name in grid.chain(claims).filter(|v| !v.is_empty()) {
+            let v: Variant = name.parse().unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(v.to_string(), name);
+        }
+        assert_eq!(family_of("DQNPR"), Family::Dqn);
+        assert_eq!(family_of("EPR^G_DDQN"), Family::Ddqn);
+    }
+}

@@ -451,7 +451,16 @@ fn train<E: Environment, V: Evaluator<E>>(
                 "stage {}/{} after {} episodes: mean E {:.4} ({:.2} s)",
                 outcome.index, cfg.stages.count, outcome.episode, mean, outcome.seconds
             ));
-            esrl_report::stagefiles::write_stage(t.env(), cfg, dir, outcome).map_err(|e| format!("{e:#}"))?;
+            let record = esrl_report::stagefiles::StageRecord {
+                index: outcome.index,
+                episode: outcome.episode,
+                seconds: outcome.seconds,
+                results: &outcome.results,
+                values: &outcome.values,
+                distribution: &outcome.distribution,
+            };
+            esrl_report::stagefiles::write_stage(t.env(), &stage_header(t.env(), cfg), dir, &record)
+                .map_err(|e| format!("{e:#}"))?;
             let mut b = board.borrow_mut();
             board_stage(t.env(), cfg.stages.kind, outcome, &mut b).and_then(|_| b.flush()).map_err(board_error)?;
             replay_shares(t, cfg, dir, outcome.index).map_err(|e| format!("{e:#}"))
@@ -505,7 +514,27 @@ fn write_intensity<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path) 
         used_per_cell: t.used_per_cell(),
         episode: t.episode,
     };
-    Ok(esrl_report::stagefiles::write_intensity(t.env(), &intensity, cfg, dir)?)
+    Ok(esrl_report::stagefiles::write_intensity(t.env(), &intensity, &cfg.variant_name(), dir)?)
+}
+
+/// What the stage files say of this run, from its configuration.
+fn stage_header<E: Environment>(env: &E, cfg: &RunConfig) -> esrl_report::stagefiles::StageHeader {
+    let st = &cfg.stages;
+    esrl_report::stagefiles::StageHeader {
+        variant: cfg.variant_name(),
+        distribution_kind: match st.kind {
+            StageKind::Eid => "start",
+            StageKind::Epr => "replay",
+            StageKind::None => "none",
+        },
+        objective: st.objective,
+        method: st.method,
+        eps: st.eps,
+        kappa: st.kappa,
+        return_range: st.return_range.as_str(),
+        clamp_each_run: st.clamp_each_run,
+        return_interval: st.return_range.interval(env.rewards(), cfg.train.gamma, cfg.train.horizon),
+    }
 }
 
 /// The final policy and the best one by the training window.
@@ -522,7 +551,7 @@ fn replay_shares<E: Environment>(t: &Trainer<E>, cfg: &RunConfig, dir: &Path, in
     }
     let Some(now) = t.replay_draws() else { return Ok(()) };
     if index > 1 {
-        esrl_report::stagefiles::write_replay_shares(t.env(), cfg, dir, index - 1, &now)?;
+        esrl_report::stagefiles::write_replay_shares(t.env(), &cfg.variant_name(), dir, index - 1, &now)?;
     }
     if index as u64 <= cfg.stages.count {
         esrl_report::stagefiles::write_replay_counters(dir, index, &now.0, &now.1)?;

@@ -21,10 +21,25 @@ fn graph() -> BTreeMap<String, BTreeSet<String>> {
     g
 }
 
+/// Every esrl crate `c` depends on, directly or through others.
+fn closure(g: &BTreeMap<String, BTreeSet<String>>, c: &str) -> BTreeSet<String> {
+    let mut seen = BTreeSet::new();
+    let mut todo = vec![c.to_string()];
+    while let Some(x) = todo.pop() {
+        for d in g.get(&x).unwrap_or_else(|| panic!("no crate {x}")) {
+            if seen.insert(d.clone()) {
+                todo.push(d.clone());
+            }
+        }
+    }
+    seen
+}
+
 #[test]
 fn the_layers_point_one_way() {
     let g = graph();
     let deps = |c: &str| g.get(c).unwrap_or_else(|| panic!("no crate {c}")).clone();
+    let all = |c: &str| closure(&g, c);
     let set = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<BTreeSet<String>>();
     // The bottom: random streams and hashing, and file handling, depend on no esrl crate.
     assert_eq!(deps("esrl-rng"), set(&[]));
@@ -35,10 +50,13 @@ fn the_layers_point_one_way() {
     // The checker never depends on the learners, nor they on it.
     assert!(!deps("esrl-check").contains("esrl-learn"));
     assert!(!deps("esrl-learn").contains("esrl-check"));
-    // Files and pictures are made from values: no learner needed.
-    assert!(!deps("esrl-report").contains("esrl-learn"), "{:?}", deps("esrl-report"));
+    // Files and pictures are made from values: neither the learners nor the stage loop, not
+    // even through another crate.
+    for below in ["esrl-learn", "esrl-stages"] {
+        assert!(!all("esrl-report").contains(below), "esrl-report reaches {below}: {:?}", all("esrl-report"));
+    }
     // Sweeps run esrl processes: file handling and hashing, none of the learning stack.
-    assert_eq!(deps("esrl-sweep"), set(&["esrl-io", "esrl-rng"]));
+    assert_eq!(all("esrl-sweep"), set(&["esrl-io", "esrl-rng"]));
     // No library depends on a front end (the binary's crate or the Python module).
     for (c, d) in &g {
         if c != "esrl" && c != "esrl-py" {
