@@ -10,10 +10,10 @@
 //! trainings in one row; the best training is one run, chosen by its variant's objective,
 //! with all its measures.
 
-use crate::barchart::{Bar, BarChart};
 use crate::write_atomic;
 use esrl_check::stats::mean_interval;
 use esrl_check::Method;
+use esrl_plot::barchart::{Bar, BarChart};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;

@@ -11,13 +11,13 @@
 //! spread), *missing* with fewer than two paired seeds. The Wilcoxon signed-rank p-value
 //! (exact) and its Holm adjustment are reported beside it as a check that needs no normality.
 
-use crate::barchart::{Bar, BarChart};
 use crate::compare::share;
-use crate::mapview::{HeatValues, MapPanels, Panel};
 use crate::paired::{binomial_two_sided, holm, paired, Paired};
 use crate::paper::{Claim, Direction, Figure, Kind, Measure, Panels, ADDED, FIGURES, SOLVED_THRESHOLD, TEXT_CLAIMS};
 use crate::write_atomic;
 use esrl_env::GridLayout;
+use esrl_plot::barchart::{Bar, BarChart};
+use esrl_plot::mapview::{HeatValues, MapPanels, Panel};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -909,7 +909,7 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
     }
     let mut md = String::new();
     // Charts: per map and objective (R or G), every variant with stages.
-    let mut charts: BTreeMap<(String, char), Vec<crate::curves::Series>> = BTreeMap::new();
+    let mut charts: BTreeMap<(String, char), Vec<esrl_plot::curves::Series>> = BTreeMap::new();
     for ((map, variant), rs) in &groups {
         let obj = if variant.contains("^G") { 'G' } else { 'R' };
         let stages = rs.iter().map(|r| r.stages.len()).min().unwrap_or(0);
@@ -922,7 +922,7 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
         charts
             .entry((map.clone(), obj))
             .or_default()
-            .push(crate::curves::Series { label: format!("{variant} ({} seeds)", rs.len()), points });
+            .push(esrl_plot::curves::Series { label: format!("{variant} ({} seeds)", rs.len()), points });
     }
     // The baselines of each map, on each objective's scale.
     let mut baselines: BTreeMap<(String, String), Vec<&RunData>> = BTreeMap::new();
@@ -947,7 +947,7 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
     for ((map, obj), series) in charts.iter_mut() {
         for ((bmap, variant), rs) in &baselines {
             if bmap == map {
-                series.push(crate::curves::Series {
+                series.push(esrl_plot::curves::Series {
                     label: format!("{variant} ({} seeds, snapshots)", rs.len()),
                     points: baseline_points(rs, *obj, false),
                 });
@@ -956,7 +956,7 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
     }
     for ((map, obj), series) in charts {
         let stem = format!("curves-{}-{}", slug(&map), obj.to_ascii_lowercase());
-        let chart = crate::curves::CurveChart {
+        let chart = esrl_plot::curves::CurveChart {
             title: format!("Stage evaluations on {map}, objective {obj}"),
             xlabel: "episode of the stage".into(),
             ylabel: "mean E over all regions: median and interquartile range over seeds".into(),

@@ -1,10 +1,10 @@
 //! The files of a check: `results.json` (everything, read back by `esrl plot heatmap`),
 //! `results.csv` (one row per region) and heat maps per property (PNG and SVG).
 
-use crate::mapview::{HeatValues, MapPicture};
 use crate::write_atomic;
 use esrl_check::{ChainSize, CheckTask, Estimate, Method, Property, RegionResult, Summary};
 use esrl_env::{EnvKind, Environment};
+use esrl_plot::mapview::{HeatValues, MapPicture};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::Path;

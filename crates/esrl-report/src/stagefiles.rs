@@ -2,10 +2,10 @@
 //! values ([`StageHeader`], [`StageRecord`], [`Intensity`]): this crate knows neither the
 //! learners nor the stage loop.
 
-use crate::mapview::{HeatValues, MapPicture};
 use crate::write_atomic;
 use esrl_check::{Method, Property, RegionResult};
 use esrl_env::{Cell, Environment};
+use esrl_plot::mapview::{HeatValues, MapPicture};
 use std::fmt::Write as _;
 use std::io::Result;
 use std::path::Path;

@@ -55,6 +55,8 @@ fn the_layers_point_one_way() {
     for below in ["esrl-learn", "esrl-stages"] {
         assert!(!all("esrl-report").contains(below), "esrl-report reaches {below}: {:?}", all("esrl-report"));
     }
+    // Pictures are drawn from values and a map's grid: nothing above the environments.
+    assert!(all("esrl-plot").is_subset(&set(&["esrl-env", "esrl-rng", "esrl-io"])), "{:?}", all("esrl-plot"));
     // Sweeps run esrl processes: file handling and hashing, none of the learning stack.
     assert_eq!(all("esrl-sweep"), set(&["esrl-io", "esrl-rng"]));
     // No library depends on a front end (the binary's crate or the Python module).

@@ -4,7 +4,7 @@ use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use esrl_env::racetrack::BUILTIN_MAPS;
 use esrl_env::{with_env, AnyEnv, EnvKind, EnvSpec, Environment, Racetrack};
-use esrl_report::mapview::{map_text, MapPicture};
+use esrl_plot::mapview::{map_text, MapPicture};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
