@@ -67,11 +67,11 @@ fn mean_sd(v: &[f64]) -> (f64, f64) {
     (mean, sd)
 }
 
-/// 95 % Student-t interval of the mean of `v`.
+/// 95 % Student-t interval of the mean of `v` ([`esrl_check::stats::mean_interval`], the one
+/// Student-t interval of esrl).
 pub fn t_interval(v: &[f64]) -> (f64, f64) {
-    let (mean, sd) = mean_sd(v);
-    let half = t_quantile(0.975, (v.len() as f64) - 1.0) * sd / (v.len() as f64).sqrt();
-    (mean - half, mean + half)
+    let m = esrl_check::stats::mean_interval(v);
+    (m.mean - m.half, m.mean + m.half)
 }
 
 /// 95 % percentile bootstrap interval of the mean of `v` (`resamples` resamples from the
