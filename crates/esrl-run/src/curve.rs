@@ -48,6 +48,7 @@ pub fn baseline_curve(dir: &Path, cfg: &RunConfig, env: &AnyEnv, observer: &dyn 
     let method = format!("{} eps {} kappa {}", st.method.as_str(), st.eps, st.kappa);
     let mut rows = Vec::new();
     let mut changed = false;
+    let mut missing = Vec::new();
     for episode in curve_points(cfg) {
         let snapshot = dir.join("checkpoints").join(format!("policy-{episode:07}.safetensors"));
         let old = cached.iter().find(|(p, _, _)| p.episode == episode);
@@ -56,10 +57,7 @@ pub fn baseline_curve(dir: &Path, cfg: &RunConfig, env: &AnyEnv, observer: &dyn 
             Err(_) => {
                 match old {
                     Some(row) => rows.push(row.clone()),
-                    None => observer.note(&format!(
-                        "note: {} has no snapshot at episode {episode} and no value for it in {CURVE_FILE}; its curve leaves the point out",
-                        dir.display()
-                    )),
+                    None => missing.push(episode.to_string()),
                 }
                 continue;
             }
@@ -78,6 +76,14 @@ pub fn baseline_curve(dir: &Path, cfg: &RunConfig, env: &AnyEnv, observer: &dyn 
             .with_context(|| format!("evaluating the snapshot {} for the baseline's curve", snapshot.display()))?;
         rows.push((point, hash, method.clone()));
         changed = true;
+    }
+    if !missing.is_empty() {
+        observer.note(&format!(
+            "note: {} has neither a policy snapshot nor a value in {CURVE_FILE} at episode {}; its baseline curve leaves {} out",
+            dir.display(),
+            missing.join(", "),
+            if missing.len() == 1 { "it" } else { "them" }
+        ));
     }
     if changed || rows.len() != cached.len() {
         esrl_report::write_atomic(&file, render(&rows).as_bytes())
