@@ -33,9 +33,13 @@ pub struct BarChart {
 
 impl BarChart {
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
-        let (left, top, plot_h, bar_w, gap) = (70.0, 50.0, 260.0, 70.0, 30.0);
-        let text_w = (self.title.chars().count() as f64 * 16.0).max(self.note.chars().count() as f64 * 8.0) + 24.0;
-        let width = (left + self.bars.len() as f64 * (bar_w + gap) + gap).max(480.0).max(text_w);
+        let (left, top, plot_h, bar_w, gap): (f64, f64, f64, f64, f64) = (70.0, 50.0, 260.0, 70.0, 30.0);
+        let chars = |s: &str| s.chars().count() as f64;
+        let text_w = (chars(&self.title) * 16.0).max(chars(&self.note) * 8.0).max(chars(&self.ylabel) * 8.0) + 24.0;
+        // Each bar's slot is wide enough for its label, so labels never run into each other.
+        let label_w = self.bars.iter().map(|b| chars(&b.label) * 8.0 + 12.0).fold(0.0, f64::max);
+        let slot = (bar_w + gap).max(label_w);
+        let width = (left + self.bars.len() as f64 * slot + gap).max(480.0).max(text_w);
         let height = top + plot_h + 90.0;
         let lo = self.bars.iter().map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value))).fold(0.0, f64::min);
         let hi = self.bars.iter().map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value))).fold(0.0, f64::max);
@@ -57,7 +61,7 @@ impl BarChart {
         }
         let zero = y_of(0.0f64.clamp(lo, hi));
         for (i, b) in self.bars.iter().enumerate() {
-            let x = left + gap + i as f64 * (bar_w + gap);
+            let x = left + gap + i as f64 * slot + (slot - bar_w - gap) / 2.0;
             let (y0, y1) = (y_of(b.value).min(zero), y_of(b.value).max(zero));
             p.push(Prim::Rect {
                 x,
@@ -106,6 +110,13 @@ impl BarChart {
     pub fn to_svg(&self) -> String {
         let (w, h, p) = self.primitives();
         render_svg(w, h, &p)
+    }
+
+    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
+    /// empty for a picture whose text all reads.
+    pub fn layout_problems(&self) -> Vec<String> {
+        let (w, h, prims) = self.primitives();
+        crate::draw::layout_problems(w, h, &prims)
     }
 }
 

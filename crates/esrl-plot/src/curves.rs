@@ -112,4 +112,11 @@ impl CurveChart {
         let (w, h, p) = self.primitives();
         render_svg(w, h, &p)
     }
+
+    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
+    /// empty for a picture whose text all reads.
+    pub fn layout_problems(&self) -> Vec<String> {
+        let (w, h, prims) = self.primitives();
+        crate::draw::layout_problems(w, h, &prims)
+    }
 }

@@ -74,3 +74,70 @@ pub(crate) fn render_svg(w: f64, h: f64, prims: &[Prim]) -> String {
     }
     s.finish()
 }
+
+/// Where a picture's text would not read: a label that leaves the `w` × `h` canvas, or one
+/// that overlaps another label, with boxes as the PNG renderer lays the text out (the SVG
+/// keeps the same anchors). Empty texts take no room.
+pub(crate) fn layout_problems(w: f64, h: f64, prims: &[Prim]) -> Vec<String> {
+    let boxes: Vec<(f64, f64, f64, f64, &str)> = prims
+        .iter()
+        .filter_map(|p| match p {
+            Prim::Text { x, y, size, anchor, text } if !text.is_empty() => {
+                let scale = (size / 8.0).round().max(1.0);
+                let tw = Canvas::text_width(text, scale as i64) as f64;
+                let x0 = match *anchor {
+                    "middle" => x - tw / 2.0,
+                    "end" => x - tw,
+                    _ => *x,
+                };
+                Some((x0, *y, x0 + tw, y + 8.0 * scale, text.as_str()))
+            }
+            _ => None,
+        })
+        .collect();
+    let mut out = Vec::new();
+    for b in &boxes {
+        if b.0 < 0.0 || b.1 < 0.0 || b.2 > w || b.3 > h {
+            out.push(format!(
+                "`{}` ({:.0}..{:.0} × {:.0}..{:.0}) leaves the {w} × {h} canvas",
+                b.4, b.0, b.2, b.1, b.3
+            ));
+        }
+    }
+    for (i, a) in boxes.iter().enumerate() {
+        for b in &boxes[i + 1..] {
+            if a.0 < b.2 && b.0 < a.2 && a.1 < b.3 && b.1 < a.3 {
+                out.push(format!("`{}` overlaps `{}`", a.4, b.4));
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_layout_check_finds_text_off_the_canvas_and_text_on_text() {
+        let t = |x: f64, y: f64, anchor: &'static str, text: &str| Prim::Text {
+            x,
+            y,
+            size: 8.0,
+            anchor,
+            text: text.into(),
+        };
+        // 5 characters are 40 px wide and 8 high.
+        assert!(
+            layout_problems(100.0, 20.0, &[t(10.0, 2.0, "start", "abcde"), t(60.0, 2.0, "start", "fghij")]).is_empty()
+        );
+        let off = layout_problems(100.0, 20.0, &[t(70.0, 2.0, "start", "abcde")]);
+        assert!(off.len() == 1 && off[0].contains("leaves"), "{off:?}");
+        assert_eq!(layout_problems(100.0, 20.0, &[t(30.0, 2.0, "end", "abcde")]).len(), 1);
+        let on = layout_problems(100.0, 30.0, &[t(10.0, 2.0, "start", "abcde"), t(45.0, 6.0, "start", "fg")]);
+        assert!(on.len() == 1 && on[0].contains("overlaps"), "{on:?}");
+        assert!(
+            layout_problems(100.0, 30.0, &[t(10.0, 2.0, "start", "abcde"), t(10.0, 10.0, "start", "fg")]).is_empty()
+        );
+    }
+}

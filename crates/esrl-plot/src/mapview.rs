@@ -215,6 +215,13 @@ impl MapPicture<'_> {
         let (w, h, prims) = self.primitives();
         render_svg(w, h, &prims)
     }
+
+    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
+    /// empty for a picture whose text all reads.
+    pub fn layout_problems(&self) -> Vec<String> {
+        let (w, h, prims) = self.primitives();
+        crate::draw::layout_problems(w, h, &prims)
+    }
 }
 
 /// The colour bar right of the grid: the scale from `hi` (top) to `lo`, with three values
@@ -358,6 +365,13 @@ impl MapPanels<'_> {
     pub fn to_svg(&self) -> String {
         let (w, h, prims) = self.primitives();
         render_svg(w, h, &prims)
+    }
+
+    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
+    /// empty for a picture whose text all reads.
+    pub fn layout_problems(&self) -> Vec<String> {
+        let (w, h, prims) = self.primitives();
+        crate::draw::layout_problems(w, h, &prims)
     }
 }
 
