@@ -108,7 +108,8 @@ impl MapPicture<'_> {
         let width = (margin * 2.0 + w * cell + bar_w)
             .max(title.iter().map(|t| t.chars().count() as f64 * 8.0 * 2.0).fold(0.0, f64::max) + 2.0 * margin);
         let label_lines = self.heat.as_ref().map(|hv| hv.label.split_whitespace().count()).unwrap_or(0) as f64;
-        let bar_bottom = g.grid_y + (h * cell).max(120.0) + 6.0 + label_lines * 10.0;
+        let legend_top = g.grid_y + (h * cell).max(120.0) + 6.0 + label_lines * 10.0 + 6.0;
+        let bar_bottom = legend_top + heat_legend_rows(self.selected.is_some()) * 16.0;
         let height =
             (g.grid_y + h * cell + legend_h + if self.heat.is_some() { 0.0 } else { 10.0 }).max(bar_bottom) + margin;
         let mut p = Vec::new();
@@ -126,6 +127,7 @@ impl MapPicture<'_> {
             Some(hv) => {
                 self.selection_outlines(&g, &mut p);
                 color_bar(hv, &g, &mut p);
+                heat_legend(hv, self.selected.is_some(), g.grid_x + g.w * g.cell + 20.0, legend_top, &mut p);
             }
             None => self.legend(&g, &mut p),
         }
@@ -161,6 +163,11 @@ impl MapPicture<'_> {
                     }
                     _ if self.heat.is_none() && self.is_selected(k) => {
                         (color::SELECTED, Some(format!("x={r} y={c} (selected)")))
+                    }
+                    // On a heat map a goal must not read as a value: a pattern no scale has.
+                    (Some(_), _) if self.layout.cells[idx] == Cell::Goal => {
+                        goal_pattern(x, y, g.cell, p);
+                        continue;
                     }
                     _ => (base, None),
                 };
@@ -222,6 +229,44 @@ impl MapPicture<'_> {
         let (w, h, prims) = self.primitives();
         crate::draw::layout_problems(w, h, &prims)
     }
+}
+
+/// Rows of [`heat_legend`].
+fn heat_legend_rows(selected: bool) -> f64 {
+    if selected {
+        3.0
+    } else {
+        2.0
+    }
+}
+
+/// On a heat map: what the marks that are not values mean, from `top` down at `x`: goal
+/// cells, walls, and (with `selected`) the selected regions' outline.
+fn heat_legend(hv: &HeatValues, selected: bool, x: f64, top: f64, p: &mut Vec<Prim>) {
+    let mut y = top;
+    let mut item = |p: &mut Vec<Prim>, name: &str, draw: &dyn Fn(&mut Vec<Prim>, f64)| {
+        draw(p, y);
+        p.push(Prim::Text { x: x + 16.0, y: y + 2.0, size: 8.0, anchor: "start", text: name.to_string() });
+        y += 16.0;
+    };
+    item(p, "goal", &|p, y| goal_pattern(x, y, 12.0, p));
+    item(p, "wall", &|p, y| p.push(Prim::Rect { x, y, w: 12.0, h: 12.0, fill: color::WALL, tip: None }));
+    if selected {
+        let outline = hv.outline();
+        item(p, "selected", &|p, y| p.push(Prim::Outline { x, y, w: 12.0, h: 12.0, color: outline, width: 2.0 }));
+    }
+}
+
+/// A goal cell on a heat map: ink and paper in a 2 × 2 check (ink alone below 4 px).
+fn goal_pattern(x: f64, y: f64, size: f64, p: &mut Vec<Prim>) {
+    if size < 4.0 {
+        p.push(Prim::Rect { x, y, w: size, h: size, fill: color::INK, tip: None });
+        return;
+    }
+    let half = (size / 2.0).floor();
+    p.push(Prim::Rect { x, y, w: size, h: size, fill: color::PAPER, tip: Some("goal".into()) });
+    p.push(Prim::Rect { x, y, w: half, h: half, fill: color::INK, tip: None });
+    p.push(Prim::Rect { x: x + half, y: y + half, w: size - half, h: size - half, fill: color::INK, tip: None });
 }
 
 /// The colour bar right of the grid: the scale from `hi` (top) to `lo`, with three values
@@ -348,7 +393,9 @@ impl MapPanels<'_> {
         let bar = Geometry { grid_x: margin + grids_w - w * cell, ..first };
         color_bar(&self.scale, &bar, &mut p);
         let label_lines = self.scale.label.split_whitespace().count() as f64;
-        let bar_bottom = first.grid_y + ph.max(120.0) + 6.0 + label_lines * 10.0;
+        let legend_top = first.grid_y + ph.max(120.0) + 6.0 + label_lines * 10.0 + 6.0;
+        heat_legend(&self.scale, self.selected.is_some(), bar.grid_x + bar.w * bar.cell + 20.0, legend_top, &mut p);
+        let bar_bottom = legend_top + heat_legend_rows(self.selected.is_some()) * 16.0;
         let grids_bottom = grid_at((rows - 1) * cols).grid_y + ph;
         let width = (margin * 2.0 + grids_w + 110.0)
             .max(title.iter().map(|t| t.chars().count() as f64 * 16.0).fold(0.0, f64::max) + 2.0 * margin);
@@ -495,8 +542,16 @@ mod tests {
         // One colour bar: its 64 steps once, not once per panel.
         let steps = svg.matches("height=\"").count();
         let one_bar = MapPanels { panels: figure.panels[..1].to_vec(), ..figure.clone() }.to_svg();
-        // Three more panels: each its cells and one selection outline, no further bar.
-        assert_eq!(steps - one_bar.matches("height=\"").count(), 3 * (l.cells.len() + 1));
+        // Three more panels: each its cells (a goal cell as its check of three rectangles) and
+        // one selection outline, no further bar.
+        let goals = l.cells.iter().filter(|c| **c == Cell::Goal).count();
+        assert!(goals > 0);
+        assert_eq!(steps - one_bar.matches("height=\"").count(), 3 * (l.cells.len() + 2 * goals + 1));
+        // The goal is no colour of the scale, and the legend names it, the walls and the outline.
+        assert!(svg.contains("<title>goal</title>"), "{svg}");
+        for name in [">goal<", ">wall<", ">selected<"] {
+            assert!(svg.contains(name), "{name} missing from the legend");
+        }
         // Seven panels take three rows of at most three (this tiny grid's first two rows fit
         // beside the colour bar).
         let seven = MapPanels { panels: figure.panels.iter().cycle().take(7).cloned().collect(), ..figure.clone() };
