@@ -16,6 +16,9 @@ pub struct Bar {
     pub hi: f64,
     /// A marker (e.g. the best seed).
     pub marker: Option<f64>,
+    /// Each seed's own value, by seed: drawn as dots, and a seed's dots on neighbouring bars
+    /// joined by a line, so a paired comparison shows its pairs.
+    pub seeds: Vec<(u64, f64)>,
 }
 
 /// A bar chart.
@@ -41,8 +44,18 @@ impl BarChart {
         let slot = (bar_w + gap).max(label_w);
         let width = (left + self.bars.len() as f64 * slot + gap).max(480.0).max(text_w);
         let height = top + plot_h + 90.0;
-        let lo = self.bars.iter().map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value))).fold(0.0, f64::min);
-        let hi = self.bars.iter().map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value))).fold(0.0, f64::max);
+        let seed_lo = |b: &Bar| b.seeds.iter().map(|s| s.1).filter(|v| v.is_finite()).fold(f64::INFINITY, f64::min);
+        let seed_hi = |b: &Bar| b.seeds.iter().map(|s| s.1).filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
+        let lo = self
+            .bars
+            .iter()
+            .map(|b| b.lo.min(b.value).min(b.marker.unwrap_or(b.value)).min(seed_lo(b)))
+            .fold(0.0, f64::min);
+        let hi = self
+            .bars
+            .iter()
+            .map(|b| b.hi.max(b.value).max(b.marker.unwrap_or(b.value)).max(seed_hi(b)))
+            .fold(0.0, f64::max);
         // The axis from 0 (or below, for negative bars) to the tick above the highest value.
         let ticks = crate::axis::nice_ticks(lo, hi, 6);
         let (lo, hi) = (ticks.lo, ticks.hi);
@@ -96,6 +109,28 @@ impl BarChart {
                 text: format!("{:.3}", b.value),
             });
         }
+        // Every seed as a dot beside its bar's centre, and one seed's dots on neighbouring bars
+        // joined: the pairs a paired test compares.
+        let dot = |i: usize, v: f64| (left + gap + i as f64 * slot + (slot - gap) / 2.0 + bar_w / 2.0 - 10.0, y_of(v));
+        for (i, b) in self.bars.iter().enumerate() {
+            for &(seed, v) in b.seeds.iter().filter(|s| s.1.is_finite()) {
+                let (x, y) = dot(i, v);
+                if let Some(&(_, w)) =
+                    self.bars.get(i + 1).and_then(|n| n.seeds.iter().find(|s| s.0 == seed && s.1.is_finite()))
+                {
+                    let (x1, y1) = dot(i + 1, w);
+                    p.push(Prim::Line { x0: x, y0: y, x1, y1, color: color::Rgb(150, 150, 150) });
+                }
+                p.push(Prim::Rect {
+                    x: x - 2.0,
+                    y: y - 2.0,
+                    w: 5.0,
+                    h: 5.0,
+                    fill: color::INK,
+                    tip: Some(format!("seed {seed}: {v:.4}")),
+                });
+            }
+        }
         p.push(Prim::Text { x: 12.0, y: height - 24.0, size: 8.0, anchor: "start", text: self.note.clone() });
         (width, height, p)
     }
@@ -130,8 +165,22 @@ mod tests {
             title: "t".into(),
             ylabel: "goal probability".into(),
             bars: vec![
-                Bar { label: "DQN".into(), value: 0.5, lo: 0.4, hi: 0.6, marker: Some(0.62) },
-                Bar { label: "EID^G_DQN".into(), value: 0.7, lo: 0.65, hi: 0.75, marker: None },
+                Bar {
+                    label: "DQN".into(),
+                    value: 0.5,
+                    lo: 0.4,
+                    hi: 0.6,
+                    marker: Some(0.62),
+                    seeds: vec![(1, 0.45), (2, 0.55), (3, 0.9)],
+                },
+                Bar {
+                    label: "EID^G_DQN".into(),
+                    value: 0.7,
+                    lo: 0.65,
+                    hi: 0.75,
+                    marker: None,
+                    seeds: vec![(1, 0.65), (3, 0.75), (4, f64::NAN)],
+                },
             ],
             note: "mean ± 95% CI over seeds".into(),
         };
@@ -139,6 +188,14 @@ mod tests {
         assert!(svg.contains("DQN: 0.5000 [0.4000, 0.6000]"));
         assert!(svg.contains("best seed: 0.6200"));
         assert!(svg.contains("EID^G_DQN"));
+        // Five seed dots (NaN is left out); the seeds on both bars, 1 and 3, joined by a line.
+        assert_eq!(svg.matches("<title>seed ").count(), 5);
+        assert!(svg.contains("seed 3: 0.9000") && !svg.contains("seed 4"));
+        assert_eq!(svg.matches("<line ").count(), 2);
+        // The axis reaches the highest seed, above every bar and interval.
+        let (_, _, prims) = c.primitives();
+        let top_tick = prims.iter().any(|p| matches!(p, Prim::Text { text, .. } if text == "1.0"));
+        assert!(top_tick, "the axis reaches 0.9: {svg}");
         assert_eq!(&c.to_png()[1..4], b"PNG");
     }
 }

@@ -55,6 +55,16 @@ impl Canvas {
         self.fill_rect(x + w - t, y, t, h, c);
     }
 
+    /// A straight line from `(x0, y0)` to `(x1, y1)`, one pixel wide (every pixel of the
+    /// longer axis set once).
+    pub fn line(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, c: Rgb) {
+        let steps = (x1 - x0).abs().max((y1 - y0).abs()).ceil().max(1.0) as i64;
+        for s in 0..=steps {
+            let t = s as f64 / steps as f64;
+            self.set((x0 + t * (x1 - x0)).round() as i64, (y0 + t * (y1 - y0)).round() as i64, c);
+        }
+    }
+
     /// Width in pixels of `text` at `scale`.
     pub fn text_width(text: &str, scale: i64) -> i64 {
         text.chars().count() as i64 * 8 * scale

@@ -23,6 +23,14 @@ pub(crate) enum Prim {
         color: Rgb,
         width: f64,
     },
+    /// A line one pixel wide.
+    Line {
+        x0: f64,
+        y0: f64,
+        x1: f64,
+        y1: f64,
+        color: Rgb,
+    },
     /// Text with top-left at (x, y) for `start`, top-centre for `middle`, top-right for `end`.
     Text {
         x: f64,
@@ -42,6 +50,7 @@ pub(crate) fn render_png(w: f64, h: f64, prims: &[Prim]) -> Vec<u8> {
             Prim::Outline { x, y, w, h, color, width } => {
                 c.stroke_rect(*x as i64, *y as i64, *w as i64, *h as i64, *width as i64, *color)
             }
+            Prim::Line { x0, y0, x1, y1, color } => c.line(*x0, *y0, *x1, *y1, *color),
             Prim::Text { x, y, size, anchor, text } => {
                 let scale = (size / 8.0).round().max(1.0) as i64;
                 let tw = Canvas::text_width(text, scale) as f64;
@@ -67,6 +76,7 @@ pub(crate) fn render_svg(w: f64, h: f64, prims: &[Prim]) -> String {
             Prim::Outline { x, y, w, h, color, width } => {
                 s.stroke_rect(x + width / 2.0, y + width / 2.0, w - width, h - width, *color, *width)
             }
+            Prim::Line { x0, y0, x1, y1, color } => s.line(*x0, *y0, *x1, *y1, *color),
             Prim::Text { x, y, size, anchor, text } => {
                 s.text(*x, y + size * 0.85, size * 1.1, anchor, color::INK, text)
             }

@@ -27,6 +27,15 @@ impl Svg {
         let _ = writeln!(self.body, r#"<rect x="{x}" y="{y}" width="{w}" height="{h}" fill="{}"/>"#, fill.hex());
     }
 
+    /// A line one unit wide.
+    pub fn line(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, color: Rgb) {
+        let _ = writeln!(
+            self.body,
+            r#"<line x1="{x0}" y1="{y0}" x2="{x1}" y2="{y1}" stroke="{}" stroke-width="1"/>"#,
+            color.hex()
+        );
+    }
+
     /// A filled rectangle with a tooltip.
     pub fn rect_titled(&mut self, x: f64, y: f64, w: f64, h: f64, fill: Rgb, title: &str) {
         let _ = writeln!(

@@ -28,6 +28,7 @@ fn bar_charts_of_a_comparison_read() {
                 lo: -12.5,
                 hi: 61.25,
                 marker: Some(57.0),
+                seeds: (1..=8).map(|s| (s, 30.0 + s as f64)).collect(),
             })
             .collect();
         let chart = BarChart {

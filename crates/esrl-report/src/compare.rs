@@ -212,7 +212,8 @@ pub fn write_comparison(
                 let (lo, hi) = if lo.is_nan() { (mean, mean) } else { (lo, hi) };
                 let label =
                     if order.iter().any(|k| k.0 != key.0) { format!("{} {}", key.0, key.1) } else { key.1.clone() };
-                Bar { label, value: mean, lo, hi, marker: Some(best) }
+                let seeds = groups[key].iter().map(|r| (r.seed, r.values[m])).collect();
+                Bar { label, value: mean, lo, hi, marker: Some(best), seeds }
             })
             .collect();
         if bars.iter().all(|b| b.value.is_nan()) {
@@ -222,7 +223,7 @@ pub fn write_comparison(
             title: title.to_string(),
             ylabel: format!("{name} (method {})", method.as_str()),
             bars,
-            note: "bar: mean over seeds; whiskers: 95% interval; red square: each measure's best seed (largest; smallest for the variance)".into(),
+            note: "bar: mean over seeds; whiskers: 95% interval; dots: each seed, grey lines join one seed's runs; red square: each measure's best seed (largest; smallest for the variance)".into(),
         };
         write_atomic(&out.join(format!("{name}.png")), &chart.to_png())?;
         write_atomic(&out.join(format!("{name}.svg")), chart.to_svg().as_bytes())?;

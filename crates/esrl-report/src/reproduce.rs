@@ -740,8 +740,12 @@ fn bar_panels(
             let Some(map) = maps.get(*map_name) else { continue };
             let mut bars = Vec::new();
             for v in f.variants {
-                let vals: Vec<f64> =
-                    runs.iter().filter(|r| r.variant == *v && r.map == *map_name).map(|r| r.measure(*m, map)).collect();
+                let seeds: Vec<(u64, f64)> = runs
+                    .iter()
+                    .filter(|r| r.variant == *v && r.map == *map_name)
+                    .map(|r| (r.seed, r.measure(*m, map)))
+                    .collect();
+                let vals: Vec<f64> = seeds.iter().map(|s| s.1).collect();
                 if vals.is_empty() {
                     continue;
                 }
@@ -753,6 +757,7 @@ fn bar_panels(
                     lo: iv.mean - half,
                     hi: iv.mean + half,
                     marker: None,
+                    seeds,
                 });
             }
             if bars.is_empty() {
@@ -763,7 +768,8 @@ fn bar_panels(
                 title: format!("Fig. {}: {} on {map_name}", f.number, m.title()),
                 ylabel: m.title().into(),
                 bars,
-                note: "mean over seeds, 95% Student-t interval".into(),
+                note: "bar: mean over seeds, 95% Student-t interval; dots: each seed, grey lines join one seed's runs"
+                    .into(),
             };
             write_picture(out, &stem, chart.to_png(), chart.to_svg())?;
             let _ = writeln!(md, "![{} on {map_name}]({stem}.png)", m.title());
