@@ -231,6 +231,16 @@ impl MapPicture<'_> {
     }
 }
 
+/// The letter of panel `i`: a, b, ..., z, then aa, ab, ...
+fn panel_letter(i: usize) -> String {
+    let letter = |k: usize| char::from(b'a' + (k % 26) as u8);
+    if i < 26 {
+        letter(i).to_string()
+    } else {
+        format!("{}{}", letter(i / 26 - 1), letter(i))
+    }
+}
+
 /// Rows of [`heat_legend`].
 fn heat_legend_rows(selected: bool) -> f64 {
     if selected {
@@ -367,16 +377,19 @@ impl MapPanels<'_> {
                 w,
             }
         };
-        // One caption size for all panels: large where every caption fits its panel.
-        let size = if self.panels.iter().all(|q| q.caption.chars().count() as f64 * 16.0 <= pw) { 16.0 } else { 8.0 };
-        for (i, panel) in self.panels.iter().enumerate() {
+        // Each caption after its panel letter, (a), (b), ...; one caption size for all panels:
+        // large where every caption fits its panel.
+        let captions: Vec<String> =
+            self.panels.iter().enumerate().map(|(i, q)| format!("({}) {}", panel_letter(i), q.caption)).collect();
+        let size = if captions.iter().all(|c| c.chars().count() as f64 * 16.0 <= pw) { 16.0 } else { 8.0 };
+        for (i, (panel, caption)) in self.panels.iter().zip(captions).enumerate() {
             let g = grid_at(i);
             p.push(Prim::Text {
                 x: g.grid_x,
                 y: g.grid_y - caption_h + if size < 16.0 { 4.0 } else { 0.0 },
                 size,
                 anchor: "start",
-                text: panel.caption.clone(),
+                text: caption,
             });
             let pic = MapPicture {
                 layout: self.layout,
@@ -533,9 +546,13 @@ mod tests {
             title: vec!["Fig. 5".into()],
         };
         let svg = figure.to_svg();
-        for i in 0..4 {
-            assert!(svg.contains(&format!("variant {i}")), "every caption is drawn");
+        for (i, letter) in ["a", "b", "c", "d"].iter().enumerate() {
+            assert!(svg.contains(&format!("({letter}) variant {i}")), "every caption is drawn after its letter");
         }
+        assert_eq!(
+            (panel_letter(25).as_str(), panel_letter(26).as_str(), panel_letter(27).as_str()),
+            ("z", "aa", "ab")
+        );
         // −1 and 0 on one scale in every panel; the third region of panel 3 is +1, the top.
         assert!(svg.matches(&format!("fill=\"{}\"", color::diverging(0.5).hex())).count() >= 4);
         assert!(svg.contains("x=1 y=1: 1.0000") && svg.contains(&color::diverging(1.0).hex()));
