@@ -612,12 +612,61 @@ pub fn execute(target: &Target, jobs: Option<usize>, retry_failed: bool, observe
     Ok(())
 }
 
-/// One run's line in `esrl sweep status`: its index, state word and detail.
+/// What `esrl sweep status` calls a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum RowState {
+    /// Trained, its final files in place.
+    Done,
+    /// Being trained by a process here.
+    Running,
+    /// Waiting in Slurm's queue, or running there.
+    Queued,
+    /// Held in Slurm's queue until someone acts.
+    Held,
+    /// Failed, here or in Slurm.
+    Failed,
+    /// Stopped part-way; resumes from its checkpoint.
+    Stopped,
+    /// Trained for other settings than the sweep file's.
+    Stale,
+    /// Not started.
+    Waiting,
+}
+
+impl RowState {
+    /// Every state, in the order of the status summary.
+    pub const ALL: [RowState; 8] = [
+        RowState::Done,
+        RowState::Running,
+        RowState::Queued,
+        RowState::Held,
+        RowState::Failed,
+        RowState::Stopped,
+        RowState::Stale,
+        RowState::Waiting,
+    ];
+
+    /// Its word in the status table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RowState::Done => "done",
+            RowState::Running => "running",
+            RowState::Queued => "queued",
+            RowState::Held => "held",
+            RowState::Failed => "failed",
+            RowState::Stopped => "stopped",
+            RowState::Stale => "stale",
+            RowState::Waiting => "waiting",
+        }
+    }
+}
+
+/// One run's line in `esrl sweep status`: its index, state and detail.
 pub struct StatusRow {
     /// The run's index in the plan.
     pub index: usize,
-    /// done, running, queued, held, failed, stopped, stale or waiting.
-    pub word: &'static str,
+    /// Its state.
+    pub state: RowState,
     /// What goes with it (time taken, process, Slurm's state, the error and the log).
     pub detail: String,
 }
@@ -639,18 +688,19 @@ pub fn status(p: &SweepPlan) -> (Vec<StatusRow>, bool, Option<String>) {
     for (i, status, queued) in &rows {
         let name = &p.plan.runs[*i].name;
         let slurm_note = |q: Option<&slurm::TaskState>| q.map(|q| format!(" (slurm {q})")).unwrap_or_default();
-        let (word, detail) = match (status, *queued) {
-            (Err(e), _) => ("stale", e.clone()),
+        let (state, detail) = match (status, *queued) {
+            (Err(e), _) => (RowState::Stale, e.clone()),
             // As `execute` sees it: a done run whose policy does not read back trains again.
-            (Ok(RunStatus::Done(_)), _) if !policy_reads_back(&p.dir.run_dir(name)) => {
-                ("stopped", "its policy does not read back; esrl sweep run trains it to its files again".to_string())
-            }
-            (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => ("done", human(*seconds)),
+            (Ok(RunStatus::Done(_)), _) if !policy_reads_back(&p.dir.run_dir(name)) => (
+                RowState::Stopped,
+                "its policy does not read back; esrl sweep run trains it to its files again".to_string(),
+            ),
+            (Ok(RunStatus::Done(Record::Done { seconds, .. })), _) => (RowState::Done, human(*seconds)),
             (Ok(RunStatus::Running { holder }), q) => {
-                ("running", format!("process {holder}{}", slurm_note(q.and(*queued))))
+                (RowState::Running, format!("process {holder}{}", slurm_note(q.and(*queued))))
             }
             (Ok(RunStatus::Failed(Record::Failed { error, .. })), q) => (
-                "failed",
+                RowState::Failed,
                 format!(
                     "{}{}; log {}",
                     error.lines().next().unwrap_or(""),
@@ -658,23 +708,23 @@ pub fn status(p: &SweepPlan) -> (Vec<StatusRow>, bool, Option<String>) {
                     p.dir.log(name).display()
                 ),
             ),
-            (_, Some(q)) if q.is_active() => ("queued", format!("slurm {q}")),
+            (_, Some(q)) if q.is_active() => (RowState::Queued, format!("slurm {q}")),
             (_, Some(q)) if q.is_held() => (
-                "held",
+                RowState::Held,
                 format!("slurm {q}: release or resume it (scontrol release/resume), or cancel it and submit again"),
             ),
             (Ok(s), Some(q)) if !q.is_completed() => (
-                "failed",
+                RowState::Failed,
                 format!(
                     "slurm {q}{}; log {}/logs/slurm-*",
                     if matches!(s, RunStatus::Stopped) { ", resumable" } else { "" },
                     p.dir.root().display()
                 ),
             ),
-            (Ok(RunStatus::Stopped), _) => ("stopped", "resumes from its checkpoint".to_string()),
-            _ => ("waiting", String::new()),
+            (Ok(RunStatus::Stopped), _) => (RowState::Stopped, "resumes from its checkpoint".to_string()),
+            _ => (RowState::Waiting, String::new()),
         };
-        out.push(StatusRow { index: *i, word, detail });
+        out.push(StatusRow { index: *i, state, detail });
     }
     (out, active, executor)
 }

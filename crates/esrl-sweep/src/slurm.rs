@@ -308,7 +308,8 @@ pub fn queue_states(sweep_root: &Path, fingerprint: &str) -> BTreeMap<usize, Tas
             let Some((job, task)) = id.split_once('_') else { continue };
             let Ok(index) = task.parse::<usize>() else { continue };
             if !listed.iter().any(|q| q.job == job && q.index == index) {
-                let state = state.split_whitespace().next().unwrap_or("").to_string();
+                // sacct writes "CANCELLED by 1000": the state is its first word.
+                let state = TaskState::from_slurm(state.split_whitespace().next().unwrap_or(""));
                 listed.push(QueuedTask { job: job.to_string(), index, state });
             }
         }
@@ -316,7 +317,7 @@ pub fn queue_states(sweep_root: &Path, fingerprint: &str) -> BTreeMap<usize, Tas
     // Later jobs override earlier ones.
     for j in &jobs {
         for q in listed.iter().filter(|q| q.job == j.job) {
-            states.insert(j.offset + q.index, TaskState::from_slurm(&q.state));
+            states.insert(j.offset + q.index, q.state.clone());
         }
     }
     states
@@ -329,8 +330,8 @@ pub struct QueuedTask {
     pub job: String,
     /// The array index.
     pub index: usize,
-    /// Slurm's state (PENDING, RUNNING, COMPLETED, FAILED, TIMEOUT, ...).
-    pub state: String,
+    /// Its state (Slurm's PENDING, RUNNING, COMPLETED, FAILED, TIMEOUT, ..., by meaning).
+    pub state: TaskState,
 }
 
 /// Parses `squeue -h -r -o '%F %K %T'` output (array job id, array index, state) (one line per array task; lines that are not
@@ -341,7 +342,7 @@ pub fn parse_squeue(text: &str) -> Vec<QueuedTask> {
             let mut it = l.split_whitespace();
             let job = it.next()?.to_string();
             let index = it.next()?.parse().ok()?;
-            let state = it.next()?.to_string();
+            let state = TaskState::from_slurm(it.next()?);
             Some(QueuedTask { job, index, state })
         })
         .collect()
@@ -417,7 +418,8 @@ mod tests {
     fn squeue_lines() {
         let q = parse_squeue("12_[3-4] N/A PENDING\n12 3 RUNNING\n12 0 COMPLETED\n");
         assert_eq!(q.len(), 2);
-        assert_eq!(q[0], QueuedTask { job: "12".into(), index: 3, state: "RUNNING".into() });
+        assert_eq!(q[0], QueuedTask { job: "12".into(), index: 3, state: TaskState::Active("RUNNING".into()) });
+        assert!(q[1].state.is_completed() && q[1].state.name() == "COMPLETED");
     }
 
     #[test]

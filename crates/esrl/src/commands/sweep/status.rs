@@ -2,6 +2,7 @@
 //! finished runs compared).
 
 use super::*;
+use esrl_run::sweep::RowState;
 
 pub(super) fn status_cmd(a: StatusArgs) -> Result<()> {
     let p = a.target.plan()?;
@@ -13,19 +14,17 @@ pub(super) fn status_cmd(a: StatusArgs) -> Result<()> {
             std::thread::sleep(std::time::Duration::from_millis(500));
             continue;
         }
-        let mut counts: BTreeMap<&str, usize> = BTreeMap::new();
+        let mut counts: BTreeMap<RowState, usize> = BTreeMap::new();
         let width = p.plan.runs.iter().map(|r| r.name.len()).max().unwrap_or(4);
         for row in &rows {
-            *counts.entry(row.word).or_default() += 1;
-            if a.all || row.word != "done" {
-                let (i, name, word) = (row.index, &p.plan.runs[row.index].name, row.word);
+            *counts.entry(row.state).or_default() += 1;
+            if a.all || row.state != RowState::Done {
+                let (i, name, word) = (row.index, &p.plan.runs[row.index].name, row.state.as_str());
                 println!("{i:>5}  {name:<width$}  {word:<8}  {}", row.detail);
             }
         }
-        let summary: Vec<String> = ["done", "running", "queued", "held", "failed", "stopped", "stale", "waiting"]
-            .iter()
-            .map(|w| format!("{} {w}", counts.get(w).copied().unwrap_or(0)))
-            .collect();
+        let summary: Vec<String> =
+            RowState::ALL.iter().map(|w| format!("{} {}", counts.get(w).copied().unwrap_or(0), w.as_str())).collect();
         println!("sweep {}: {} runs: {}", p.file.name, p.plan.runs.len(), summary.join(", "));
         if let Some(pid) = &executor {
             println!("esrl sweep run (process {pid}) is running this sweep");
@@ -38,7 +37,7 @@ pub(super) fn status_cmd(a: StatusArgs) -> Result<()> {
                 }
                 .into());
             }
-            if counts.get("done").copied().unwrap_or(0) != p.plan.runs.len() {
+            if counts.get(&RowState::Done).copied().unwrap_or(0) != p.plan.runs.len() {
                 return Err(Exit { code: 1, message: String::new() }.into());
             }
         }
