@@ -11,11 +11,17 @@
 # grid's own archives (repro-racetrack-*.tar.xz, the runs trained in the grid's directory;
 # scripts/archive_sweep.sh left the copied runs out of them), oldest first.
 #
-#   scripts/restore_racetrack_grid.sh [RESULTS_DIR]    # default: docs/results
+#   scripts/restore_racetrack_grid.sh [RESULTS_DIR [ROOT]]   # defaults: docs/results and /
+#
+# ROOT other than / restores under it (ROOT/work/runs/...), to look at a restore without
+# touching the real directories; `esrl reproduce --report-only --out ROOT/work/runs/repro-racetrack`
+# then reads it there.
 set -euo pipefail
 results=${1:-docs/results}
-out=/work/runs/repro-racetrack
-unpack() { for a in "$@"; do [ -f "$a" ] && tar -xJf "$a" -C /; done; return 0; }
+root=${2:-/}
+out=$root/work/runs/repro-racetrack
+mkdir -p "$root"
+unpack() { for a in "$@"; do [ -f "$a" ] && tar -xJf "$a" -C "$root"; done; return 0; }
 unpack "$results"/repro-dqn-maze-[0-9]*.tar.xz "$results"/repro-dqn-maze-curves.tar.xz
 unpack "$results"/repro-ddqn-a2c-racetrack-1.tar.xz
 # Copies the done runs of sweep directory $1 into $2, each with its record.
@@ -30,10 +36,10 @@ copy_done() {
     cp -a "$from/runs/$name" "$to/runs/" && cp -a "$record" "$to/.sweep/state/"
   done
 }
-copy_done /work/runs/repro-dqn-maze/sweeps/racetrack-0 "$out/sweeps/racetrack-0"
-copy_done /work/runs/repro-ddqn-a2c/sweeps/racetrack-1 "$out/sweeps/racetrack-1"
+copy_done "$root/work/runs/repro-dqn-maze/sweeps/racetrack-0" "$out/sweeps/racetrack-0"
+copy_done "$root/work/runs/repro-ddqn-a2c/sweeps/racetrack-1" "$out/sweeps/racetrack-1"
 # shellcheck disable=SC2012 # archive names are ours: repro-racetrack-N.tar.xz
 for a in $(ls "$results"/repro-racetrack-[0-9]*.tar.xz 2>/dev/null | sort -V); do
-  tar -xJf "$a" -C /
+  tar -xJf "$a" -C "$root"
 done
 echo "restored $out: $(ls "$out"/sweeps/*/.sweep/state/*.json 2>/dev/null | wc -l) run records"
