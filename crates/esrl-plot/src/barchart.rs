@@ -1,7 +1,7 @@
 //! Bar charts with error bars (comparisons over seeds), as PNG and SVG.
 
 use crate::color;
-use crate::draw::{render_png, render_svg, Prim};
+use crate::draw::{render_png, render_svg, wrap, Prim};
 
 /// One bar: a mean with an interval, and optionally the best seed's value.
 #[derive(Clone, Debug)]
@@ -38,12 +38,17 @@ impl BarChart {
     fn primitives(&self) -> (f64, f64, Vec<Prim>) {
         let (left, top, plot_h, bar_w, gap): (f64, f64, f64, f64, f64) = (70.0, 50.0, 260.0, 70.0, 30.0);
         let chars = |s: &str| s.chars().count() as f64;
-        let text_w = (chars(&self.title) * 16.0).max(chars(&self.note) * 8.0).max(chars(&self.ylabel) * 8.0) + 24.0;
         // Each bar's slot is wide enough for its label, so labels never run into each other.
         let label_w = self.bars.iter().map(|b| chars(&b.label) * 8.0 + 12.0).fold(0.0, f64::max);
         let slot = (bar_w + gap).max(label_w);
-        let width = (left + self.bars.len() as f64 * slot + gap).max(480.0).max(text_w);
-        let height = top + plot_h + 90.0;
+        // The bars decide the width; title, axis label and note wrap to it (no dead canvas).
+        let width = (left + self.bars.len() as f64 * slot + gap).max(480.0);
+        let title = wrap(&self.title, ((width - 24.0) / 16.0) as usize);
+        let ylabel = wrap(&self.ylabel, ((width - 24.0) / 8.0) as usize);
+        let note = wrap(&self.note, ((width - 24.0) / 8.0) as usize);
+        let head = title.len() as f64 * 20.0 + ylabel.len() as f64 * 10.0;
+        let top = top + head - 30.0;
+        let height = top + plot_h + 70.0 + note.len() as f64 * 10.0;
         let seed_lo = |b: &Bar| b.seeds.iter().map(|s| s.1).filter(|v| v.is_finite()).fold(f64::INFINITY, f64::min);
         let seed_hi = |b: &Bar| b.seeds.iter().map(|s| s.1).filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
         let lo = self
@@ -60,10 +65,14 @@ impl BarChart {
         let ticks = crate::axis::nice_ticks(lo, hi, 6);
         let (lo, hi) = (ticks.lo, ticks.hi);
         let y_of = |v: f64| top + plot_h * (hi - v) / (hi - lo);
-        let mut p = vec![
-            Prim::Text { x: 12.0, y: 12.0, size: 16.0, anchor: "start", text: self.title.clone() },
-            Prim::Text { x: 12.0, y: 32.0, size: 8.0, anchor: "start", text: self.ylabel.clone() },
-        ];
+        let mut p = Vec::new();
+        for (i, line) in title.iter().enumerate() {
+            p.push(Prim::Text { x: 12.0, y: 12.0 + i as f64 * 20.0, size: 16.0, anchor: "start", text: line.clone() });
+        }
+        for (i, line) in ylabel.iter().enumerate() {
+            let y = 12.0 + title.len() as f64 * 20.0 + i as f64 * 10.0;
+            p.push(Prim::Text { x: 12.0, y, size: 8.0, anchor: "start", text: line.clone() });
+        }
         for &v in &ticks.values {
             let y = y_of(v);
             // Grid lines in light grey; the zero line in ink.
@@ -131,7 +140,10 @@ impl BarChart {
                 });
             }
         }
-        p.push(Prim::Text { x: 12.0, y: height - 24.0, size: 8.0, anchor: "start", text: self.note.clone() });
+        for (i, line) in note.iter().enumerate() {
+            let y = top + plot_h + 44.0 + i as f64 * 10.0;
+            p.push(Prim::Text { x: 12.0, y, size: 8.0, anchor: "start", text: line.clone() });
+        }
         (width, height, p)
     }
 
@@ -196,6 +208,16 @@ mod tests {
         let (_, _, prims) = c.primitives();
         let top_tick = prims.iter().any(|p| matches!(p, Prim::Text { text, .. } if text == "1.0"));
         assert!(top_tick, "the axis reaches 0.9: {svg}");
+        // Long texts wrap to the bars' width instead of widening the canvas, and still read.
+        let long = BarChart {
+            title: "average goal probability over the selected regions on river-deadend, all variants".into(),
+            note: "bar: mean over seeds; whiskers: 95% interval; dots: each seed, grey lines join one seed's runs; red square: each measure's best seed".into(),
+            ..c.clone()
+        };
+        let (w, h, _) = long.primitives();
+        let (_, h0, _) = c.primitives();
+        assert!(w == 480.0 && h > h0, "{w} x {h}");
+        assert_eq!(long.layout_problems(), Vec::<String>::new());
         assert_eq!(&c.to_png()[1..4], b"PNG");
     }
 }

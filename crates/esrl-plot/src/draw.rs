@@ -41,6 +41,24 @@ pub(crate) enum Prim {
     },
 }
 
+/// Breaks `text` into lines of at most `max` characters between words (a longer word stands
+/// alone on its line).
+pub(crate) fn wrap(text: &str, max: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let line = lines.last_mut().expect("a line");
+        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > max {
+            lines.push(word.to_string());
+        } else {
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+    }
+    lines
+}
+
 /// Renders primitives on a `w` x `h` PNG.
 pub(crate) fn render_png(w: f64, h: f64, prims: &[Prim]) -> Vec<u8> {
     let mut c = Canvas::new(w as usize, h as usize, color::PAPER);

@@ -3,7 +3,7 @@
 //! both PNG and SVG, so the two files always show the same picture.
 
 use crate::color;
-use crate::draw::{render_png, render_svg, Prim};
+use crate::draw::{render_png, render_svg, wrap, Prim};
 use esrl_env::{Cell, GridLayout};
 
 /// Values to colour the regions by.
@@ -61,24 +61,6 @@ pub struct MapPicture<'a> {
 
 /// Title lines longer than this are broken between words.
 const TITLE_CHARS: usize = 64;
-
-/// Breaks `text` into lines of at most `max` characters between words (a longer word stands
-/// alone on its line).
-fn wrap(text: &str, max: usize) -> Vec<String> {
-    let mut lines = vec![String::new()];
-    for word in text.split_whitespace() {
-        let line = lines.last_mut().expect("a line");
-        if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > max {
-            lines.push(word.to_string());
-        } else {
-            if !line.is_empty() {
-                line.push(' ');
-            }
-            line.push_str(word);
-        }
-    }
-    lines
-}
 
 /// Where a picture's parts go: pixels per cell and the grid's top-left corner.
 struct Geometry {
