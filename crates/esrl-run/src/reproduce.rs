@@ -451,18 +451,22 @@ impl Grid {
                     stages.push(s);
                 }
             }
-            let list = |v: &[&str]| v.iter().map(|s| format!("{s:?}")).collect::<Vec<_>>().join(", ");
             let name = format!("{}-{}", block.env, k);
-            let mut text = format!(
-                "# The paper's grid, block {k}: {} on {}. Written by esrl reproduce.\nname = {name:?}\nout = {:?}\n\n[fixed]\nenv = {:?}\n\"stages.pretrain\" = {p}\n\"stages.interval\" = {l}\n\n[axes]\nmap = [{}]\nalgo = [{}]\nstages = [{}]\nobjective = [\"goal\", \"return\"]\nseed = {{ from = 1, to = {} }}\n",
-                variants.join(", "),
-                maps.join(", "),
-                self.out.join("sweeps").join(&name).display().to_string(),
-                block.env,
-                list(&maps),
-                list(&algos),
-                list(&stages),
-                self.seeds
+            // The sweep file as values; text only when it is written.
+            let list = |v: &[&str]| toml::Value::Array(v.iter().map(|s| toml::Value::String(s.to_string())).collect());
+            let int = |v: u64| toml::Value::Integer(v as i64);
+            let mut fixed = toml::Table::new();
+            fixed.insert("env".into(), block.env.into());
+            fixed.insert("stages.pretrain".into(), int(p));
+            fixed.insert("stages.interval".into(), int(l));
+            let mut axes = toml::Table::new();
+            axes.insert("map".into(), list(&maps));
+            axes.insert("algo".into(), list(&algos));
+            axes.insert("stages".into(), list(&stages));
+            axes.insert("objective".into(), list(&["goal", "return"]));
+            axes.insert(
+                "seed".into(),
+                toml::Value::Table([("from".into(), int(1)), ("to".into(), int(self.seeds))].into_iter().collect()),
             );
             for (k, v) in &sets {
                 let (k, v) = (k.as_str(), v.as_str());
@@ -480,14 +484,28 @@ impl Grid {
                 {
                     bail!("--set {k}: the grid sets it (use --only, --families, --seeds, --scale)");
                 }
-                let value = crate::runconfig::parse_value(v);
-                text = text.replacen("\n[axes]", &format!("{k:?} = {value}\n\n[axes]"), 1);
+                fixed.insert(k.into(), crate::runconfig::parse_value(v));
             }
+            let mut file = toml::Table::new();
+            file.insert("name".into(), name.clone().into());
+            file.insert("out".into(), self.out.join("sweeps").join(&name).display().to_string().into());
+            file.insert("fixed".into(), toml::Value::Table(fixed));
+            file.insert("axes".into(), toml::Value::Table(axes));
             // DQNPR is a baseline only (its replay is already prioritised; EID with it is not
             // a variant of the paper).
             if algos.contains(&Algo::Dqnpr.as_str()) && stages.contains(&StageKind::Eid.as_str()) {
-                text.push_str("\n[[exclude]]\nalgo = \"dqnpr\"\nstages = \"eid\"\n");
+                let exclude: toml::Table =
+                    [("algo".into(), Algo::Dqnpr.as_str().into()), ("stages".into(), StageKind::Eid.as_str().into())]
+                        .into_iter()
+                        .collect();
+                file.insert("exclude".into(), toml::Value::Array(vec![toml::Value::Table(exclude)]));
             }
+            let text = format!(
+                "# The paper's grid, block {k}: {} on {}. Written by esrl reproduce.\n{}",
+                variants.join(", "),
+                maps.join(", "),
+                toml::to_string(&file).map_err(|e| anyhow!("cannot write the sweep file of block {k}: {e}"))?
+            );
             let file = dir.join(format!("{name}.toml"));
             out.push(BlockSweep { block: *block, file, text, maps, variants });
         }
@@ -673,5 +691,53 @@ mod tests {
         }
         assert_eq!(family_of("DQNPR"), Family::Dqn);
         assert_eq!(family_of("EPR^G_DDQN"), Family::Ddqn);
+    }
+}
+
+#[cfg(test)]
+mod sweep_file_tests {
+    use super::*;
+
+    #[test]
+    fn the_grid_writes_the_sweep_files_it_wrote_as_text_before() {
+        let out = PathBuf::from("/tmp/grid");
+        let grid = Grid {
+            seeds: 8,
+            scale: 1.0,
+            only: vec!["maze".into()],
+            families: vec![Family::Dqn],
+            set: vec!["stages.eps=0.2".into(), "dqn.lr=0.001".into()],
+            out: out.clone(),
+        };
+        let sweeps = grid.sweeps().unwrap();
+        assert_eq!(sweeps.len(), 1);
+        // The text the grid wrote by hand before it built the file as values.
+        let before = r#"# The paper's grid, block 0: DQN, DQNPR, EID^R_DQN, EPR^R_DQN, EID^G_DQN, EPR^G_DQN on maze. Written by esrl reproduce.
+name = "racetrack-0"
+out = "/tmp/grid/sweeps/racetrack-0"
+
+[fixed]
+env = "racetrack"
+"stages.pretrain" = 10000
+"stages.interval" = 10000
+"dqn.lr" = 0.001
+"stages.eps" = 0.2
+
+[axes]
+map = ["maze"]
+algo = ["dqn", "dqnpr"]
+stages = ["none", "eid", "epr"]
+objective = ["goal", "return"]
+seed = { from = 1, to = 8 }
+
+[[exclude]]
+algo = "dqnpr"
+stages = "eid"
+"#;
+        let s = &sweeps[0];
+        assert_eq!(s.text.parse::<toml::Table>().unwrap(), before.parse::<toml::Table>().unwrap(), "{}", s.text);
+        assert!(s.text.starts_with("# The paper's grid, block 0: DQN, DQNPR"));
+        assert_eq!(settings_of(&s.text), settings_of(before));
+        assert_eq!(s.file, out.join("sweeps/racetrack-0.toml"));
     }
 }
