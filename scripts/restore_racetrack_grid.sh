@@ -38,6 +38,9 @@ copy_done() {
 }
 copy_done "$root/work/runs/repro-dqn-maze/sweeps/racetrack-0" "$out/sweeps/racetrack-0"
 copy_done "$root/work/runs/repro-ddqn-a2c/sweeps/racetrack-1" "$out/sweeps/racetrack-1"
+# The grid's three sweep files, as its reproduce wrote them (a sweep whose runs all came
+# from elsewhere has no archive of its own to carry its file).
+unpack "$results"/repro-racetrack-sweeps.tar.xz
 # shellcheck disable=SC2012 # archive names are ours: repro-racetrack-N.tar.xz
 for a in $(ls "$results"/repro-racetrack-[0-9]*.tar.xz 2>/dev/null | sort -V); do
   tar -xJf "$a" -C "$root"
