@@ -1,7 +1,7 @@
 //! Bar charts with error bars (comparisons over seeds), as PNG and SVG.
 
 use crate::color;
-use crate::draw::{render_png, render_svg, wrap, Prim};
+use crate::draw::{wrap, Prim};
 
 /// One bar: a mean with an interval, and optionally the best seed's value.
 #[derive(Clone, Debug)]
@@ -147,24 +147,7 @@ impl BarChart {
         (width, height, p)
     }
 
-    /// The chart as PNG bytes.
-    pub fn to_png(&self) -> Vec<u8> {
-        let (w, h, p) = self.primitives();
-        render_png(w, h, &p)
-    }
-
-    /// The chart as SVG.
-    pub fn to_svg(&self) -> String {
-        let (w, h, p) = self.primitives();
-        render_svg(w, h, &p)
-    }
-
-    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
-    /// empty for a picture whose text all reads.
-    pub fn layout_problems(&self) -> Vec<String> {
-        let (w, h, prims) = self.primitives();
-        crate::draw::layout_problems(w, h, &prims)
-    }
+    crate::draw::figure_outputs!();
 }
 
 #[cfg(test)]

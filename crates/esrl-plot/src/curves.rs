@@ -2,7 +2,7 @@
 //! square and the interquartile range as a band, as PNG and SVG.
 
 use crate::color;
-use crate::draw::{render_png, render_svg, Prim};
+use crate::draw::Prim;
 
 /// One series: a label and, per x, (median, first quartile, third quartile).
 #[derive(Clone, Debug)]
@@ -101,22 +101,5 @@ impl CurveChart {
         (width, height, p)
     }
 
-    /// The chart as PNG bytes.
-    pub fn to_png(&self) -> Vec<u8> {
-        let (w, h, p) = self.primitives();
-        render_png(w, h, &p)
-    }
-
-    /// The chart as SVG.
-    pub fn to_svg(&self) -> String {
-        let (w, h, p) = self.primitives();
-        render_svg(w, h, &p)
-    }
-
-    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
-    /// empty for a picture whose text all reads.
-    pub fn layout_problems(&self) -> Vec<String> {
-        let (w, h, prims) = self.primitives();
-        crate::draw::layout_problems(w, h, &prims)
-    }
+    crate::draw::figure_outputs!();
 }

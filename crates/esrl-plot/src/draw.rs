@@ -59,6 +59,33 @@ pub(crate) fn wrap(text: &str, max: usize) -> Vec<String> {
     lines
 }
 
+/// The outputs every figure type has, from its `primitives()` (width, height and the
+/// drawing primitives): `to_png`, `to_svg` and `layout_problems`. Used inside each figure's
+/// `impl` block.
+macro_rules! figure_outputs {
+    () => {
+        /// The figure as PNG bytes.
+        pub fn to_png(&self) -> Vec<u8> {
+            let (w, h, prims) = self.primitives();
+            crate::draw::render_png(w, h, &prims)
+        }
+
+        /// The figure as an SVG document.
+        pub fn to_svg(&self) -> String {
+            let (w, h, prims) = self.primitives();
+            crate::draw::render_svg(w, h, &prims)
+        }
+
+        /// The labels that leave the canvas or overlap another
+        /// ([`crate::draw::layout_problems`]); empty for a figure whose text all reads.
+        pub fn layout_problems(&self) -> Vec<String> {
+            let (w, h, prims) = self.primitives();
+            crate::draw::layout_problems(w, h, &prims)
+        }
+    };
+}
+pub(crate) use figure_outputs;
+
 /// Renders primitives on a `w` x `h` PNG.
 pub(crate) fn render_png(w: f64, h: f64, prims: &[Prim]) -> Vec<u8> {
     let mut c = Canvas::new(w as usize, h as usize, color::PAPER);

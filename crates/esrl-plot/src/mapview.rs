@@ -3,7 +3,7 @@
 //! both PNG and SVG, so the two files always show the same picture.
 
 use crate::color;
-use crate::draw::{render_png, render_svg, wrap, Prim};
+use crate::draw::{wrap, Prim};
 use esrl_env::{Cell, GridLayout};
 
 /// Values to colour the regions by.
@@ -193,24 +193,7 @@ impl MapPicture<'_> {
         }
     }
 
-    /// The picture as PNG bytes.
-    pub fn to_png(&self) -> Vec<u8> {
-        let (w, h, prims) = self.primitives();
-        render_png(w, h, &prims)
-    }
-
-    /// The picture as an SVG document.
-    pub fn to_svg(&self) -> String {
-        let (w, h, prims) = self.primitives();
-        render_svg(w, h, &prims)
-    }
-
-    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
-    /// empty for a picture whose text all reads.
-    pub fn layout_problems(&self) -> Vec<String> {
-        let (w, h, prims) = self.primitives();
-        crate::draw::layout_problems(w, h, &prims)
-    }
+    crate::draw::figure_outputs!();
 }
 
 /// The letter of panel `i`: a, b, ..., z, then aa, ab, ...
@@ -397,24 +380,7 @@ impl MapPanels<'_> {
         (width.ceil(), (grids_bottom.max(bar_bottom) + margin).ceil(), p)
     }
 
-    /// The figure as PNG bytes.
-    pub fn to_png(&self) -> Vec<u8> {
-        let (w, h, prims) = self.primitives();
-        render_png(w, h, &prims)
-    }
-
-    /// The figure as an SVG document.
-    pub fn to_svg(&self) -> String {
-        let (w, h, prims) = self.primitives();
-        render_svg(w, h, &prims)
-    }
-
-    /// The labels that leave the canvas or overlap another ([`crate::draw::layout_problems`]);
-    /// empty for a picture whose text all reads.
-    pub fn layout_problems(&self) -> Vec<String> {
-        let (w, h, prims) = self.primitives();
-        crate::draw::layout_problems(w, h, &prims)
-    }
+    crate::draw::figure_outputs!();
 }
 
 /// The map as terminal text: `#` wall, `.` free, `S` start, `G` goal, `i` drivable
