@@ -42,7 +42,9 @@ n=0
 for record in "$dir"/.sweep/state/*.json; do
   grep -q '"state": "done"' "$record" || continue
   name=$(basename "$record" .json)
-  grep -qE "(^|/)$(basename "$dir")/\.sweep/state/$name\.json\$" "$packed" && continue
+  # A fixed-string suffix, not a pattern: run names may hold `.` or `+`.
+  awk -v s="/$(basename "$dir")/.sweep/state/$name.json" \
+    'substr("/" $0, length($0) + 2 - length(s)) == s { found = 1 } END { exit !found }' "$packed" && continue
   run="$dir/runs/$name"
   [ -f "$run/config.toml" ] || continue
   echo "${record#/}" >> "$list"

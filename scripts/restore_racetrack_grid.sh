@@ -22,7 +22,8 @@ root=${2:-/}
 out=$root/work/runs/repro-racetrack
 mkdir -p "$root"
 unpack() { for a in "$@"; do [ -f "$a" ] && tar -xJf "$a" -C "$root"; done; return 0; }
-unpack "$results"/repro-dqn-maze-[0-9]*.tar.xz "$results"/repro-dqn-maze-curves.tar.xz
+# shellcheck disable=SC2046,SC2012 # archive names are ours; oldest (lowest number) first
+unpack $(ls "$results"/repro-dqn-maze-[0-9]*.tar.xz | sort -V) "$results"/repro-dqn-maze-curves.tar.xz
 unpack "$results"/repro-ddqn-a2c-racetrack-1.tar.xz
 # Copies the done runs of sweep directory $1 into $2, each with its record.
 copy_done() {
@@ -33,7 +34,10 @@ copy_done() {
     local name
     name=$(basename "$record" .json)
     [ -e "$to/runs/$name" ] && continue
-    cp -a "$from/runs/$name" "$to/runs/" && cp -a "$record" "$to/.sweep/state/"
+    if ! { cp -a "$from/runs/$name" "$to/runs/" && cp -a "$record" "$to/.sweep/state/"; }; then
+      echo "$0: cannot copy the done run $from/runs/$name (its record says done); restore its archive" >&2
+      exit 1
+    fi
   done
 }
 copy_done "$root/work/runs/repro-dqn-maze/sweeps/racetrack-0" "$out/sweeps/racetrack-0"

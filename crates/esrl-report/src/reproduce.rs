@@ -936,17 +936,21 @@ fn learning_curves(runs: &[RunData], out: &Path) -> std::io::Result<String> {
         baselines.entry((r.map.clone(), r.variant.clone())).or_default().push(r);
     }
     let baseline_points = |rs: &[&RunData], obj: char, selected: bool| -> Vec<(f64, f64, f64, f64)> {
-        let n = rs.iter().map(|r| r.baseline_curve.len()).min().unwrap_or(0);
-        (0..n)
-            .map(|s| {
+        // The episodes every seed has a point at, each seed's value at that episode.
+        let mut episodes: Vec<u64> = rs[0].baseline_curve.iter().map(|p| p.episode).collect();
+        episodes.retain(|e| rs.iter().all(|r| r.baseline_curve.iter().any(|p| p.episode == *e)));
+        episodes
+            .into_iter()
+            .map(|e| {
                 let value = |p: &CurvePoint| match (obj, selected) {
                     ('G', false) => p.goal,
                     ('G', true) => p.goal_selected,
                     (_, false) => p.ret,
                     (_, true) => p.ret_selected,
                 };
-                let (m, q1, q3) = quartiles(rs.iter().map(|r| value(&r.baseline_curve[s])).collect());
-                (rs[0].baseline_curve[s].episode as f64, m, q1, q3)
+                let at = |r: &RunData| r.baseline_curve.iter().find(|p| p.episode == e).map_or(f64::NAN, value);
+                let (m, q1, q3) = quartiles(rs.iter().map(|r| at(r)).collect());
+                (e as f64, m, q1, q3)
             })
             .collect()
     };

@@ -30,7 +30,8 @@ const HEADER: &str =
 /// ..., N points), as its stage variants' stages are.
 pub fn curve_points(cfg: &RunConfig) -> Vec<u64> {
     let st = &cfg.stages;
-    (0..st.count).map(|k| st.pretrain + k * st.interval).collect()
+    // Episode 0 has no snapshot (training writes them after an episode).
+    (0..st.count).map(|k| st.pretrain + k * st.interval).filter(|&e| e > 0).collect()
 }
 
 /// The curve of the baseline run in `dir` (config `cfg`, environment `env`): read from its
@@ -39,8 +40,16 @@ pub fn curve_points(cfg: &RunConfig) -> Vec<u64> {
 /// with a note.
 pub fn baseline_curve(dir: &Path, cfg: &RunConfig, env: &AnyEnv, observer: &dyn Observer) -> Result<Vec<CurvePoint>> {
     let file = dir.join(CURVE_FILE);
-    let cached = match std::fs::read_to_string(&file) {
-        Ok(text) => parse(&text).with_context(|| format!("{}: remove it to compute it again", file.display()))?,
+    // A cache: a damaged file counts as none (its points are computed again from the
+    // snapshots, and where a snapshot is gone too, the point is left out with a note). The
+    // run itself stays in the report either way.
+    let cached = match std::fs::read_to_string(&file).map(|text| parse(&text)) {
+        Ok(Ok(rows)) => rows,
+        Ok(Err(e)) => {
+            observer
+                .note(&format!("note: {}: {e:#}; its values are computed again where snapshots allow", file.display()));
+            Vec::new()
+        }
         Err(_) => Vec::new(),
     };
     let st = &cfg.stages;
@@ -55,7 +64,8 @@ pub fn baseline_curve(dir: &Path, cfg: &RunConfig, env: &AnyEnv, observer: &dyn 
         let bytes = match esrl_env::files::read_limited(&snapshot, crate::subject::MAX_POLICY_BYTES, "policy file") {
             Ok(b) => b,
             Err(_) => {
-                match old {
+                // Kept only if made by the stages' method as it is now.
+                match old.filter(|(_, _, m)| *m == method) {
                     Some(row) => rows.push(row.clone()),
                     None => missing.push(episode.to_string()),
                 }
@@ -124,7 +134,12 @@ fn evaluate(env: &AnyEnv, cfg: &RunConfig, policy: &Policy, episode: u64) -> Res
     };
     let mean = |v: &[f64], only: bool| {
         let picked: Vec<f64> = v.iter().zip(&selected).filter(|(_, &s)| !only || s).map(|(x, _)| *x).collect();
-        picked.iter().sum::<f64>() / picked.len().max(1) as f64
+        // No selected regions: no value, as the stage files have it.
+        if picked.is_empty() {
+            f64::NAN
+        } else {
+            picked.iter().sum::<f64>() / picked.len() as f64
+        }
     };
     let goal = evaluation_values(&results, Property::Goal, range);
     let ret = evaluation_values(&results, Property::Return, range);

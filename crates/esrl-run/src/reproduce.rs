@@ -275,8 +275,13 @@ pub fn load_run(
         ret: res.regions.iter().map(|r| r.ret.as_ref().map_or(f64::NAN, |e| e.value)).collect(),
         starts,
         states,
+        // The curve is beside the run's results: a run whose curve cannot be made stays in
+        // the report, without it.
         baseline_curve: if stages.is_empty() {
-            crate::curve::baseline_curve(dir, &cfg, &env, observer)?
+            crate::curve::baseline_curve(dir, &cfg, &env, observer).unwrap_or_else(|e| {
+                observer.note(&format!("note: {}: no baseline curve ({e:#})", dir.display()));
+                Vec::new()
+            })
         } else {
             Vec::new()
         },

@@ -119,8 +119,16 @@ fn a_tiny_reproduce_writes_every_figure_and_a_verdict_per_claim() {
     );
     swapped.swap(i, j);
     swapped.insert(1, "--report-only");
+    // A damaged curve file is a cache: the run stays in the report and its curve is
+    // computed again from the snapshots.
+    let curve_file = runs.join("maze-dqn-seed1/baseline-curve.csv");
+    std::fs::write(&curve_file, "episode,garbage\n").unwrap();
     let (code, text) = esrl(&swapped);
     assert_eq!(code, 0, "{text}");
+    assert!(text.contains("computed again") && !text.contains("left out of the report"), "{text}");
+    assert_eq!(std::fs::read_to_string(&curve_file).unwrap(), curve);
+    let again = std::fs::read_to_string(out.join("report/report.md")).unwrap();
+    assert!(again.contains("12 runs found"));
     let moved = out.with_file_name(format!("{name}-moved"));
     let _ = std::fs::remove_dir_all(&moved);
     std::fs::rename(&out, &moved).unwrap();
